@@ -1,0 +1,43 @@
+"""The `aogplan` command line. Each area registers its subcommands from its own module.
+
+Run `aogplan --help` for the list; `aogplan COMMAND --help` for one command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# One module per area; each defines register(subparsers) and sets `func` on its parsers.
+COMMAND_MODULES = [
+    "app.cli.data",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="aogplan", description="Neural task planning with and-or graphs."
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError, PermissionError) as exc:
+        # Errors a user can cause (bad files, bad values) end as one readable line.
+        print(f"aogplan {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
