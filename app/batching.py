@@ -1,0 +1,181 @@
+"""Adaptive micro-batching for POST /plan.
+
+Concurrent requests are gathered into one forward pass, as BentoML's adaptive batching or Ray
+Serve's `@serve.batch` do. A batch is flushed when it holds `max_batch_size` items, or when its
+oldest item has waited `max_wait_ms`; while one batch runs (in a worker thread, so the event
+loop keeps accepting requests) the next one fills up, so under load batches grow by themselves
+and a lone request waits at most `max_wait_ms`.
+
+`enabled=False` is the naive mode (one forward pass per request, still off the event loop),
+kept selectable so that the comparison of issue 7 can be re-run.
+
+The batcher knows nothing about models: it calls `run_batch(key, payloads)`, where `key`
+groups payloads that may share one call (for /plan: the decoder) and the call returns one
+result per payload, in order.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections.abc import Callable, Hashable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+RunBatch = Callable[[Hashable, list[Any]], Sequence[Any]]
+
+
+@dataclass
+class BatchStats:
+    """Counters a test or the benchmark reads to see that batching happens."""
+
+    calls: int = 0  # run_batch calls (forward passes)
+    items: int = 0  # payloads served
+    largest: int = 0  # biggest batch so far
+    sizes: list[int] = field(default_factory=list)  # the last 1,000 batch sizes
+
+    def record(self, size: int) -> None:
+        self.calls += 1
+        self.items += size
+        self.largest = max(self.largest, size)
+        self.sizes.append(size)
+        del self.sizes[:-1000]
+
+
+@dataclass
+class _Pending:
+    key: Hashable
+    payload: Any
+    future: asyncio.Future
+    enqueued: float
+
+
+class MicroBatcher:
+    """Gathers `submit()` calls into `run_batch` calls; see the module docstring."""
+
+    def __init__(
+        self,
+        run_batch: RunBatch,
+        *,
+        max_batch_size: int = 64,
+        max_wait_ms: float = 2.0,
+        enabled: bool = True,
+    ) -> None:
+        if max_batch_size < 1:
+            raise ValueError(f"max_batch_size must be >= 1, got {max_batch_size}")
+        if max_wait_ms < 0:
+            raise ValueError(f"max_wait_ms must be >= 0, got {max_wait_ms}")
+        self.run_batch = run_batch
+        self.max_batch_size = max_batch_size
+        self.max_wait = max_wait_ms / 1000.0
+        self.enabled = enabled
+        self.stats = BatchStats()
+        # One thread: torch already spreads one forward pass over the cores, and two passes at
+        # once would only fight for them.
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="plan-forward")
+        self._queue: asyncio.Queue[_Pending] | None = None
+        self._collector: asyncio.Task | None = None
+        self._inflight: list[_Pending] = []
+
+    async def start(self) -> None:
+        if self._collector is None and self.enabled:
+            self._queue = asyncio.Queue()
+            self._collector = asyncio.create_task(self._collect(), name="plan-micro-batcher")
+
+    async def stop(self) -> None:
+        if self._collector is not None:
+            self._collector.cancel()
+            try:
+                await self._collector
+            except asyncio.CancelledError:
+                pass
+            self._collector = None
+        waiting = list(self._inflight)
+        if self._queue is not None:
+            while not self._queue.empty():
+                waiting.append(self._queue.get_nowait())
+            self._queue = None
+        for pending in waiting:
+            if not pending.future.done():
+                pending.future.set_exception(RuntimeError("the planner is shutting down"))
+        self._inflight = []
+        self._executor.shutdown(wait=True)
+
+    async def submit(self, key: Hashable, payload: Any) -> Any:
+        """One payload's result, computed together with whatever else is pending."""
+        loop = asyncio.get_running_loop()
+        if not self.enabled:
+            result = await loop.run_in_executor(self._executor, self._run, key, [payload])
+            return result[0]
+        if self._queue is None:
+            raise RuntimeError("MicroBatcher.start() was not called")
+        future = loop.create_future()
+        await self._queue.put(_Pending(key, payload, future, time.perf_counter()))
+        return await future
+
+    async def submit_many(self, key: Hashable, payloads: Sequence[Any]) -> list[Any]:
+        """Results for a list the caller already holds (POST /plan/batch): full batches at once.
+
+        They bypass the queue (no wait is needed to fill them) but share the forward thread.
+        """
+        loop = asyncio.get_running_loop()
+        results: list[Any] = []
+        for start in range(0, len(payloads), self.max_batch_size):
+            chunk = list(payloads[start : start + self.max_batch_size])
+            results.extend(await loop.run_in_executor(self._executor, self._run, key, chunk))
+        return results
+
+    def _run(self, key: Hashable, payloads: list[Any]) -> list[Any]:
+        results = list(self.run_batch(key, payloads))
+        if len(results) != len(payloads):
+            raise RuntimeError(f"run_batch returned {len(results)} results for {len(payloads)}")
+        self.stats.record(len(payloads))
+        return results
+
+    async def _collect(self) -> None:
+        assert self._queue is not None
+        queue = self._queue
+        loop = asyncio.get_running_loop()
+        while True:
+            first = await queue.get()
+            batch = [first]
+            # The deadline counts from when the oldest item arrived: items that queued up while
+            # the previous batch ran have waited already and go at once.
+            deadline = first.enqueued + self.max_wait
+            while len(batch) < self.max_batch_size:
+                try:
+                    batch.append(queue.get_nowait())
+                    continue
+                except asyncio.QueueEmpty:
+                    pass
+                remaining = deadline - time.perf_counter()
+                if remaining <= 0:
+                    break
+                try:
+                    batch.append(await asyncio.wait_for(queue.get(), remaining))
+                except TimeoutError:
+                    break
+            live = [p for p in batch if not p.future.cancelled()]
+            self._inflight = live
+            groups: dict[Hashable, list[_Pending]] = {}
+            for pending in live:
+                groups.setdefault(pending.key, []).append(pending)
+            for key, group in groups.items():
+                try:
+                    results = await loop.run_in_executor(
+                        self._executor, self._run, key, [p.payload for p in group]
+                    )
+                except Exception as exc:  # noqa: BLE001 - handed to every waiting request
+                    log.exception("plan batch of %d failed", len(group))
+                    for pending in group:
+                        if not pending.future.done():
+                            pending.future.set_exception(exc)
+                    continue
+                for pending, result in zip(group, results, strict=True):
+                    if not pending.future.done():
+                        pending.future.set_result(result)
+            self._inflight = []

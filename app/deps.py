@@ -1,0 +1,109 @@
+"""Dependencies of the route handlers, as `Annotated` aliases (handlers never reach for globals).
+
+Everything a handler needs lives on `app.state`, set up by `app.main.create_app()`:
+`settings`, `database`, `domain`, `models` (the registry's ModelCache), `planner` (the
+PlanService behind the micro-batcher).
+
+Permissions: every route declares what it needs with `require(permission)` (the REST API and
+the pages) or `require_scope(scope)` (API-key clients such as POST /plan). These two factories
+are THE single place where permissions are enforced; the security layer replaces their bodies
+(sessions, API keys, roles) without touching a route. Until then they allow everything.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from typing import TYPE_CHECKING, Annotated, Any, Literal
+
+from fastapi import Depends, Request
+from sqlalchemy.orm import Session
+
+from app.config import Settings
+from app.db import Database
+
+if TYPE_CHECKING:
+    from app.planning import PlanService
+
+# What a person's role may do (the security issue maps roles to these).
+Permission = Literal["read", "annotate", "review", "jobs", "models", "domain", "admin"]
+# What an API key may do: `plan` = POST /plan only; `api` = the REST API.
+Scope = Literal["plan", "api"]
+
+
+def get_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+def get_database(request: Request) -> Database:
+    return request.app.state.database
+
+
+def get_session(request: Request) -> Iterator[Session]:
+    """A write session: commits when the handler returns, rolls back when it raises."""
+    with request.app.state.database.transaction() as session:
+        yield session
+
+
+def get_read_session(request: Request) -> Iterator[Session]:
+    """A read-only session: never takes SQLite's write lock, so it never waits on a writer."""
+    with request.app.state.database.transaction(readonly=True) as session:
+        yield session
+
+
+def get_domain(request: Request) -> Any:
+    return request.app.state.domain
+
+
+def get_planner(request: Request) -> PlanService:
+    return request.app.state.planner
+
+
+def get_models(request: Request) -> Any:
+    return request.app.state.models
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+DatabaseDep = Annotated[Database, Depends(get_database)]
+SessionDep = Annotated[Session, Depends(get_session)]
+ReadSessionDep = Annotated[Session, Depends(get_read_session)]
+DomainDep = Annotated[Any, Depends(get_domain)]  # ml.domain.domain.Domain
+PlannerDep = Annotated[Any, Depends(get_planner)]  # app.planning.PlanService
+ModelCacheDep = Annotated[Any, Depends(get_models)]
+
+
+class Principal:
+    """Who is calling. Until the security layer lands everyone is this anonymous principal."""
+
+    def __init__(self, name: str = "anonymous", role: str | None = None) -> None:
+        self.name, self.role = name, role
+
+    def __repr__(self) -> str:
+        return f"Principal({self.name!r}, role={self.role!r})"
+
+
+ANONYMOUS = Principal()
+
+
+def require(permission: Permission) -> Callable[..., Principal]:
+    """A dependency that lets the call through only with `permission` (allows all for now)."""
+
+    def check(request: Request) -> Principal:
+        # The security layer enforces `permission` here: 401 without a login or key, 403 when
+        # the role lacks it. Nothing else in the code base decides who may do what.
+        return getattr(request.state, "principal", ANONYMOUS)
+
+    check.permission = permission  # type: ignore[attr-defined]  # read by the route-walking test
+    return check
+
+
+def require_scope(scope: Scope) -> Callable[..., Principal]:
+    """A dependency for API-key clients: `Authorization: Bearer <key>` with `scope`.
+
+    Whether POST /plan needs a key at all is `settings.plan_requires_key` (off in the demo).
+    """
+
+    def check(request: Request) -> Principal:
+        return getattr(request.state, "principal", ANONYMOUS)
+
+    check.scope = scope  # type: ignore[attr-defined]
+    return check
