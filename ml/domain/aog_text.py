@@ -1,0 +1,266 @@
+"""The text notation of AOGs used by the spec and the bundled domain files.
+
+    Reach(X)  = O{ move_to(X) | ε }          # a macro with a parameter
+    GetCup    = A[ Reach(cup), grasp(cup) ]  # a macro without one
+    task 1 pour_cup_into_bowl "pour the water in the cup into the bowl" seen =
+        O{ A[GetCup, pour_into(bowl)] | task_fail(task_fail) }
+
+`A[...]` is an and-node (children in time order), `O{a | b}` an or-node, `ε` an empty
+and-node, `name(arg)` a macro use when `name` is a macro and a leaf `action(object)`
+otherwise. Each macro use is a fresh copy of its nodes. A macro argument may be any
+expression. Parsing yields the storage form of `AOG.to_dict()`, validated by `AOG.from_dict`.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Any
+
+from ml.domain.errors import DomainError
+
+# "A[" and "O{" come before names, or "O" would lex as a name.
+_TOKEN = re.compile(
+    r'\s+|#[^\n]*|(?P<str>"[^"\n]*")|(?P<int>\d+)|(?P<punct>A\[|O\{|[\[\]{}()|,=])'
+    r"|(?P<name>[A-Za-z_][A-Za-z0-9_]*)|(?P<eps>ε)"
+)
+
+
+@dataclass
+class _Tok:
+    kind: str
+    text: str
+    line: int
+
+
+@dataclass
+class Expr:
+    kind: str  # and | or | call | name
+    name: str = ""
+    items: tuple[Expr, ...] = ()
+    line: int = 0
+
+
+@dataclass
+class MacroDef:
+    name: str
+    params: tuple[str, ...]
+    body: Expr
+    line: int
+
+
+@dataclass
+class TaskDef:
+    index: int
+    name: str
+    title: str
+    seen: bool
+    body: Expr
+    line: int
+
+
+def _tokenize(text: str, file: str) -> list[_Tok]:
+    tokens, pos, line = [], 0, 1
+    while pos < len(text):
+        m = _TOKEN.match(text, pos)
+        if not m:
+            raise DomainError(f"line {line}: unexpected character {text[pos]!r}", file=file)
+        if m.lastgroup:
+            tokens.append(_Tok(m.lastgroup, m.group(), line))
+        line += m.group().count("\n")
+        pos = m.end()
+    return tokens
+
+
+class _Parser:
+    def __init__(self, text: str, file: str) -> None:
+        self.file = file
+        self.toks = _tokenize(text, file)
+        self.i = 0
+
+    def peek(self, offset: int = 0) -> _Tok | None:
+        j = self.i + offset
+        return self.toks[j] if j < len(self.toks) else None
+
+    def error(self, problem: str) -> DomainError:
+        tok = self.peek()
+        where = f"line {tok.line}" if tok else "end of file"
+        return DomainError(f"{where}: {problem}", file=self.file)
+
+    def take(self, text: str | None = None, kind: str | None = None) -> _Tok:
+        tok = self.peek()
+        if tok is None or (text and tok.text != text) or (kind and tok.kind != kind):
+            found = repr(tok.text) if tok else "end of file"
+            raise self.error(f"expected {text or kind}, found {found}")
+        self.i += 1
+        return tok
+
+    def statements(self) -> tuple[list[MacroDef], list[TaskDef]]:
+        macros, tasks = [], []
+        while self.peek() is not None:
+            tok = self.peek()
+            if tok.kind == "name" and tok.text == "task":
+                tasks.append(self.task())
+            elif tok.kind == "name":
+                macros.append(self.macro())
+            else:
+                raise self.error(f"expected a macro or a task definition, found {tok.text!r}")
+        return macros, tasks
+
+    def task(self) -> TaskDef:
+        line = self.take("task").line
+        index = int(self.take(kind="int").text)
+        name = self.take(kind="name").text
+        title = self.take(kind="str").text.strip('"')
+        seen_tok = self.take(kind="name")
+        if seen_tok.text not in ("seen", "unseen"):
+            raise self.error(f"expected 'seen' or 'unseen', found {seen_tok.text!r}")
+        self.take("=")
+        return TaskDef(index, name, title, seen_tok.text == "seen", self.expr(), line)
+
+    def macro(self) -> MacroDef:
+        tok = self.take(kind="name")
+        params: list[str] = []
+        if self.peek() and self.peek().text == "(":
+            self.take("(")
+            params.append(self.take(kind="name").text)
+            while self.peek() and self.peek().text == ",":
+                self.take(",")
+                params.append(self.take(kind="name").text)
+            self.take(")")
+        self.take("=")
+        return MacroDef(tok.text, tuple(params), self.expr(), tok.line)
+
+    def expr(self) -> Expr:
+        tok = self.peek()
+        if tok is None:
+            raise self.error("expected an expression")
+        if tok.text == "A[":
+            return Expr("and", items=self.items("A[", "]", ","), line=tok.line)
+        if tok.text == "O{":
+            return Expr("or", items=self.items("O{", "}", "|"), line=tok.line)
+        if tok.kind == "eps":
+            self.take()
+            return Expr("and", line=tok.line)
+        if tok.kind == "name":
+            self.take()
+            # A name directly followed by "(" is a call: a leaf or a macro use. A name on
+            # the next line is a new statement, never a call.
+            nxt = self.peek()
+            if nxt is not None and nxt.text == "(" and nxt.line == tok.line:
+                return Expr("call", tok.text, self.items("(", ")", ","), line=tok.line)
+            return Expr("name", tok.text, line=tok.line)
+        raise self.error(f"expected an expression, found {tok.text!r}")
+
+    def items(self, open_: str, close: str, sep: str) -> tuple[Expr, ...]:
+        self.take(open_)
+        out: list[Expr] = []
+        if self.peek() and self.peek().text == close:
+            self.take(close)
+            return ()
+        out.append(self.expr())
+        while self.peek() and self.peek().text == sep:
+            self.take(sep)
+            out.append(self.expr())
+        self.take(close)
+        return tuple(out)
+
+
+def parse_aog_text(text: str, file: str = "") -> tuple[list[MacroDef], list[TaskDef]]:
+    macros, tasks = _Parser(text, file).statements()
+    seen: set[str] = set()
+    for m in macros:
+        if m.name in seen:
+            raise DomainError(f"line {m.line}: duplicate macro {m.name!r}", file=file)
+        seen.add(m.name)
+    return macros, tasks
+
+
+def expand_task(task: TaskDef, macros: list[MacroDef], file: str = "") -> dict[str, Any]:
+    """Expand macros into the storage form of one task's AOG (node ids are tree paths)."""
+    by_name = {m.name: m for m in macros}
+    nodes: list[dict[str, Any]] = []
+
+    # env maps a macro parameter to its argument and the environment the argument was
+    # written in, so an argument may itself use the caller's parameters.
+    def emit(expr: Expr, env: dict, node_id: str, stack: tuple[str, ...], label: str):
+        if expr.kind == "name" and expr.name in env:
+            arg, arg_env = env[expr.name]
+            return emit(arg, arg_env, node_id, stack, label or expr.name)
+        if expr.kind in ("name", "call") and expr.name in by_name:
+            macro = by_name[expr.name]
+            if macro.name in stack:
+                chain = " -> ".join((*stack, macro.name))
+                raise DomainError(f"cycle in macros: {chain}", file=file, path=task.name)
+            if len(expr.items) != len(macro.params):
+                raise DomainError(
+                    f"line {expr.line}: macro {macro.name} takes {len(macro.params)} "
+                    f"argument(s), got {len(expr.items)}",
+                    file=file,
+                    path=task.name,
+                )
+            args = {p: _bind(a, env) for p, a in zip(macro.params, expr.items, strict=True)}
+            shown = macro.name + (
+                "(" + ", ".join(_show(a) for a, _ in args.values()) + ")" if args else ""
+            )
+            return emit(macro.body, args, node_id, (*stack, macro.name), label or shown)
+        if expr.kind == "name":
+            raise DomainError(
+                f"line {expr.line}: unknown macro {expr.name!r}", file=file, path=task.name
+            )
+        if expr.kind == "call":
+            if len(expr.items) != 1:
+                raise DomainError(
+                    f"line {expr.line}: a leaf is action(object), got {expr.name} with "
+                    f"{len(expr.items)} arguments",
+                    file=file,
+                    path=task.name,
+                )
+            obj, _ = _bind(expr.items[0], env)
+            if obj.kind != "name":
+                raise DomainError(
+                    f"line {expr.line}: the object of {expr.name}(...) must be a name",
+                    file=file,
+                    path=task.name,
+                )
+            nodes.append({"id": node_id, "type": "leaf", "action": expr.name, "object": obj.name})
+            return
+        item: dict[str, Any] = {"id": node_id, "type": expr.kind, "children": []}
+        if label:
+            item["label"] = label
+        elif expr.kind == "and" and not expr.items:
+            item["label"] = "ε"
+        nodes.append(item)
+        for i, child in enumerate(expr.items):
+            child_id = f"{node_id}.{i}"
+            item["children"].append(child_id)
+            emit(child, env, child_id, stack, "")
+
+    emit(task.body, {}, "root", (), "Task")
+    _label_inline_or_nodes(nodes)
+    return {"root": "root", "nodes": nodes}
+
+
+def _label_inline_or_nodes(nodes: list[dict[str, Any]]) -> None:
+    """An or-node written inline gets its notation as label, e.g. `O{open(tea_box) | ε}`."""
+    by_id = {n["id"]: n for n in nodes}
+
+    def short(node: dict[str, Any]) -> str:
+        if node["type"] == "leaf":
+            return f"{node['action']}({node['object']})"
+        return node.get("label") or "…"
+
+    for node in nodes:
+        if node["type"] == "or" and not node.get("label"):
+            node["label"] = "O{" + " | ".join(short(by_id[c]) for c in node["children"]) + "}"
+
+
+def _bind(expr: Expr, env: dict) -> tuple[Expr, dict]:
+    """An argument with the environment it is to be read in (parameters looked through)."""
+    while expr.kind == "name" and expr.name in env:
+        expr, env = env[expr.name]
+    return expr, env
+
+
+def _show(expr: Expr) -> str:
+    return expr.name if expr.kind == "name" else expr.kind
