@@ -1,0 +1,100 @@
+"""The service's settings: one object, read from `AOGPLAN_*` environment variables.
+
+Nothing else in the code base reads `os.environ`; everything that varies between a laptop
+demo, the test suite and a deployment with PostgreSQL and several workers is here.
+`get_settings()` returns the process-wide instance (tests build their own `Settings(...)`).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, field_validator, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+Environment = Literal["development", "production", "test"]
+
+
+class Settings(BaseSettings):
+    """Every setting of the service; the environment variable is `AOGPLAN_<NAME>`."""
+
+    model_config = SettingsConfigDict(env_prefix="AOGPLAN_", extra="ignore")
+
+    environment: Environment = "development"
+    data_dir: Path = Field(
+        default=Path("var"), description="images, checkpoints, the SQLite file, benchmark files"
+    )
+    database_url: str = Field(
+        default="",
+        description="SQLAlchemy URL; empty = sqlite:///<data_dir>/aogplan.db. "
+        "PostgreSQL: postgresql+psycopg://user@host/dbname",
+    )
+    # Checked by the security layer (it refuses placeholders outside development).
+    secret_key: str = "development-only-insecure-secret"
+    migrate_on_start: bool = Field(default=True, description="alembic upgrade head on start")
+    sqlite_busy_timeout_ms: int = Field(default=30_000, ge=0)
+
+    # POST /plan micro-batching (issue 7).
+    plan_batch_max_size: int = Field(default=64, ge=1, le=4096)
+    plan_batch_max_wait_ms: float = Field(default=2.0, ge=0, le=1000)
+    plan_batching: bool = Field(
+        default=True, description="False = one forward pass per request (the naive baseline)"
+    )
+    plan_batch_limit: int = Field(default=1000, ge=1, description="items per POST /plan/batch")
+    # None = decided by the environment: required in production, open in the demo and tests.
+    plan_requires_key: bool | None = None
+
+    # The job queue (docs/service.md).
+    worker_in_process: bool = Field(default=True, description="the service runs one worker")
+    job_lease_seconds: float = Field(default=30.0, gt=0)
+    job_heartbeat_seconds: float = Field(default=5.0, gt=0)
+    job_max_attempts: int = Field(default=3, ge=1)
+    job_poll_seconds: float = Field(default=1.0, gt=0)
+
+    # The model registry.
+    model_poll_seconds: float = Field(
+        default=2.0, ge=0, description="how often a serving process looks for a new active model"
+    )
+
+    @field_validator("data_dir")
+    @classmethod
+    def _absolute_data_dir(cls, value: Path) -> Path:
+        # Resolved once so that a worker started from another directory finds the same files.
+        return value.expanduser().resolve()
+
+    @model_validator(mode="after")
+    def _derived(self) -> Settings:
+        if not self.database_url:
+            self.database_url = f"sqlite:///{self.data_dir / 'aogplan.db'}"
+        if self.plan_requires_key is None:
+            self.plan_requires_key = self.environment == "production"
+        if self.job_heartbeat_seconds >= self.job_lease_seconds:
+            raise ValueError(
+                f"job_heartbeat_seconds ({self.job_heartbeat_seconds}) must be shorter than "
+                f"job_lease_seconds ({self.job_lease_seconds}), or every lease would expire"
+            )
+        return self
+
+    @property
+    def is_sqlite(self) -> bool:
+        return self.database_url.startswith("sqlite")
+
+    @property
+    def images_dir(self) -> Path:
+        return self.data_dir / "images"
+
+    @property
+    def models_dir(self) -> Path:
+        return self.data_dir / "models"
+
+    @property
+    def benchmark_dir(self) -> Path:
+        return self.data_dir / "benchmark"
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    """The process-wide settings, read from the environment once."""
+    return Settings()
