@@ -84,7 +84,10 @@ class _Parser:
 
     def error(self, problem: str) -> DomainError:
         tok = self.peek()
-        where = f"line {tok.line}" if tok else "end of file"
+        if tok is not None:
+            where = f"line {tok.line}"
+        else:
+            where = f"line {self.toks[-1].line} (end of file)" if self.toks else "end of file"
         return DomainError(f"{where}: {problem}", file=self.file)
 
     def take(self, text: str | None = None, kind: str | None = None) -> _Tok:
