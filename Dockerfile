@@ -1,0 +1,36 @@
+# aogplan service: one container, SQLite in the /data volume by default
+# (set AOGPLAN_DATABASE_URL=postgresql+psycopg://... to use PostgreSQL).
+FROM python:3.11-slim
+
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    AOGPLAN_DATA_DIR=/data \
+    AOGPLAN_ENVIRONMENT=production
+
+WORKDIR /app
+
+# CPU build of torch first, from PyTorch's CPU index: the default index would pull CUDA.
+ARG TORCH_INDEX=https://download.pytorch.org/whl/cpu
+RUN pip install --index-url "$TORCH_INDEX" torch==2.13.0
+
+COPY pyproject.toml README.md ./
+COPY app ./app
+COPY ml ./ml
+COPY templates ./templates
+COPY static ./static
+COPY migrations ./migrations
+RUN pip install .
+
+RUN useradd --create-home --uid 10001 aogplan \
+    && mkdir -p /data && chown aogplan:aogplan /data
+USER aogplan
+VOLUME ["/data"]
+EXPOSE 8000
+
+HEALTHCHECK --interval=30s --timeout=5s --start-period=60s --retries=3 \
+  CMD python -c "import urllib.request,sys; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=4).status == 200 else 1)"
+
+# AOGPLAN_SECRET_KEY must be set (the service refuses a missing or placeholder secret
+# outside development).
+CMD ["aogplan", "serve", "--host", "0.0.0.0", "--port", "8000"]
