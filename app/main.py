@@ -1,0 +1,174 @@
+"""The FastAPI application: `create_app(settings)` builds it; `aogplan serve` runs it.
+
+On start (lifespan): migrate the database, load the domain, start the registry's ModelCache
+(it loads the active models and hot-swaps newly activated ones), start the /plan
+micro-batcher, and start the in-process job worker if the settings ask for one.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Any
+
+from fastapi import FastAPI, HTTPException
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from app.config import Settings, get_settings
+from app.db import get_database
+from app.errors import ApiError, install_error_handlers
+from app.planning import PlanService
+
+log = logging.getLogger("app")
+
+# Routers, in the order their paths are matched. A module that does not exist yet (a page
+# module another change will add) is skipped; any other import error is a bug and raised.
+ROUTERS = [
+    "app.routes.health",
+    "app.routes.plan",
+    "app.routes.tasks",
+    "app.routes.scenes",
+    "app.routes.annotations",
+    "app.routes.samples",
+    "app.routes.jobs",
+    "app.routes.models",
+    "app.routes.transfer",
+    "app.routes.pages",
+]
+
+# Bodies larger than this are refused with 413 before they are read into memory. Uploads
+# (multipart: images, JSONL, COCO) get the larger limit.
+MAX_JSON_BYTES = 4 * 1024 * 1024
+MAX_UPLOAD_BYTES = 64 * 1024 * 1024
+
+OPENAPI_DESCRIPTION = """Plans for household tasks from a scene, with the knowledge and-or
+graphs (AOGs) of "Neural Task Planning with And-Or Graph Representations".
+
+* `POST /plan` and `POST /plan/batch`: the planning contract (docs/api.md).
+* `/api/...`: scenes, annotations, tasks, generated samples and their review, background jobs,
+  model versions.
+* Errors share one shape: `{"error": {"code", "message", "fields": [{"loc", "msg", "allowed"}]}}`.
+"""
+
+
+class BodySizeLimit:
+    """Refuses a request body over the limit with a JSON 413, whether or not it is chunked."""
+
+    def __init__(self, app: ASGIApp, json_limit: int, upload_limit: int) -> None:
+        self.app, self.json_limit, self.upload_limit = app, json_limit, upload_limit
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        headers = dict(scope.get("headers") or [])
+        content_type = headers.get(b"content-type", b"").decode("latin-1")
+        limit = self.upload_limit if content_type.startswith("multipart/") else self.json_limit
+        declared = headers.get(b"content-length")
+        if declared is not None and declared.isdigit() and int(declared) > limit:
+            await self._refuse(send, limit)
+            return
+        received = 0
+
+        async def limited_receive() -> Message:
+            nonlocal received
+            message = await receive()
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                if received > limit:
+                    # FastAPI re-raises an HTTPException from body reading as it is, and the
+                    # error handlers render it as the JSON 413.
+                    raise HTTPException(413, _too_large(limit))
+            return message
+
+        await self.app(scope, limited_receive, send)
+
+    @staticmethod
+    async def _refuse(send: Send, limit: int) -> None:
+        body = json.dumps(ApiError(413, _too_large(limit)).body()).encode()
+        await send(
+            {
+                "type": "http.response.start",
+                "status": 413,
+                "headers": [
+                    (b"content-type", b"application/json"),
+                    (b"content-length", str(len(body)).encode()),
+                ],
+            }
+        )
+        await send({"type": "http.response.body", "body": body})
+
+
+def _too_large(limit: int) -> str:
+    return f"request body over the limit of {limit} bytes"
+
+
+def _include_routers(app: FastAPI) -> None:
+    for name in ROUTERS:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:
+                raise
+            log.debug("router %s not present; skipped", name)
+            continue
+        app.include_router(module.router)
+
+
+def _start_services(app: FastAPI, settings: Settings) -> list[Any]:
+    """Migrate, load the domain and the models; the objects to stop on shutdown."""
+    from app import migrate, registry
+    from ml.household import load_household
+
+    database = get_database(settings)
+    if settings.migrate_on_start:
+        migrate.upgrade(settings)
+    domain = load_household()
+    models = registry.ModelCache(settings, database, domain)
+    models.start()
+    app.state.database, app.state.domain, app.state.models = database, domain, models
+    stoppable: list[Any] = [models]
+    if settings.worker_in_process:
+        from app.jobs.worker import start_in_process_worker
+
+        stoppable.append(start_in_process_worker(settings))
+    return stoppable
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The application for `settings` (default: the environment's)."""
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        stoppable = _start_services(app, settings)
+        planner = PlanService(
+            app.state.domain,
+            app.state.models,
+            max_batch_size=settings.plan_batch_max_size,
+            max_wait_ms=settings.plan_batch_max_wait_ms,
+            batching=settings.plan_batching,
+        )
+        await planner.start()
+        app.state.planner = planner
+        try:
+            yield
+        finally:
+            await planner.stop()
+            for service in reversed(stoppable):
+                service.stop()
+
+    app = FastAPI(
+        title="aogplan",
+        version="0.1.0",
+        description=OPENAPI_DESCRIPTION,
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    install_error_handlers(app)
+    _include_routers(app)
+    app.add_middleware(BodySizeLimit, json_limit=MAX_JSON_BYTES, upload_limit=MAX_UPLOAD_BYTES)
+    return app

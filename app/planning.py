@@ -1,0 +1,163 @@
+"""The planning service behind POST /plan: validation, the active models, the micro-batcher.
+
+A request is validated against the domain first (task name, scene per spec §2) so that a bad
+item never reaches a batch; valid items go through `app.batching.MicroBatcher`, whose batches
+call `ml.planner.Planner.plan_batch` with the models the registry's cache holds at that moment.
+One batch is served by one model version, which its responses name.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from app.batching import MicroBatcher
+from app.errors import ApiError, invalid, scene_error
+from app.schemas import PlanRequest
+from ml.domain.errors import SceneError
+from ml.domain.scene import Scene
+
+log = logging.getLogger(__name__)
+
+# Which model each decoder runs, and the job that produces it (named in the 503).
+DECODER_MODEL = {"constrained": "action_lstm", "greedy": "action_lstm", "aog": "aog_lstm"}
+PRODUCING_JOB = {"action_lstm": "train_action_lstm", "aog_lstm": "train_aog_lstm"}
+
+
+class LoadedModel(Protocol):
+    model: Any
+    version: int
+
+
+class ModelSource(Protocol):
+    """What the planner needs from the registry's ModelCache: the loaded active models."""
+
+    def get(self, kind: str) -> LoadedModel | None: ...
+
+
+@dataclass(frozen=True)
+class PlanItem:
+    """A validated request: what one batch slot holds."""
+
+    task: str
+    scene: Scene
+
+
+class NoActiveModel(Exception):
+    def __init__(self, kind: str) -> None:
+        super().__init__(kind)
+        self.kind = kind
+
+    def api_error(self) -> ApiError:
+        job = PRODUCING_JOB.get(self.kind, "pipeline")
+        return ApiError(
+            503,
+            f"no active {self.kind} model: run the {job!r} job (or 'pipeline', which trains "
+            f'both models), e.g. POST /api/jobs {{"kind": "pipeline"}}, then retry',
+            code="no_active_model",
+            detail={"kind": self.kind, "job": job},
+        )
+
+
+class PlanService:
+    """Validates /plan requests and answers them in micro-batches."""
+
+    def __init__(
+        self,
+        domain: Any,
+        models: ModelSource,
+        *,
+        max_batch_size: int = 64,
+        max_wait_ms: float = 2.0,
+        batching: bool = True,
+    ) -> None:
+        self.domain = domain
+        self.models = models
+        self.batcher = MicroBatcher(
+            self._run_batch,
+            max_batch_size=max_batch_size,
+            max_wait_ms=max_wait_ms,
+            enabled=batching,
+        )
+        # Planner objects precompile the task automata: rebuilt only when a model changes.
+        self._planner: Any = None
+        self._planner_models: tuple[int, int] | None = None
+
+    async def start(self) -> None:
+        await self.batcher.start()
+
+    async def stop(self) -> None:
+        await self.batcher.stop()
+
+    # --- validation --------------------------------------------------------------------------
+
+    def validate(self, request: PlanRequest, prefix: Sequence[str | int] = ("body",)) -> PlanItem:
+        """The request as domain objects, or a 422 naming the field and the allowed values."""
+        loc = list(prefix)
+        if request.task not in self.domain.tasks:
+            raise invalid(
+                loc + ["task"], f"unknown task {request.task!r}", list(self.domain.task_names)
+            )
+        scene_dict = request.scene.model_dump(by_alias=True, exclude_none=True)
+        try:
+            scene = Scene.from_dict(scene_dict, self.domain.vocabulary)
+        except SceneError as exc:
+            raise scene_error(exc, loc + ["scene"]) from None
+        return PlanItem(request.task, scene)
+
+    def require_model(self, decoder: str) -> LoadedModel:
+        kind = DECODER_MODEL[decoder]
+        loaded = self.models.get(kind)
+        if loaded is None:
+            raise NoActiveModel(kind)
+        return loaded
+
+    # --- answering ---------------------------------------------------------------------------
+
+    async def plan(self, decoder: str, item: PlanItem) -> dict[str, Any]:
+        return await self.batcher.submit(decoder, item)
+
+    async def plan_many(self, decoder: str, items: Sequence[PlanItem]) -> list[dict[str, Any]]:
+        return await self.batcher.submit_many(decoder, items)
+
+    def _planner_for(self, action: LoadedModel | None, aog: LoadedModel | None) -> Any:
+        from ml.planner import Planner  # torch is imported only when a plan is first asked for
+
+        key = (id(action.model) if action else 0, id(aog.model) if aog else 0)
+        if self._planner is None or self._planner_models != key:
+            self._planner = Planner(
+                self.domain,
+                action_model=action.model if action else None,
+                aog_model=aog.model if aog else None,
+            )
+            self._planner_models = key
+        return self._planner
+
+    def _run_batch(self, decoder: str, items: list[PlanItem]) -> list[dict[str, Any]]:
+        """One forward pass for `items` (runs in the batcher's worker thread)."""
+        kind = DECODER_MODEL[decoder]
+        # Read both once: a model activated during this batch serves the next one.
+        action = self.models.get("action_lstm")
+        aog = self.models.get("aog_lstm")
+        loaded = action if kind == "action_lstm" else aog
+        if loaded is None:
+            raise NoActiveModel(kind)
+        planner = self._planner_for(action, aog)
+        results = planner.plan_batch([(item.task, item.scene) for item in items], decoder=decoder)
+        model = {"kind": kind, "version": int(loaded.version)}
+        return [
+            {
+                "task": result.task,
+                "feasible": bool(result.feasible),
+                "plan": [
+                    {"action": step.action, "object": step.object, "p": float(p)}
+                    for step, p in result.steps
+                ],
+                "valid_parse": bool(result.valid_parse),
+                "decoder": decoder,
+                "model": model,
+            }
+            for result in results
+        ]

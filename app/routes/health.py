@@ -1,0 +1,44 @@
+"""GET /healthz (the process answers) and GET /readyz (it can serve: database and models)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Request
+from fastapi.responses import JSONResponse
+from sqlalchemy import text
+
+from app.schemas import Health, Readiness
+
+router = APIRouter(tags=["health"])
+
+MODEL_KINDS = ("aog_lstm", "action_lstm")
+
+
+@router.get("/healthz", response_model=Health)
+async def healthz() -> dict[str, str]:
+    """Alive: the process answers (what a container HEALTHCHECK asks)."""
+    return {"status": "ok"}
+
+
+@router.get("/readyz", response_model=Readiness, responses={503: {"model": Readiness}})
+def readyz(request: Request) -> Any:
+    """Ready: the database answers and each model kind has an active version loaded (else 503)."""
+    problems: list[str] = []
+    database_ok = True
+    try:
+        with request.app.state.database.transaction(readonly=True) as session:
+            session.execute(text("SELECT 1"))
+    except Exception as exc:  # noqa: BLE001 - any failure means "not ready", said in words
+        database_ok = False
+        problems.append(f"database unreachable: {type(exc).__name__}: {exc}"[:300])
+    models: dict[str, int | None] = {}
+    cache = request.app.state.models
+    for kind in MODEL_KINDS:
+        loaded = cache.get(kind)
+        models[kind] = int(loaded.version) if loaded is not None else None
+        if loaded is None:
+            problems.append(f"no active {kind} model loaded (run the 'pipeline' job)")
+    ready = database_ok and not problems
+    body = {"ready": ready, "database": database_ok, "models": models, "problems": problems}
+    return JSONResponse(body, status_code=200 if ready else 503)

@@ -1,0 +1,163 @@
+"""The /plan micro-batcher: concurrent requests share forward passes; a lone one barely waits."""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import time
+
+import pytest
+
+from app.batching import MicroBatcher
+
+
+class Recorder:
+    """A run_batch that records each call's size and takes `cost` seconds, like a forward pass."""
+
+    def __init__(self, cost: float = 0.0) -> None:
+        self.cost = cost
+        self.calls: list[tuple[str, list[int]]] = []
+        self.threads: set[str] = set()
+
+    def __call__(self, key: str, payloads: list[int]) -> list[int]:
+        self.calls.append((key, list(payloads)))
+        self.threads.add(threading.current_thread().name)
+        time.sleep(self.cost)
+        return [p * 10 for p in payloads]
+
+
+def run(coro):
+    return asyncio.run(coro)
+
+
+def test_concurrent_requests_share_forward_passes() -> None:
+    recorder = Recorder(cost=0.005)
+
+    async def main() -> list[int]:
+        batcher = MicroBatcher(recorder, max_batch_size=64, max_wait_ms=5)
+        await batcher.start()
+        try:
+            return await asyncio.gather(*(batcher.submit("constrained", i) for i in range(32)))
+        finally:
+            await batcher.stop()
+
+    results = run(main())
+    assert results == [i * 10 for i in range(32)]  # each caller gets its own answer, in order
+    assert len(recorder.calls) <= 4, [len(p) for _, p in recorder.calls]
+    assert sum(len(p) for _, p in recorder.calls) == 32
+    # The forward pass runs off the event loop.
+    assert recorder.threads and all(t.startswith("plan-forward") for t in recorder.threads)
+
+
+def test_batches_never_exceed_the_max_size() -> None:
+    recorder = Recorder(cost=0.002)
+
+    async def main() -> None:
+        batcher = MicroBatcher(recorder, max_batch_size=8, max_wait_ms=5)
+        await batcher.start()
+        try:
+            await asyncio.gather(*(batcher.submit("k", i) for i in range(50)))
+        finally:
+            await batcher.stop()
+
+    run(main())
+    sizes = [len(p) for _, p in recorder.calls]
+    assert max(sizes) == 8 and sum(sizes) == 50
+    assert len(sizes) <= 8  # ceil(50 / 8) = 7, plus at most one partial flush
+
+
+def test_a_lone_request_waits_at_most_the_max_wait() -> None:
+    recorder = Recorder(cost=0.0)
+    max_wait_ms = 5.0
+
+    async def main() -> list[float]:
+        batcher = MicroBatcher(recorder, max_batch_size=64, max_wait_ms=max_wait_ms)
+        await batcher.start()
+        latencies = []
+        try:
+            for i in range(20):
+                start = time.perf_counter()
+                assert await batcher.submit("k", i) == i * 10
+                latencies.append((time.perf_counter() - start) * 1000)
+        finally:
+            await batcher.stop()
+        return latencies
+
+    latencies = sorted(run(main()))
+    median = latencies[len(latencies) // 2]
+    # The wait plus thread hand-off; generous for a loaded 2-core CI machine.
+    assert median < max_wait_ms + 5, latencies
+    assert len(recorder.calls) == 20  # alone, each request is its own batch
+
+
+def test_different_keys_go_to_separate_calls() -> None:
+    recorder = Recorder()
+
+    async def main() -> list[int]:
+        batcher = MicroBatcher(recorder, max_batch_size=64, max_wait_ms=5)
+        await batcher.start()
+        try:
+            jobs = [batcher.submit("greedy" if i % 2 else "constrained", i) for i in range(10)]
+            return await asyncio.gather(*jobs)
+        finally:
+            await batcher.stop()
+
+    assert run(main()) == [i * 10 for i in range(10)]
+    for key, payloads in recorder.calls:
+        assert all((p % 2 == 1) == (key == "greedy") for p in payloads)
+
+
+def test_naive_mode_runs_one_forward_pass_per_request() -> None:
+    recorder = Recorder(cost=0.001)
+
+    async def main() -> list[int]:
+        batcher = MicroBatcher(recorder, max_batch_size=64, max_wait_ms=5, enabled=False)
+        await batcher.start()
+        try:
+            return await asyncio.gather(*(batcher.submit("k", i) for i in range(16)))
+        finally:
+            await batcher.stop()
+
+    assert run(main()) == [i * 10 for i in range(16)]
+    assert [len(p) for _, p in recorder.calls] == [1] * 16
+
+
+def test_submit_many_runs_full_batches() -> None:
+    recorder = Recorder()
+
+    async def main() -> list[int]:
+        batcher = MicroBatcher(recorder, max_batch_size=10, max_wait_ms=5)
+        await batcher.start()
+        try:
+            return await batcher.submit_many("k", list(range(25)))
+        finally:
+            await batcher.stop()
+
+    assert run(main()) == [i * 10 for i in range(25)]
+    assert [len(p) for _, p in recorder.calls] == [10, 10, 5]
+
+
+def test_a_failing_batch_fails_its_requests_and_the_batcher_keeps_serving() -> None:
+    def flaky(key: str, payloads: list[int]) -> list[int]:
+        if -1 in payloads:
+            raise RuntimeError("boom")
+        return payloads
+
+    async def main() -> None:
+        batcher = MicroBatcher(flaky, max_batch_size=64, max_wait_ms=1)
+        await batcher.start()
+        try:
+            with pytest.raises(RuntimeError, match="boom"):
+                await batcher.submit("k", -1)
+            assert await batcher.submit("k", 3) == 3
+        finally:
+            await batcher.stop()
+
+    run(main())
+
+
+def test_bad_settings_are_refused_with_their_name() -> None:
+    with pytest.raises(ValueError, match="max_batch_size"):
+        MicroBatcher(Recorder(), max_batch_size=0)
+    with pytest.raises(ValueError, match="max_wait_ms"):
+        MicroBatcher(Recorder(), max_wait_ms=-1)
