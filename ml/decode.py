@@ -1,0 +1,248 @@
+"""Decoding atomic-action sequences from a step model: greedy (the paper) and AOG-constrained.
+
+Every sequence model here (Action-LSTM, RNN, MLP, the joint variant) exposes the same step
+interface, so one decoder serves them all:
+
+    state = model.begin(features)                      # features: the batch of (task, scene)
+    scores, state = model.step(state, prev_action, prev_object)
+    # scores: (batch, n_actions * n_objects + 1) log-scores over atomic actions, the last = stop
+
+The atomic action (a, o) has id `a * n_objects + o` over the vocabulary's action and object
+tokens (task_fail included); `STOP` is the extra last column.
+
+Constrained decoding precompiles each task's AOG into a prefix automaton: the trie of the plans
+of all its parses, as a dense tensor `next_state[state, atomic_id]` (-1 where that atomic action
+leaves the grammar) and `accepting[state]` (the prefix is a complete plan). At each step the
+highest-scoring allowed atomic action is taken for every sample at once, and stop is allowed
+only in accepting states, so the result is the plan of some parse by construction. The only
+Python loop is over steps (at most the longest plan + 1), never over samples.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import torch
+
+from ml.domain.aog import AtomicAction
+
+DECODERS = ("constrained", "greedy")
+
+
+class StepModel(Protocol):
+    def begin(self, features: dict[str, torch.Tensor]) -> Any: ...
+
+    def step(
+        self, state: Any, prev_action: torch.Tensor, prev_object: torch.Tensor
+    ) -> tuple[torch.Tensor, Any]: ...
+
+
+@dataclass(frozen=True)
+class AtomicIndex:
+    """The atomic-action id space of a vocabulary: (action token, object token) pairs + stop."""
+
+    action_tokens: tuple[str, ...]
+    object_tokens: tuple[str, ...]
+
+    @property
+    def n_actions(self) -> int:
+        return len(self.action_tokens)
+
+    @property
+    def n_objects(self) -> int:
+        return len(self.object_tokens)
+
+    @property
+    def stop(self) -> int:
+        """The stop column: one past the last atomic id."""
+        return self.n_actions * self.n_objects
+
+    def id_of(self, atomic: AtomicAction) -> int:
+        try:
+            a = self.action_tokens.index(atomic.action)
+            o = self.object_tokens.index(atomic.object)
+        except ValueError:
+            raise ValueError(
+                f"atomic action {atomic} is outside the vocabulary "
+                f"(actions: {', '.join(self.action_tokens)}; "
+                f"objects: {', '.join(self.object_tokens)})"
+            ) from None
+        return a * self.n_objects + o
+
+    def atomic(self, atomic_id: int) -> AtomicAction:
+        a, o = divmod(atomic_id, self.n_objects)
+        return AtomicAction(self.action_tokens[a], self.object_tokens[o])
+
+
+class PrefixAutomaton:
+    """Tries of every task's parse plans, merged into one state space with tensor tables.
+
+    State 0 is a dead state (nothing allowed, not accepting) that padding rows can sit in.
+    """
+
+    def __init__(self, domain: Any, index: AtomicIndex) -> None:
+        self.index = index
+        tasks = list(domain.tasks.values())
+        self.task_names: tuple[str, ...] = tuple(t.name for t in tasks)
+        n_ids = index.stop
+        edges: list[dict[int, int]] = [{}]  # state 0: dead
+        accepting: list[bool] = [False]
+        roots: list[int] = []
+        self.max_plan_len = 0
+        for task in tasks:
+            root = len(edges)
+            edges.append({})
+            accepting.append(False)
+            roots.append(root)
+            for plan in task.aog.parse_plans():
+                self.max_plan_len = max(self.max_plan_len, len(plan))
+                state = root
+                for atomic in plan:
+                    atomic_id = index.id_of(atomic)
+                    nxt = edges[state].get(atomic_id)
+                    if nxt is None:
+                        nxt = len(edges)
+                        edges.append({})
+                        accepting.append(False)
+                        edges[state][atomic_id] = nxt
+                    state = nxt
+                accepting[state] = True
+        table = torch.full((len(edges), n_ids), -1, dtype=torch.long)
+        for state, out in enumerate(edges):
+            for atomic_id, nxt in out.items():
+                table[state, atomic_id] = nxt
+        self.next_state = table  # (states, atomic ids)
+        self.accepting = torch.tensor(accepting, dtype=torch.bool)  # (states,)
+        # allowed[state] over atomic ids + stop: the decoder's mask, precomputed once.
+        self.allowed = torch.cat([table >= 0, self.accepting[:, None]], dim=1)
+        self.roots = torch.tensor(roots, dtype=torch.long)  # (tasks,)
+        self._task_pos = {name: i for i, name in enumerate(self.task_names)}
+
+    @property
+    def n_states(self) -> int:
+        return self.next_state.shape[0]
+
+    def root_states(self, tasks: Sequence[str]) -> torch.Tensor:
+        try:
+            return self.roots[[self._task_pos[t] for t in tasks]]
+        except KeyError as exc:
+            raise ValueError(
+                f"unknown task {exc.args[0]!r}; tasks: {', '.join(self.task_names)}"
+            ) from None
+
+    def next_actions(self, task: str, prefix: Sequence[AtomicAction]) -> set[AtomicAction | None]:
+        """Same contract as AOG.next_actions (None = stop allowed); for tests and tools."""
+        state = int(self.root_states([task])[0])
+        for atomic in prefix:
+            state = int(self.next_state[state, self.index.id_of(atomic)])
+            if state < 0:
+                return set()
+        allowed = self.allowed[state]
+        out: set[AtomicAction | None] = {
+            self.index.atomic(i) for i in torch.nonzero(allowed[:-1]).flatten().tolist()
+        }
+        if bool(allowed[-1]):
+            out.add(None)
+        return out
+
+    def is_valid(self, tasks: Sequence[str], plans: Sequence[Sequence[AtomicAction]]) -> list[bool]:
+        """Whether each plan is the plan of some parse of its task's AOG."""
+        out = []
+        for task, plan in zip(tasks, plans, strict=True):
+            state = int(self.root_states([task])[0])
+            for atomic in plan:
+                try:
+                    atomic_id = self.index.id_of(atomic)
+                except ValueError:
+                    state = -1
+                if state < 0:
+                    break
+                state = int(self.next_state[state, atomic_id])
+            out.append(state >= 0 and bool(self.accepting[state]))
+        return out
+
+
+@dataclass
+class Decoded:
+    """A batch of decoded plans as tensors; `plans()` turns them into atomic actions."""
+
+    atomic_ids: torch.Tensor  # (batch, steps) long, stop/padding = index.stop
+    probs: torch.Tensor  # (batch, steps) float: p of each chosen step (see decode())
+    lengths: torch.Tensor  # (batch,) long: steps before stop
+    index: AtomicIndex
+
+    def plans(self) -> list[list[tuple[AtomicAction, float]]]:
+        table = [self.index.atomic(i) for i in range(self.index.stop)]
+        ids = self.atomic_ids.tolist()
+        probs = self.probs.tolist()
+        return [
+            [(table[ids[b][t]], probs[b][t]) for t in range(n)]
+            for b, n in enumerate(self.lengths.tolist())
+        ]
+
+
+@torch.no_grad()
+def decode(
+    model: StepModel,
+    features: dict[str, torch.Tensor],
+    tasks: Sequence[str],
+    index: AtomicIndex,
+    *,
+    decoder: str = "constrained",
+    automaton: PrefixAutomaton | None = None,
+    max_steps: int | None = None,
+) -> Decoded:
+    """Decode a batch. `p` of a step = the softmax of the step's scores over the allowed
+    atomic actions and stop (all of them for greedy), at the chosen one.
+
+    greedy: the argmax over all atomic actions and stop; for the factored heads that is the
+    paper's argmax of each head (stop scored as log p(stop) + log p(stop)); runs until every
+    sample stopped or `max_steps` (default: the longest plan + 4) steps.
+    constrained: the argmax over the atomic actions the automaton allows, stop only when the
+    parse is complete; needs `automaton`.
+    """
+    if decoder not in DECODERS:
+        raise ValueError(f"unknown decoder {decoder!r}; decoders: {', '.join(DECODERS)}")
+    if decoder == "constrained" and automaton is None:
+        raise ValueError("constrained decoding needs the domain's prefix automaton")
+    batch = len(tasks)
+    n_obj = index.n_objects
+    if max_steps is None:
+        max_steps = (automaton.max_plan_len if automaton is not None else 32) + 4
+    if decoder == "constrained":
+        # A plan never outgrows the automaton's depth; one more step to take the stop.
+        max_steps = automaton.max_plan_len + 1
+        state_ids = automaton.root_states(tasks)  # (batch,)
+    stop = index.stop
+    # The start token is one past the last real token on both inputs.
+    prev_a = torch.full((batch,), index.n_actions, dtype=torch.long)
+    prev_o = torch.full((batch,), n_obj, dtype=torch.long)
+    done = torch.zeros(batch, dtype=torch.bool)
+    chosen_ids = torch.full((batch, max_steps), stop, dtype=torch.long)
+    chosen_p = torch.zeros(batch, max_steps)
+    lengths = torch.zeros(batch, dtype=torch.long)
+    state = model.begin(features)
+    for t in range(max_steps):
+        scores, state = model.step(state, prev_a, prev_o)  # (batch, ids + 1)
+        if decoder == "constrained":
+            scores = scores.masked_fill(~automaton.allowed[state_ids], float("-inf"))
+        probs = torch.softmax(scores, dim=1)
+        choice = scores.argmax(dim=1)  # (batch,)
+        p = probs.gather(1, choice[:, None]).squeeze(1)
+        stopping = (choice == stop) | done
+        chosen_ids[:, t] = torch.where(stopping, stop, choice)
+        chosen_p[:, t] = torch.where(stopping, 0.0, p)
+        lengths += (~stopping).long()
+        if decoder == "constrained":
+            moving = ~stopping
+            nxt = automaton.next_state[state_ids.clamp(min=0), choice.clamp(max=stop - 1)]
+            state_ids = torch.where(moving, nxt, state_ids)
+        done = stopping
+        if bool(done.all()):
+            break
+        safe = choice.clamp(max=stop - 1)
+        prev_a = torch.where(done, prev_a, safe // n_obj)
+        prev_o = torch.where(done, prev_o, safe % n_obj)
+    return Decoded(chosen_ids, chosen_p, lengths, index)
