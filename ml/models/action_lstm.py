@@ -19,12 +19,15 @@ Training and the decoders (ml.decode) use `forward` and `begin`/`step` respectiv
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from ml.domain.scene import image_feature_dim
 
 VARIANTS = ("paper", "ours")
 OPTIMIZERS = ("sgd", "adam")
@@ -135,6 +138,100 @@ class ActionLSTMConfig:
         return cls(**data)
 
 
+def model_spec(domain: Any) -> ModelSpec:
+    """The spec of a sequence model for `domain`: its tokens, AOG leaves and feature sizes."""
+    from ml.features import object_row_dim
+
+    vocab = domain.vocabulary
+    leaves = sorted({str(a) for t in domain.tasks.values() for a in t.aog.leaves()})
+    n_slots = len(vocab.object_tokens) + 1  # every object token, then the agent
+    return ModelSpec(
+        action_tokens=tuple(vocab.action_tokens),
+        object_tokens=tuple(vocab.object_tokens),
+        atomic_actions=tuple(leaves),
+        image_dim=image_feature_dim(vocab),
+        task_dim=domain.n_tasks,
+        object_dim=object_row_dim(vocab) + 2 * n_slots,
+        n_slots=n_slots,
+        max_plan_len=max(len(p) for t in domain.tasks.values() for p in t.aog.parse_plans()),
+    )
+
+
+def encode_features(
+    domain: Any, scene_encoder: Any, tasks: Sequence[str], scenes: Sequence[Any]
+) -> dict[str, torch.Tensor]:
+    """What every sequence model reads for a batch of (task, scene): image f^I (B, dim_I),
+    task f^T (B, n_tasks), and for "ours" one token per object slot and the agent (B, K, d)
+    with its mask (B, K) and the centre distances (B, K, K)."""
+    from ml.features import task_one_hot
+
+    scene = scene_encoder.encode(scenes)
+    try:
+        numbers = torch.tensor([domain.tasks[t].index for t in tasks], dtype=torch.long)
+    except KeyError as exc:
+        raise ValueError(
+            f"unknown task {exc.args[0]!r}; tasks: {', '.join(domain.tasks)}"
+        ) from None
+    batch, n = scene.present.shape
+    # Token k = object token k (a fixed slot per class), token n = the agent; each carries its
+    # row of distances to every other token and a one-hot of which token it is.
+    rows = torch.cat([scene.objects, scene.objects.new_zeros(batch, 1, scene.objects.shape[-1])], 1)
+    identity = torch.eye(n + 1).expand(batch, n + 1, n + 1)
+    mask = torch.cat([scene.present, scene.present.new_ones(batch, 1)], dim=1)
+    return {
+        "image": scene.image,
+        "task": task_one_hot(numbers, domain.n_tasks),
+        "objects": torch.cat([rows, scene.distances, identity], dim=-1),
+        "object_mask": mask,
+        "distances": scene.distances,
+    }
+
+
+def encode_plans(spec: ModelSpec, plans: Sequence[Sequence[Any]]) -> dict[str, torch.Tensor]:
+    """Teacher-forcing tensors (N, L + 1), L = the longest plan: prev_action/prev_object (the
+    start token, then the plan), targets action/object/atomic (the plan, then stop; IGNORE
+    after), and lengths (N,) = plan length + 1 (the stop step)."""
+    n_obj = spec.n_objects
+    atomic_pos = {a: i for i, a in enumerate(spec.atomic_actions)}
+    width = max((len(p) for p in plans), default=0) + 1
+    shape = (len(plans), width)
+    prev_a = torch.full(shape, spec.n_actions, dtype=torch.long)  # start token = n_actions
+    prev_o = torch.full(shape, n_obj, dtype=torch.long)
+    tgt_a = torch.full(shape, IGNORE, dtype=torch.long)
+    tgt_o = torch.full(shape, IGNORE, dtype=torch.long)
+    tgt_j = torch.full(shape, IGNORE, dtype=torch.long)
+    lengths = torch.zeros(len(plans), dtype=torch.long)
+    for i, plan in enumerate(plans):
+        a_ids, o_ids, j_ids = [], [], []
+        for step in plan:
+            try:
+                a_ids.append(spec.action_tokens.index(step.action))
+                o_ids.append(spec.object_tokens.index(step.object))
+            except ValueError:
+                raise ValueError(f"plan step {step} is outside the model's vocabulary") from None
+            # An atomic action no AOG has (possible in a hand-made plan) only the joint head
+            # cannot learn: it is ignored there.
+            j_ids.append(atomic_pos.get(str(step), IGNORE))
+        k = len(plan)
+        prev_a[i, 1 : k + 1] = torch.tensor(a_ids, dtype=torch.long)
+        prev_o[i, 1 : k + 1] = torch.tensor(o_ids, dtype=torch.long)
+        tgt_a[i, :k], tgt_o[i, :k], tgt_j[i, :k] = (
+            torch.tensor(a_ids, dtype=torch.long),
+            torch.tensor(o_ids, dtype=torch.long),
+            torch.tensor(j_ids, dtype=torch.long),
+        )
+        tgt_a[i, k], tgt_o[i, k], tgt_j[i, k] = spec.n_actions, n_obj, len(spec.atomic_actions)
+        lengths[i] = k + 1
+    return {
+        "prev_action": prev_a,
+        "prev_object": prev_o,
+        "action": tgt_a,
+        "object": tgt_o,
+        "atomic": tgt_j,
+        "lengths": lengths,
+    }
+
+
 def factored_scores(action_logits: torch.Tensor, object_logits: torch.Tensor) -> torch.Tensor:
     """(batch, A*O + 1) log-scores of the decoders: log p(a) + log p(o) for every pair (eq. 4's
     independence), the stop column log p(stop) + log p(stop)."""
@@ -199,7 +296,10 @@ class ActionLSTM(nn.Module):
         object_dim = config.object_hidden if self.ours else 0
         self.objects = ObjectTokens(config, spec) if self.ours else None
         self.encoder = SceneTaskEncoder(config, spec, object_dim)
-        self.rnn = self._make_rnn(self.n_in_actions + self.n_in_objects, config.hidden)
+        # "ours" also feeds each step the previous object's distances to every token (the start
+        # token's row is the agent's): where the plan just was, relative to everything else.
+        n_in = self.n_in_actions + self.n_in_objects + (spec.n_slots if self.ours else 0)
+        self.rnn = self._make_rnn(n_in, config.hidden)
         self.drop = nn.Dropout(config.dropout)
         head_in = config.hidden
         if self.ours:
@@ -246,14 +346,20 @@ class ActionLSTM(nn.Module):
 
     # -- shared ---------------------------------------------------------------------------
 
-    def _inputs(self, prev_action: torch.Tensor, prev_object: torch.Tensor) -> torch.Tensor:
-        return torch.cat(
-            [
-                F.one_hot(prev_action, self.n_in_actions).float(),
-                F.one_hot(prev_object, self.n_in_objects).float(),
-            ],
-            dim=-1,
-        )  # (batch, steps, n_in)
+    def _inputs(
+        self, prev_action: torch.Tensor, prev_object: torch.Tensor, context: Any
+    ) -> torch.Tensor:
+        parts = [
+            F.one_hot(prev_action, self.n_in_actions).float(),
+            F.one_hot(prev_object, self.n_in_objects).float(),
+        ]
+        if self.ours:
+            distances = context[2]  # (batch, K, K); row n_objects (the start token) = agent
+            rows = prev_object.clamp(max=distances.shape[1] - 1)
+            parts.append(
+                distances.gather(1, rows[..., None].expand(*rows.shape, distances.shape[2]))
+            )
+        return torch.cat(parts, dim=-1)  # (batch, steps, n_in)
 
     def _context(self, features: dict[str, torch.Tensor]) -> tuple[torch.Tensor, Any]:
         """h0 and what the heads attend to (object tokens and their padding mask)."""
@@ -263,14 +369,14 @@ class ActionLSTM(nn.Module):
             # An empty scene still needs one key to attend to: let it see the padding slot 0.
             pad = ~features["object_mask"]
             pad = pad & pad.sum(dim=1, keepdim=True).lt(pad.shape[1])
-            return h0, (tokens, pad)
+            return h0, (tokens, pad, features["distances"])
         return self.encoder(features), None
 
     def _head_input(self, out: torch.Tensor, context: Any) -> torch.Tensor:
         out = self.drop(out)
         if not self.ours:
             return out
-        tokens, pad = context
+        tokens, pad, _ = context
         attended, _ = self.attention(
             self.query(out), tokens, tokens, key_padding_mask=pad, need_weights=False
         )  # (batch, steps, object_hidden)
@@ -283,7 +389,7 @@ class ActionLSTM(nn.Module):
         (start token first); `targets` action/object (batch, steps), IGNORE where padded."""
         h0, context = self._context(batch)
         h0 = self.drop(h0)
-        x = self._inputs(batch["prev_action"], batch["prev_object"])  # (batch, steps, n_in)
+        x = self._inputs(batch["prev_action"], batch["prev_object"], context)
         out, _ = self.rnn(x, self._initial_state(h0))  # (batch, steps, hidden)
         logits = self._logits(self._head_input(out, context))
         loss = self._loss(logits, targets) if targets is not None else None
@@ -299,7 +405,7 @@ class ActionLSTM(nn.Module):
         self, state: Any, prev_action: torch.Tensor, prev_object: torch.Tensor
     ) -> tuple[torch.Tensor, Any]:
         rnn_state, context = state
-        x = self._inputs(prev_action[:, None], prev_object[:, None])  # (batch, 1, n_in)
+        x = self._inputs(prev_action[:, None], prev_object[:, None], context)  # (batch, 1, n_in)
         out, rnn_state = self.rnn(x, rnn_state)  # (batch, 1, hidden)
         logits = self._logits(self._head_input(out, context))
         return self._scores(tuple(t[:, 0] for t in logits)), (rnn_state, context)

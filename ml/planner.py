@@ -1,0 +1,167 @@
+"""The planner the service calls: (task, scene) pairs in, plans out, one forward pass a batch.
+
+    planner = Planner(domain, action_model=model)              # or aog_model=..., or both
+    results = planner.plan_batch([(task, scene), ...], decoder="constrained")
+
+Decoders: "constrained" (the Action-LSTM through each task's prefix automaton: a valid parse
+by construction), "greedy" (the paper's argmax decoding; the plan may leave the grammar, which
+`valid_parse` then says), "aog" (the AOG-LSTM's parse: its leaves). An infeasible answer is
+the plan [task_fail(task_fail)] with feasible False. The NN baseline answers with its
+neighbour's plan whatever the decoder. Each step carries p: the model's probability of that
+step given the plan so far (renormalised over what the decoder allowed); for "aog" the product
+of the branch probabilities decided since the previous leaf.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+
+from ml.decode import AtomicIndex, PrefixAutomaton, decode
+from ml.domain.aog import TASK_FAIL_ACTION, AtomicAction
+from ml.domain.scene import Scene
+
+DECODERS = ("constrained", "greedy", "aog")
+
+
+@dataclass
+class PlanResult:
+    task: str
+    feasible: bool
+    steps: list[tuple[AtomicAction, float]] = field(default_factory=list)
+    valid_parse: bool = False
+
+    @property
+    def plan(self) -> list[AtomicAction]:
+        return [step for step, _ in self.steps]
+
+
+@functools.lru_cache(maxsize=8)
+def _compiled(domain_hash: str, domain: Any) -> tuple[AtomicIndex, PrefixAutomaton]:
+    vocab = domain.vocabulary
+    index = AtomicIndex(tuple(vocab.action_tokens), tuple(vocab.object_tokens))
+    return index, PrefixAutomaton(domain, index)
+
+
+def compile_domain(domain: Any) -> tuple[AtomicIndex, PrefixAutomaton]:
+    """The atomic index and prefix automaton of a domain, compiled once per domain hash."""
+    return _compiled(domain.hash(), domain)
+
+
+class Planner:
+    def __init__(self, domain: Any, action_model: Any = None, aog_model: Any = None) -> None:
+        from ml.features import SceneEncoder
+
+        self.domain = domain
+        self.action_model = action_model
+        self.aog_model = aog_model
+        self.index, self.automaton = compile_domain(domain)
+        self.scene_encoder = SceneEncoder(domain.vocabulary)
+
+    @classmethod
+    def for_model(cls, domain: Any, model: Any) -> Planner:
+        """A planner around one model of any kind (the AOG-LSTM goes in the aog slot)."""
+        if getattr(model, "kind", "") == "aog_lstm":
+            return cls(domain, aog_model=model)
+        return cls(domain, action_model=model)
+
+    def resolve_decoder(self, decoder: str) -> str:
+        """The decoder that will actually run: an AOG-LSTM-only planner always parses."""
+        if decoder not in DECODERS:
+            raise ValueError(f"unknown decoder {decoder!r}; decoders: {', '.join(DECODERS)}")
+        if self.action_model is None and self.aog_model is not None:
+            return "aog"
+        if getattr(self.action_model, "kind", "") == "nn" and decoder != "aog":
+            return "nn"
+        return decoder
+
+    def plan_batch(
+        self, items: Sequence[tuple[str, Scene]], decoder: str = "constrained"
+    ) -> list[PlanResult]:
+        if not items:
+            return []
+        tasks = [task for task, _ in items]
+        unknown = sorted({t for t in tasks if t not in self.domain.tasks})
+        if unknown:
+            raise ValueError(f"unknown task {unknown[0]!r}; tasks: {', '.join(self.domain.tasks)}")
+        resolved = self.resolve_decoder(decoder)
+        if resolved == "aog":
+            if self.aog_model is None:
+                raise ValueError("the 'aog' decoder needs an AOG-LSTM model")
+            return self._plan_aog(items)
+        if self.action_model is None:
+            raise ValueError(f"the {decoder!r} decoder needs an Action-LSTM model")
+        model = self.action_model
+        scenes = [scene for _, scene in items]
+        from ml.models.action_lstm import encode_features
+
+        features = encode_features(self.domain, self.scene_encoder, tasks, scenes)
+        was_training = model.training
+        model.eval()
+        try:
+            with torch.inference_mode():
+                if resolved == "nn":
+                    steps = [[(a, 1.0) for a in plan] for plan in model.predict(features)]
+                else:
+                    decoded = decode(
+                        model,
+                        features,
+                        tasks,
+                        self.index,
+                        decoder=resolved,
+                        automaton=self.automaton,
+                    )
+                    steps = decoded.plans()
+        finally:
+            model.train(was_training)
+        return self._results(tasks, steps)
+
+    def _results(
+        self, tasks: Sequence[str], steps: list[list[tuple[AtomicAction, float]]]
+    ) -> list[PlanResult]:
+        out = []
+        for task, plan in zip(tasks, steps, strict=True):
+            fails = any(a == TASK_FAIL_ACTION for a, _ in plan)
+            if plan and plan[0][0] == TASK_FAIL_ACTION:
+                plan = plan[:1]  # the answer "infeasible" is that one step
+            out.append(PlanResult(task, not fails, plan))
+        valid = self.automaton.is_valid(tasks, [r.plan for r in out])
+        for result, ok in zip(out, valid, strict=True):
+            result.valid_parse = ok
+        return out
+
+    def _plan_aog(self, items: Sequence[tuple[str, Scene]]) -> list[PlanResult]:
+        from ml.generate import generate_samples
+        from ml.samples import PoolItem
+
+        pool = [PoolItem(task, scene, sample_id=str(i)) for i, (task, scene) in enumerate(items)]
+        generated = generate_samples(self.aog_model, self.domain, pool)
+        by_id = {g.sample_id: g for g in generated}
+        steps = []
+        for i, (task, _) in enumerate(items):
+            sample = by_id[str(i)]
+            steps.append(self._aog_step_probs(task, sample.choices, sample.distributions))
+        return self._results([t for t, _ in items], steps)
+
+    def _aog_step_probs(
+        self,
+        task: str,
+        choices: Sequence[int],
+        distributions: Sequence[Sequence[float]],
+    ) -> list[tuple[AtomicAction, float]]:
+        """Each leaf's p: the product of the branch probabilities chosen since the previous
+        leaf (1 for a leaf the graph forces)."""
+        aog = self.domain.tasks[task].aog
+        plan = aog.plan(list(choices))
+        # reached[k] = how many leaves precede the (k+1)-th or-node decision.
+        reached = [len(aog.walk(list(choices[:k])).plan) for k in range(len(choices))]
+        probs = [1.0] * len(plan)
+        for k, (c, dist) in enumerate(zip(choices, distributions, strict=True)):
+            leaf = reached[k]
+            if leaf < len(plan):
+                probs[leaf] *= float(dist[c])
+        return list(zip(plan, probs, strict=True))

@@ -1,0 +1,266 @@
+"""Training the Action-LSTM (and the sequence baselines) with the curriculum of eq. 6.
+
+    result = train_action_lstm(domain, annotated, generated, val, ActionLSTMConfig(), seed=0)
+    result.model  # the model with the best validation sequence accuracy, in eval mode
+
+Samples are encoded once into padded tensors; an epoch is a seeded permutation of the samples
+the curriculum admits, cut into batches that are trimmed to their longest plan; the loss is
+masked where padded. No per-sample Python runs inside an epoch. Model selection: every
+`eval_every` epochs the validation split is decoded (config.select_decoder) and the model with
+the best sequence accuracy is kept (ties: the lower teacher-forced validation loss).
+
+Threads: training runs with `torch.set_num_threads(threads)`, by default every core the
+process may use (at most 8): the 512-wide LSTM's matrix products are what a batch spends its
+time on, and they scale to a few cores; inter-op threads are left alone because a training
+step is one chain of dependent ops. `ml.train_aog.train_aog_lstm` is re-exported here.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import math
+import os
+import time
+from collections.abc import Iterator, Sequence
+from typing import Any
+
+import torch
+
+from ml.curriculum import Curriculum
+from ml.decode import decode
+from ml.models.action_lstm import (
+    ActionLSTM,
+    ActionLSTMConfig,
+    ModelSpec,
+    encode_features,
+    encode_plans,
+    model_spec,
+)
+from ml.models.baselines import JointActionLSTM, MLPBaseline, NearestNeighbour, RNNBaseline
+from ml.samples import PlanSample
+from ml.training import TrainCallbacks, TrainResult, check_cancel, report_epoch
+
+SEQUENCE_MODELS: dict[str, type] = {
+    "action_lstm": ActionLSTM,
+    "rnn": RNNBaseline,
+    "mlp": MLPBaseline,
+    "joint": JointActionLSTM,
+    "nn": NearestNeighbour,
+}
+
+__all__ = ["SEQUENCE_MODELS", "build_model", "train_action_lstm"]
+
+
+def __getattr__(name: str) -> Any:
+    # ml.train_aog imports the AOG-LSTM; loaded on first use so that this module stands alone.
+    if name == "train_aog_lstm":
+        from ml.train_aog import train_aog_lstm
+
+        return train_aog_lstm
+    raise AttributeError(name)
+
+
+def build_model(kind: str, config: ActionLSTMConfig, spec: ModelSpec) -> torch.nn.Module:
+    try:
+        cls = SEQUENCE_MODELS[kind]
+    except KeyError:
+        raise ValueError(
+            f"unknown model kind {kind!r}; kinds: {', '.join(SEQUENCE_MODELS)}"
+        ) from None
+    return cls(config, spec)
+
+
+def default_threads() -> int:
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, 8))
+
+
+@contextlib.contextmanager
+def torch_threads(n: int | None) -> Iterator[int]:
+    before = torch.get_num_threads()
+    n = n or default_threads()
+    torch.set_num_threads(n)
+    try:
+        yield n
+    finally:
+        torch.set_num_threads(before)
+
+
+class EncodedSet:
+    """Samples as tensors: features (model inputs) and teacher-forcing sequences."""
+
+    def __init__(self, domain: Any, spec: ModelSpec, samples: Sequence[PlanSample]) -> None:
+        from ml.features import SceneEncoder
+
+        encoder = SceneEncoder(domain.vocabulary)
+        self.tasks = [s.task for s in samples]
+        self.features = encode_features(domain, encoder, self.tasks, [s.scene for s in samples])
+        self.seq = encode_plans(spec, [s.plan for s in samples])
+        self.lengths = self.seq["lengths"]
+        n_obj = spec.n_objects
+        stop = spec.n_actions * n_obj
+        # The plan as atomic ids padded with stop: what a decoded plan must equal.
+        ids = self.seq["action"].clamp(min=0) * n_obj + self.seq["object"].clamp(min=0)
+        ids = torch.where(self.seq["action"] == spec.n_actions, stop, ids)
+        self.target_ids = torch.where(self.seq["action"] < 0, stop, ids)
+
+    def __len__(self) -> int:
+        return len(self.tasks)
+
+    def batch(self, idx: torch.Tensor) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        width = int(self.lengths[idx].max())
+        inputs = {k: v[idx] for k, v in self.features.items()}
+        inputs["prev_action"] = self.seq["prev_action"][idx, :width]
+        inputs["prev_object"] = self.seq["prev_object"][idx, :width]
+        targets = {k: self.seq[k][idx, :width] for k in ("action", "object", "atomic")}
+        return inputs, targets
+
+
+def _optimizer(model: torch.nn.Module, config: ActionLSTMConfig) -> torch.optim.Optimizer:
+    if config.optimizer == "sgd":
+        return torch.optim.SGD(
+            model.parameters(),
+            lr=config.lr,
+            momentum=config.momentum,
+            weight_decay=config.weight_decay,
+        )
+    return torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+
+
+@torch.no_grad()
+def validate(
+    model: torch.nn.Module,
+    data: EncodedSet,
+    automaton: Any,
+    index: Any,
+    decoder: str,
+    batch_size: int = 1024,
+) -> dict[str, float]:
+    """Sequence accuracy (decoded) and teacher-forced loss on an encoded split."""
+    was_training = model.training
+    model.eval()
+    correct = 0
+    loss_sum = 0.0
+    for start in range(0, len(data), batch_size):
+        idx = torch.arange(start, min(start + batch_size, len(data)))
+        inputs, targets = data.batch(idx)
+        _, loss = model(inputs, targets)
+        loss_sum += float(loss) * len(idx)
+        decoded = decode(
+            model,
+            {k: v[idx] for k, v in data.features.items()},
+            [data.tasks[i] for i in idx.tolist()],
+            index,
+            decoder=decoder,
+            automaton=automaton,
+        )
+        got, want = decoded.atomic_ids, data.target_ids[idx]
+        width = max(got.shape[1], want.shape[1])
+        got = torch.nn.functional.pad(got, (0, width - got.shape[1]), value=index.stop)
+        want = torch.nn.functional.pad(want, (0, width - want.shape[1]), value=index.stop)
+        correct += int((got == want).all(dim=1).sum())
+    model.train(was_training)
+    n = max(len(data), 1)
+    return {"val_sequence_accuracy": correct / n, "val_loss": loss_sum / n}
+
+
+def train_action_lstm(
+    domain: Any,
+    annotated: Sequence[PlanSample],
+    generated: Sequence[PlanSample] = (),
+    val: Sequence[PlanSample] = (),
+    config: ActionLSTMConfig | None = None,
+    seed: int = 0,
+    callbacks: TrainCallbacks | None = None,
+    *,
+    kind: str = "action_lstm",
+    threads: int | None = None,
+) -> TrainResult:
+    """Train a sequence model of `kind` on annotated (always) + generated (by curriculum)
+    samples; returns the model selected on `val`, its metrics and the per-epoch history."""
+    from ml.planner import compile_domain
+
+    config = config or ActionLSTMConfig()
+    samples = list(annotated) + list(generated)
+    if not samples:
+        raise ValueError("no training samples: need at least one annotated or generated sample")
+    spec = model_spec(domain)
+    with torch_threads(threads) as n_threads:
+        torch.manual_seed(seed)
+        model = build_model(kind, config, spec)
+        train_set = EncodedSet(domain, spec, samples)
+        if kind == "nn":
+            model.fit(train_set.features["image"], train_set.features["task"].argmax(1),
+                      [s.plan for s in samples])  # fmt: skip
+            model.eval()
+            return TrainResult(model, {"threads": n_threads}, [])
+        uncertainties = [None] * len(annotated) + [
+            s.uncertainty if s.uncertainty is not None else 0.0 for s in generated
+        ]
+        curriculum = Curriculum(
+            config.tau_start, config.tau_step, config.curriculum_k, enabled=config.curriculum
+        )
+        val_set = EncodedSet(domain, spec, val) if val else None
+        index, automaton = compile_domain(domain)
+        optimizer = _optimizer(model, config)
+        generator = torch.Generator().manual_seed(seed)
+        best: tuple[float, float] | None = None
+        best_state: dict[str, torch.Tensor] | None = None
+        best_metrics: dict[str, Any] = {}
+        history: list[dict[str, Any]] = []
+        started = time.perf_counter()
+        for epoch in range(config.epochs):
+            check_cancel(callbacks, epoch)
+            included = torch.from_numpy(curriculum.included(uncertainties, epoch))
+            pool = torch.nonzero(included).flatten()
+            order = pool[torch.randperm(len(pool), generator=generator)]
+            model.train()
+            loss_sum, steps_sum = 0.0, 0
+            for start in range(0, len(order), config.batch_size):
+                idx = order[start : start + config.batch_size]
+                inputs, targets = train_set.batch(idx)
+                _, loss = model(inputs, targets)
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                if config.grad_clip:
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+                optimizer.step()
+                loss_sum += float(loss) * len(idx)
+                steps_sum += len(idx)
+            if not math.isfinite(loss_sum):
+                raise FloatingPointError(
+                    f"training diverged at epoch {epoch} (loss {loss_sum}); lower lr ({config.lr})"
+                )
+            entry: dict[str, Any] = {
+                "epoch": epoch,
+                "loss": loss_sum / max(steps_sum, 1),
+                "tau": curriculum.threshold(epoch),
+                "n_samples": len(pool),
+                "seconds": time.perf_counter() - started,
+            }
+            last = epoch == config.epochs - 1
+            if val_set is not None and ((epoch + 1) % config.eval_every == 0 or last):
+                scores = validate(model, val_set, automaton, index, config.select_decoder)
+                entry.update(scores)
+                key = (scores["val_sequence_accuracy"], -scores["val_loss"])
+                if best is None or key > best:
+                    best = key
+                    best_state = copy.deepcopy(model.state_dict())
+                    best_metrics = {**scores, "epoch": epoch}
+            history.append(entry)
+            report_epoch(callbacks, epoch, config.epochs, entry["loss"], entry)
+        if best_state is not None:
+            model.load_state_dict(best_state)
+        else:
+            best_metrics = {"epoch": config.epochs - 1}
+        model.eval()
+        best_metrics.update(
+            threads=n_threads,
+            train_seconds=time.perf_counter() - started,
+            train_samples=len(samples),
+        )
+        return TrainResult(model, best_metrics, history)
