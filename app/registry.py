@@ -1,0 +1,414 @@
+"""The model registry: every trained model is a numbered version of its kind; one is active.
+
+Writing a version is two steps, in this order, so the registry never points at a missing or
+partial file:
+1. the checkpoint is written by `ml.checkpoint.save_checkpoint` (temp name, fsync, rename)
+   under `<data_dir>/models/<kind>/`, and its sha256 is returned;
+2. one transaction inserts the version row (and, if asked, makes it the active one).
+A crash after 1 and before 2 leaves an unreferenced file and no row; `clean_stray_files()`
+(run when the service or a worker starts) removes such files and temp files.
+
+`ModelCache` is what a serving process holds: the loaded active model of each kind. A poller
+thread notices a newly activated version (any process may activate it), loads it off the
+request path, and swaps it in; requests keep getting the old model until then.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import func, select, text, update
+from sqlalchemy.orm import Session
+
+from app.config import Settings
+from app.db import Database
+from app.models import MODEL_KINDS, ModelVersion, utcnow
+from app.storage.errors import Conflict, InvalidInput, NotFound
+
+log = logging.getLogger(__name__)
+
+CHECKPOINT_SUFFIX = ".pt"
+
+
+def check_kind(kind: str) -> str:
+    if kind not in MODEL_KINDS:
+        raise InvalidInput(
+            "kind",
+            f"unknown model kind {kind!r}; allowed: {', '.join(MODEL_KINDS)}",
+            list(MODEL_KINDS),
+        )
+    return kind
+
+
+def sha256_of(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def version_public(version: ModelVersion) -> dict[str, Any]:
+    return {
+        "id": version.id,
+        "kind": version.kind,
+        "version": version.version,
+        "active": version.active,
+        "checkpoint": version.checkpoint,
+        "checksum": version.checksum,
+        "size_bytes": version.size_bytes,
+        "domain_hash": version.domain_hash,
+        "config": version.config,
+        "data_ids": {k: len(v) if isinstance(v, list) else v for k, v in version.data_ids.items()},
+        "metrics": version.metrics,
+        "job_id": version.job_id,
+        "created_at": version.created_at.isoformat() if version.created_at else None,
+        "activated_at": version.activated_at.isoformat() if version.activated_at else None,
+    }
+
+
+# Writing ---------------------------------------------------------------------------------
+
+
+def write_checkpoint(
+    settings: Settings, kind: str, model: Any, *, domain: Any, step: int, metrics: dict
+) -> tuple[str, str, int]:
+    """Step 1: the checkpoint file. Returns (path relative to data_dir, sha256, size)."""
+    from ml.checkpoint import save_checkpoint
+
+    folder = settings.models_dir / check_kind(kind)
+    folder.mkdir(parents=True, exist_ok=True)
+    # A unique name, never reused: a version's file is never overwritten under a reader.
+    path = (
+        folder
+        / f"{kind}-{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:8]}{CHECKPOINT_SUFFIX}"
+    )
+    checksum = save_checkpoint(path, model, domain=domain, step=step, metrics=metrics)
+    return str(path.relative_to(settings.data_dir)), checksum, path.stat().st_size
+
+
+def record_version(
+    session: Session,
+    *,
+    kind: str,
+    checkpoint: str,
+    checksum: str,
+    size_bytes: int,
+    domain_hash: str,
+    config: dict,
+    data_ids: dict,
+    metrics: dict,
+    history: list | None = None,
+    job_id: int | None = None,
+    activate: bool = False,
+) -> ModelVersion:
+    """Step 2: the version row, numbered after the kind's newest one."""
+    check_kind(kind)
+    if session.get_bind().dialect.name == "postgresql":
+        # Two jobs finishing at once must not both take version N.
+        session.execute(
+            text("SELECT pg_advisory_xact_lock(:k)"), {"k": 7234100 + MODEL_KINDS.index(kind)}
+        )
+    number = (
+        session.scalar(select(func.max(ModelVersion.version)).where(ModelVersion.kind == kind)) or 0
+    ) + 1
+    version = ModelVersion(
+        kind=kind,
+        version=number,
+        checkpoint=checkpoint,
+        checksum=checksum,
+        size_bytes=size_bytes,
+        domain_hash=domain_hash,
+        config=config,
+        data_ids=data_ids,
+        metrics=metrics,
+        history=history or [],
+        job_id=job_id,
+        active=False,
+    )
+    session.add(version)
+    session.flush()
+    if activate:
+        _make_active(session, version)
+    return version
+
+
+def save_model(
+    database: Database,
+    settings: Settings,
+    *,
+    kind: str,
+    model: Any,
+    domain: Any,
+    config: dict,
+    data_ids: dict,
+    metrics: dict,
+    history: list | None = None,
+    job_id: int | None = None,
+    activate: bool = False,
+    step: int = 0,
+    before_record: Callable[[Path], None] | None = None,
+) -> ModelVersion:
+    """Write the checkpoint, then record the version (see the module docstring).
+
+    `before_record` runs between the two steps (tests use it to crash right there).
+    """
+    relative, checksum, size = write_checkpoint(
+        settings, kind, model, domain=domain, step=step, metrics=metrics.get("val", metrics)
+    )
+    if before_record is not None:
+        before_record(settings.data_dir / relative)
+    try:
+        with database.transaction() as session:
+            version = record_version(
+                session,
+                kind=kind,
+                checkpoint=relative,
+                checksum=checksum,
+                size_bytes=size,
+                domain_hash=domain.hash(),
+                config=config,
+                data_ids=data_ids,
+                metrics=metrics,
+                history=history,
+                job_id=job_id,
+                activate=activate,
+            )
+            return version
+    except BaseException:
+        (settings.data_dir / relative).unlink(missing_ok=True)
+        raise
+
+
+def set_metrics(session: Session, version_id: int, split: str, metrics: dict) -> ModelVersion:
+    """Record a version's metrics on one split (what the evaluate job stores)."""
+    version = session.get(ModelVersion, version_id)
+    if version is None:
+        raise NotFound("model version", version_id)
+    version.metrics = {**version.metrics, split: metrics}
+    session.flush()
+    return version
+
+
+# Reading, activating ---------------------------------------------------------------------
+
+
+def list_versions(session: Session, kind: str | None = None) -> list[ModelVersion]:
+    query = select(ModelVersion)
+    if kind is not None:
+        query = query.where(ModelVersion.kind == check_kind(kind))
+    return list(session.scalars(query.order_by(ModelVersion.kind, ModelVersion.version.desc())))
+
+
+def get_version(session: Session, kind: str, version: int) -> ModelVersion:
+    row = session.scalars(
+        select(ModelVersion).where(
+            ModelVersion.kind == check_kind(kind), ModelVersion.version == version
+        )
+    ).first()
+    if row is None:
+        raise NotFound(f"{kind} version", version)
+    return row
+
+
+def active_version(session: Session, kind: str) -> ModelVersion | None:
+    return session.scalars(
+        select(ModelVersion).where(ModelVersion.kind == check_kind(kind), ModelVersion.active)
+    ).first()
+
+
+def _make_active(session: Session, version: ModelVersion) -> None:
+    # Deactivate first and flush: the partial unique index allows one active row per kind.
+    session.execute(
+        update(ModelVersion)
+        .where(
+            ModelVersion.kind == version.kind, ModelVersion.active, ModelVersion.id != version.id
+        )
+        .values(active=False)
+    )
+    session.flush()
+    version.active = True
+    version.activated_at = utcnow()
+    session.flush()
+
+
+def activate(session: Session, settings: Settings, kind: str, version: int) -> ModelVersion:
+    """Make `version` the active one of its kind, after checking its file is whole."""
+    row = get_version(session, kind, version)
+    path = settings.data_dir / row.checkpoint
+    if not path.is_file():
+        raise Conflict(
+            f"{kind} version {version}: its checkpoint {row.checkpoint} is missing",
+            version_public(row),
+        )
+    if sha256_of(path) != row.checksum:
+        raise Conflict(
+            f"{kind} version {version}: its checkpoint {row.checkpoint} does not match the stored "
+            "checksum (corrupt or replaced); refusing to activate it",
+            version_public(row),
+        )
+    if not row.active:
+        _make_active(session, row)
+    return row
+
+
+def roll_back(session: Session, settings: Settings, kind: str) -> ModelVersion:
+    """Re-activate the version that was active before the current one."""
+    current = active_version(session, kind)
+    query = select(ModelVersion).where(
+        ModelVersion.kind == kind, ModelVersion.activated_at.is_not(None), ~ModelVersion.active
+    )
+    previous = session.scalars(query.order_by(ModelVersion.activated_at.desc()).limit(1)).first()
+    if previous is None:
+        now = f"version {current.version}" if current else "none"
+        raise Conflict(f"no earlier active {kind} version to roll back to (active: {now})")
+    return activate(session, settings, kind, previous.version)
+
+
+# Start-up hygiene ------------------------------------------------------------------------
+
+
+def clean_stray_files(
+    database: Database, settings: Settings, *, min_age_s: float = 60.0
+) -> list[Path]:
+    """Delete files under models/ that no version references: temp files of an interrupted
+    write and checkpoints whose version was never recorded (a crash between the two steps).
+
+    Files younger than `min_age_s` are left alone: another worker may be between its steps.
+    """
+    root = settings.models_dir
+    if not root.is_dir():
+        return []
+    with database.transaction(readonly=True) as session:
+        referenced = {
+            settings.data_dir / p for p in session.scalars(select(ModelVersion.checkpoint))
+        }
+    now = time.time()
+    removed = []
+    for path in root.rglob("*"):
+        if not path.is_file() or path in referenced:
+            continue
+        if now - path.stat().st_mtime < min_age_s:
+            continue
+        path.unlink(missing_ok=True)
+        removed.append(path)
+    for path in removed:
+        log.warning("removed stray model file %s (no registry version refers to it)", path)
+    return removed
+
+
+# Serving ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LoadedModel:
+    kind: str
+    version: int
+    version_id: int
+    checksum: str
+    model: Any
+
+
+def load_version_file(settings: Settings, row: ModelVersion, domain: Any) -> Any:
+    """Load a version's checkpoint after checking its checksum."""
+    from ml.checkpoint import load_checkpoint
+
+    path = settings.data_dir / row.checkpoint
+    if sha256_of(path) != row.checksum:
+        raise ValueError(f"{row.kind} v{row.version}: {row.checkpoint} does not match its checksum")
+    return load_checkpoint(path, domain)
+
+
+class ModelCache:
+    """The active model of each kind, loaded; swapped when another version becomes active.
+
+    `get(kind)` never touches the database or the disk: it returns what is loaded. `refresh()`
+    looks for changes and loads what changed (the poller thread calls it every
+    `settings.model_poll_seconds`; call it directly after activating in this process).
+    """
+
+    def __init__(
+        self,
+        database: Database,
+        settings: Settings,
+        domain: Any,
+        *,
+        loader: Callable[[Settings, ModelVersion, Any], Any] = load_version_file,
+    ) -> None:
+        self.database, self.settings, self.domain = database, settings, domain
+        self.loader = loader
+        self._loaded: dict[str, LoadedModel] = {}
+        # kind -> (version id, why it did not load): not retried every poll
+        self._failed: dict[str, tuple[int, str]] = {}
+        self._refresh_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def get(self, kind: str) -> LoadedModel | None:
+        return self._loaded.get(kind)
+
+    def status(self) -> dict[str, Any]:
+        """For /readyz: what is loaded, and why an active version is not."""
+        return {
+            kind: {
+                "version": self._loaded[kind].version if kind in self._loaded else None,
+                "error": self._failed[kind][1] if kind in self._failed else None,
+            }
+            for kind in MODEL_KINDS
+        }
+
+    def refresh(self) -> dict[str, int | None]:
+        """Load the active version of every kind that changed; returns kind -> loaded version."""
+        with self._refresh_lock:
+            with self.database.transaction(readonly=True) as session:
+                active = {kind: active_version(session, kind) for kind in MODEL_KINDS}
+            for kind, row in active.items():
+                loaded = self._loaded.get(kind)
+                if row is None:
+                    # Deactivated without a replacement: keep serving what we have; a
+                    # missing model is worse for clients than a slightly older one.
+                    continue
+                if loaded is not None and loaded.version_id == row.id:
+                    continue
+                if kind in self._failed and self._failed[kind][0] == row.id:
+                    continue
+                try:
+                    model = self.loader(self.settings, row, self.domain)
+                except Exception as exc:
+                    reason = f"{kind} v{row.version} did not load: {exc}"
+                    self._failed[kind] = (row.id, reason)
+                    log.error("model cache: %s", reason)
+                    continue
+                # One assignment: a request sees the old model or the new one, never half.
+                self._loaded[kind] = LoadedModel(kind, row.version, row.id, row.checksum, model)
+                self._failed.pop(kind, None)
+                log.info("model cache: now serving %s v%s", kind, row.version)
+            return {k: (v.version if v else None) for k, v in self._loaded.items()}
+
+    def start(self) -> ModelCache:
+        """Poll for newly activated versions in a background thread."""
+        if self._thread is None and self.settings.model_poll_seconds > 0:
+            self._thread = threading.Thread(target=self._poll, name="model-cache", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10)
+            self._thread = None
+
+    def _poll(self) -> None:
+        while not self._stop.wait(self.settings.model_poll_seconds):
+            try:
+                self.refresh()
+            except Exception:
+                log.exception("model cache: refresh failed; will retry")
