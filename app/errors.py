@@ -21,6 +21,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from app.storage.errors import Conflict, InvalidInput, NotFound
 from ml.domain.errors import ChoiceError, PlanError, SceneError
 
 log = logging.getLogger("app.errors")
@@ -72,10 +73,20 @@ def field(loc: list[str | int], msg: str, allowed: list[str] | None = None) -> d
     return item
 
 
+def where(loc: list[str | int]) -> str:
+    """["body", "scene", "objects", 0, "class"] -> "scene.objects[0].class"."""
+    text = ""
+    for part in loc:
+        if part in ("body",) and not text:
+            continue
+        text += f"[{part}]" if isinstance(part, int) else (f".{part}" if text else str(part))
+    return text
+
+
 def invalid(loc: list[str | int], msg: str, allowed: list[str] | None = None) -> ApiError:
     """A 422 about one field."""
-    where = ".".join(str(p) for p in loc if p != "body")
-    return ApiError(422, f"{where}: {msg}" if where else msg, fields=[field(loc, msg, allowed)])
+    where_ = where(loc)
+    return ApiError(422, f"{where_}: {msg}" if where_ else msg, fields=[field(loc, msg, allowed)])
 
 
 _PATH_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
@@ -113,8 +124,8 @@ def validation_fields(errors: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def summarize(fields: list[dict[str, Any]]) -> str:
     first = fields[0]
-    where = ".".join(str(p) for p in first["loc"] if p != "body")
-    text = f"{where}: {first['msg']}" if where else first["msg"]
+    where_ = where(first["loc"])
+    text = f"{where_}: {first['msg']}" if where_ else first["msg"]
     if first.get("allowed"):
         text += f" (allowed: {', '.join(first['allowed'])})"
     if len(fields) > 1:
@@ -156,6 +167,19 @@ def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(PlanError)
     async def _plan_error(_request: Request, exc: PlanError) -> JSONResponse:
         return _respond(invalid(["body", "plan"], str(exc)))
+
+    @app.exception_handler(NotFound)
+    async def _not_found(_request: Request, exc: NotFound) -> JSONResponse:
+        return _respond(ApiError(404, str(exc), detail={"entity": exc.entity, "key": exc.key}))
+
+    @app.exception_handler(Conflict)
+    async def _conflict(_request: Request, exc: Conflict) -> JSONResponse:
+        # `current` is the row as it is now, so the client can show what changed.
+        return _respond(ApiError(409, exc.message, detail={"current": exc.current}))
+
+    @app.exception_handler(InvalidInput)
+    async def _invalid_input(_request: Request, exc: InvalidInput) -> JSONResponse:
+        return _respond(invalid(["body", *path_to_loc(exc.path)], exc.problem, exc.allowed))
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:

@@ -119,22 +119,36 @@ def _include_routers(app: FastAPI) -> None:
 
 
 def _start_services(app: FastAPI, settings: Settings) -> list[Any]:
-    """Migrate, load the domain and the models; the objects to stop on shutdown."""
-    from app import migrate, registry
+    """Migrate, load the domain and the models, start the worker; what to stop on shutdown."""
+    from app import registry
+    from app.db import upgrade
+    from app.jobs.worker import start_in_process_worker
+    from app.storage import domain as stored_domain
+    from app.storage.errors import NotFound
     from ml.household import load_household
 
     database = get_database(settings)
     if settings.migrate_on_start:
-        migrate.upgrade(settings)
-    domain = load_household()
-    models = registry.ModelCache(settings, database, domain)
+        upgrade(database)
+    with database.transaction() as session:
+        try:
+            domain = stored_domain.current_domain(session)
+        except NotFound:
+            # A fresh database serves the bundled household domain (`seed-demo` adds data).
+            stored_domain.install_domain(session, load_household())
+            domain = stored_domain.current_domain(session)
+    registry.clean_stray_files(database, settings)
+    models = registry.ModelCache(database, settings, domain)
+    try:
+        models.refresh()
+    except Exception:  # noqa: BLE001 - the service still starts; /readyz says what is missing
+        log.exception("loading the active models failed; /plan answers 503 until they load")
     models.start()
     app.state.database, app.state.domain, app.state.models = database, domain, models
     stoppable: list[Any] = [models]
-    if settings.worker_in_process:
-        from app.jobs.worker import start_in_process_worker
-
-        stoppable.append(start_in_process_worker(settings))
+    worker = start_in_process_worker(settings, database)
+    if worker is not None:
+        stoppable.append(worker)
     return stoppable
 
 

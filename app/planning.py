@@ -45,20 +45,19 @@ class PlanItem:
     scene: Scene
 
 
-class NoActiveModel(Exception):
-    def __init__(self, kind: str) -> None:
-        super().__init__(kind)
-        self.kind = kind
+class NoActiveModel(ApiError):
+    """503: the decoder's model kind has no active version loaded; names the job to run."""
 
-    def api_error(self) -> ApiError:
-        job = PRODUCING_JOB.get(self.kind, "pipeline")
-        return ApiError(
+    def __init__(self, kind: str) -> None:
+        job = PRODUCING_JOB.get(kind, "pipeline")
+        super().__init__(
             503,
-            f"no active {self.kind} model: run the {job!r} job (or 'pipeline', which trains "
-            f'both models), e.g. POST /api/jobs {{"kind": "pipeline"}}, then retry',
+            f"no active {kind} model: run the {job!r} job (or 'pipeline', which trains both "
+            'models), e.g. POST /api/jobs {"kind": "pipeline"}, then retry',
             code="no_active_model",
-            detail={"kind": self.kind, "job": job},
+            detail={"kind": kind, "job": job},
         )
+        self.kind = kind
 
 
 class PlanService:

@@ -40,11 +40,8 @@ ERRORS: dict[int | str, dict[str, Any]] = {
 async def plan(body: PlanRequest, planner: PlannerDep) -> dict[str, Any]:
     """Plan one task in one scene with the active model."""
     item = planner.validate(body)
-    planner.require_model(body.decoder)
-    try:
-        return await planner.plan(body.decoder, item)
-    except NoActiveModel as exc:
-        raise exc.api_error() from None
+    planner.require_model(body.decoder)  # 503 naming the job to run
+    return await planner.plan(body.decoder, item)
 
 
 @router.post("/plan/batch", response_model=PlanBatchResponse, responses=ERRORS)
@@ -81,9 +78,9 @@ async def plan_batch(
         except NoActiveModel as exc:
             # The whole batch is unanswerable only if no item can be served.
             if len(by_decoder) == 1:
-                raise exc.api_error() from None
+                raise
             for index, _ in entries:
-                results[index] = _item_error(index, exc.api_error())
+                results[index] = _item_error(index, exc)
             continue
         for (index, _), answer in zip(entries, answers, strict=True):
             results[index] = answer

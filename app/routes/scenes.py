@@ -1,0 +1,277 @@
+"""/api/scenes: scenes (an image and what is in it), created from JSON or an image upload,
+listed with filters, and edited with an optimistic `version` (a stale edit gets 409 with the
+scene as it is now, so nothing is overwritten silently).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, File, Form, Query, UploadFile
+from fastapi.responses import FileResponse
+from PIL import Image, UnidentifiedImageError
+from pydantic import ValidationError
+
+from app.deps import DomainDep, ReadSessionDep, SessionDep, SettingsDep, require
+from app.errors import ApiError, invalid, validation_fields
+from app.models import Scene
+from app.schemas import (
+    ErrorResponse,
+    Limit,
+    Offset,
+    SceneCreate,
+    SceneIn,
+    ScenePublic,
+    SceneSort,
+    ScenesPublic,
+    SceneUpdate,
+    Split,
+)
+from app.storage import scenes as stored
+from app.storage.errors import NotFound
+
+router = APIRouter(prefix="/api/scenes", tags=["scenes"])
+
+# What an uploaded image may be: the type is read from its bytes, never its name.
+IMAGE_FORMATS = {
+    "PNG": ("png", "image/png"),
+    "JPEG": ("jpg", "image/jpeg"),
+    "WEBP": ("webp", "image/webp"),
+}
+MAX_IMAGE_BYTES = 20 * 1024 * 1024
+MAX_IMAGE_PIXELS = 40_000_000  # a decompression bomb is refused before it is decoded
+
+NOT_FOUND = {404: {"model": ErrorResponse, "description": "No scene with that id."}}
+CONFLICT = {409: {"model": ErrorResponse, "description": "Stale version: `detail.current`."}}
+
+
+def scene_public(scene: Scene) -> dict[str, Any]:
+    body = stored.scene_public(scene)
+    body.pop("image", None)
+    body["image_url"] = f"/api/scenes/{scene.id}/image" if scene.image else None
+    return body
+
+
+@router.post(
+    "",
+    status_code=201,
+    response_model=ScenePublic,
+    dependencies=[Depends(require("annotate"))],
+    responses={422: {"model": ErrorResponse}},
+)
+def create_scene(body: SceneCreate, session: SessionDep, domain: DomainDep) -> dict[str, Any]:
+    """Create a scene from its objects (a detector's output, say), without an image."""
+    scene = stored.create_scene(
+        session,
+        domain,
+        objects=[o.model_dump(by_alias=True) for o in body.objects],
+        agent=body.agent.model_dump() if body.agent else None,
+        name=body.name,
+        split=body.split,
+        source="api",
+        task=body.task,
+    )
+    return scene_public(scene)
+
+
+@router.post(
+    "/upload",
+    status_code=201,
+    response_model=ScenePublic,
+    dependencies=[Depends(require("annotate"))],
+    responses={413: {"model": ErrorResponse}, 415: {"model": ErrorResponse}, 422: {}},
+)
+def upload_scene(
+    session: SessionDep,
+    domain: DomainDep,
+    settings: SettingsDep,
+    image: Annotated[UploadFile, File(description="PNG, JPEG or WebP.")],
+    name: Annotated[str, Form(max_length=300)] = "",
+    split: Annotated[Split, Form()] = "pool",
+    task: Annotated[str | None, Form(max_length=64)] = None,
+    scene: Annotated[
+        str | None,
+        Form(max_length=200_000, description='JSON: {"objects": [...], "agent": {...}}.'),
+    ] = None,
+) -> dict[str, Any]:
+    """Create a scene from an image upload (multipart), with its objects if already known."""
+    objects: list[dict[str, Any]] = []
+    agent = None
+    if scene:
+        try:
+            parsed = SceneIn.model_validate(json.loads(scene))
+        except json.JSONDecodeError as exc:
+            raise invalid(["body", "scene"], f"not JSON: {exc}") from None
+        except ValidationError as exc:
+            fields = validation_fields(
+                [{**e, "loc": ("body", "scene", *e["loc"])} for e in exc.errors()]
+            )
+            raise ApiError(422, fields[0]["msg"], fields=fields) from None
+        objects = [o.model_dump(by_alias=True) for o in parsed.objects]
+        agent = parsed.agent.model_dump() if parsed.agent else None
+    path, width, height = store_image(settings.data_dir, settings.images_dir, image)
+    row = stored.create_scene(
+        session,
+        domain,
+        objects=objects,
+        agent=agent,
+        name=name or Path(image.filename or "").name[:300],
+        split=split,
+        source="upload",
+        task=task or None,
+        image=path,
+        width=width,
+        height=height,
+    )
+    return scene_public(row)
+
+
+def store_image(data_dir: Path, images_dir: Path, upload: UploadFile) -> tuple[str, int, int]:
+    """Check an uploaded image by its bytes, re-encode it (no metadata) under its hash.
+
+    Returns the path relative to the data directory, and the pixel size.
+    """
+    data = upload.file.read(MAX_IMAGE_BYTES + 1)
+    if len(data) > MAX_IMAGE_BYTES:
+        raise ApiError(413, f"image over the limit of {MAX_IMAGE_BYTES} bytes")
+    try:
+        with Image.open(io.BytesIO(data)) as probe:
+            kind = probe.format
+            width, height = probe.size
+            if kind not in IMAGE_FORMATS:
+                raise ApiError(415, f"image type {kind} not accepted; allowed: PNG, JPEG, WebP")
+            if width * height > MAX_IMAGE_PIXELS:
+                raise ApiError(
+                    413, f"image of {width}x{height} pixels over the limit of {MAX_IMAGE_PIXELS}"
+                )
+            probe.load()
+            clean = probe.convert("RGBA" if probe.mode in ("RGBA", "LA", "P") else "RGB")
+    except (UnidentifiedImageError, OSError, Image.DecompressionBombError, SyntaxError) as exc:
+        raise ApiError(
+            415, f"not a readable PNG, JPEG or WebP image ({type(exc).__name__})"
+        ) from None
+    ext, _ = IMAGE_FORMATS[kind]
+    if ext == "jpg" and clean.mode == "RGBA":
+        clean = clean.convert("RGB")
+    out = io.BytesIO()
+    clean.save(out, format=kind)
+    encoded = out.getvalue()
+    name = f"{hashlib.sha256(encoded).hexdigest()}.{ext}"
+    images_dir.mkdir(parents=True, exist_ok=True)
+    target = images_dir / name
+    if not target.exists():
+        tmp = target.with_suffix(".tmp")
+        tmp.write_bytes(encoded)
+        tmp.replace(target)
+    return str(target.relative_to(data_dir)), width, height
+
+
+@router.get("", response_model=ScenesPublic, dependencies=[Depends(require("read"))])
+def list_scenes(
+    session: ReadSessionDep,
+    domain: DomainDep,
+    split: Split | None = None,
+    task: Annotated[str | None, Query(max_length=64)] = None,
+    source: Annotated[str | None, Query(max_length=50)] = None,
+    annotated: bool | None = None,
+    sort: SceneSort = "id",
+    limit: Limit = 50,
+    offset: Offset = 0,
+) -> dict[str, Any]:
+    """Scenes, filtered by split, task, source and whether they are annotated; paginated."""
+    if task is not None and task not in domain.tasks:
+        raise invalid(["query", "task"], f"unknown task {task!r}", list(domain.task_names))
+    scenes, count = stored.list_scenes(
+        session,
+        split=split,
+        task=task,
+        source=source,
+        annotated=annotated,
+        sort=sort,
+        limit=limit,
+        offset=offset,
+    )
+    return {"data": [scene_public(s) for s in scenes], "count": count}
+
+
+@router.get(
+    "/{scene_id}",
+    response_model=ScenePublic,
+    dependencies=[Depends(require("read"))],
+    responses=NOT_FOUND,
+)
+def get_scene(scene_id: int, session: ReadSessionDep) -> dict[str, Any]:
+    """One scene with its objects and version."""
+    return scene_public(stored.get_scene(session, scene_id))
+
+
+@router.get(
+    "/{scene_id}/image",
+    response_class=FileResponse,
+    dependencies=[Depends(require("read"))],
+    responses={**NOT_FOUND, 200: {"content": {"image/png": {}, "image/jpeg": {}}}},
+)
+def get_scene_image(scene_id: int, session: ReadSessionDep, settings: SettingsDep) -> Any:
+    """The scene's image, with its type from the stored file and `nosniff`."""
+    scene = stored.get_scene(session, scene_id)
+    if not scene.image:
+        raise NotFound("image of scene", scene_id)
+    root = settings.data_dir.resolve()
+    path = (root / scene.image).resolve()
+    if root not in path.parents or not path.is_file():
+        raise NotFound("image file of scene", scene_id)
+    media = {
+        ".png": "image/png",
+        ".jpg": "image/jpeg",
+        ".jpeg": "image/jpeg",
+        ".webp": "image/webp",
+    }.get(path.suffix.lower(), "application/octet-stream")
+    return FileResponse(
+        path,
+        media_type=media,
+        headers={"X-Content-Type-Options": "nosniff", "Cache-Control": "private, max-age=3600"},
+    )
+
+
+@router.patch(
+    "/{scene_id}",
+    response_model=ScenePublic,
+    dependencies=[Depends(require("annotate"))],
+    responses={**NOT_FOUND, **CONFLICT, 422: {"model": ErrorResponse}},
+)
+def update_scene(
+    scene_id: int, body: SceneUpdate, session: SessionDep, domain: DomainDep
+) -> dict[str, Any]:
+    """Edit a scene (objects replace all of them); `version` must be the one you read."""
+    changes: dict[str, Any] = {}
+    if body.objects is not None:
+        changes["objects"] = [o.model_dump(by_alias=True) for o in body.objects]
+    if body.agent is not None:
+        changes["agent"] = body.agent.model_dump()
+    if body.name is not None:
+        changes["name"] = body.name
+    if body.split is not None:
+        changes["split"] = body.split
+    if "task" in body.model_fields_set:
+        changes["task"] = body.task or None
+    scene = stored.update_scene(session, domain, scene_id, expected_version=body.version, **changes)
+    return scene_public(scene)
+
+
+@router.delete(
+    "/{scene_id}",
+    status_code=204,
+    dependencies=[Depends(require("annotate"))],
+    responses={**NOT_FOUND, **CONFLICT},
+)
+def delete_scene(
+    scene_id: int,
+    session: SessionDep,
+    version: Annotated[int | None, Query(ge=0, description="Refuse if it changed.")] = None,
+) -> None:
+    """Delete a scene, its objects and its annotations."""
+    stored.delete_scene(session, scene_id, expected_version=version)
