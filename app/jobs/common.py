@@ -1,0 +1,43 @@
+"""Pieces the job kinds share: model configs from job parameters, loading a registry version."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from app.config import Settings
+from app.db import Database
+from app.models import ModelVersion
+from app.registry import active_version, get_version, load_version_file
+from app.storage.errors import NotFound
+
+
+def build_config(config_class: type, overrides: dict[str, Any]) -> Any:
+    """`config_class(**overrides)`, with unknown or bad fields named (a ValueError)."""
+    known = [f.name for f in dataclasses.fields(config_class)]
+    unknown = sorted(set(overrides) - set(known))
+    if unknown:
+        raise ValueError(
+            f"{config_class.__name__}: unknown field(s) {', '.join(unknown)}; "
+            f"allowed: {', '.join(known)}"
+        )
+    try:
+        return config_class(**overrides)
+    except TypeError as exc:
+        raise ValueError(f"{config_class.__name__}: {exc}") from None
+
+
+def load_model(
+    database: Database, settings: Settings, domain: Any, kind: str, version: int | None
+) -> tuple[ModelVersion, Any]:
+    """A registry version (the active one when `version` is None) and its loaded model."""
+    with database.transaction(readonly=True) as session:
+        row = get_version(session, kind, version) if version else active_version(session, kind)
+        if row is None:
+            producing = "train_aog_lstm" if kind == "aog_lstm" else "train_action_lstm"
+            raise NotFound(f"active {kind} model", f"(run the {producing!r} job first)")
+    return row, load_version_file(settings, row, domain)
+
+
+def model_ref(row: ModelVersion) -> dict[str, Any]:
+    return {"kind": row.kind, "version": row.version, "id": row.id}

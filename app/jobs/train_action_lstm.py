@@ -1,0 +1,82 @@
+"""Job `train_action_lstm`: train the Action-LSTM on annotated plus generated plans.
+
+Annotated plans (and accepted or corrected reviews) are always in the curriculum; pending
+generated samples enter as the curriculum's uncertainty threshold rises (eq. 6); rejected
+samples are never used. Registers a new `action_lstm` version and (by default) activates it.
+    aogplan jobs run train_action_lstm --wait --param config.epochs=100
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from app.jobs.common import build_config, model_ref
+from app.jobs.context import JobContext
+from app.jobs.data import training_data
+from app.registry import save_model
+from app.storage.domain import current_domain
+
+
+class Params(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    seed: int = 0
+    config: dict[str, Any] = Field(default_factory=dict, description="ActionLSTMConfig fields")
+    use_generated: bool = Field(default=True, description="False: annotations only")
+    activate: bool = True
+
+
+def run(ctx: JobContext, params: Params) -> dict[str, Any]:
+    from ml.models.action_lstm import ActionLSTMConfig
+    from ml.train import train_action_lstm
+
+    started = time.perf_counter()
+    config = build_config(ActionLSTMConfig, params.config)
+    with ctx.database.transaction(readonly=True) as session:
+        domain = current_domain(session)
+        data = training_data(session, domain, use_generated=params.use_generated)
+    for note in data.notes:
+        ctx.log(note, level="warning")
+    if not data.annotated_plans and not data.generated_plans:
+        raise ValueError("no annotated or generated plans to train the Action-LSTM on")
+    ctx.log(
+        f"training the Action-LSTM on {len(data.annotated_plans)} annotated and "
+        f"{len(data.generated_plans)} generated plans, validating on {len(data.val_plans)}"
+    )
+    result = train_action_lstm(
+        domain,
+        data.annotated_plans,
+        data.generated_plans,
+        data.val_plans,
+        config,
+        seed=params.seed,
+        callbacks=ctx.callbacks("train_action_lstm"),
+    )
+    ctx.check_stop()
+    version = save_model(
+        ctx.database,
+        ctx.settings,
+        kind="action_lstm",
+        model=result.model,
+        domain=domain,
+        config={**config.to_dict(), "seed": params.seed, "use_generated": params.use_generated},
+        data_ids=data.ids,
+        metrics={"val": result.metrics},
+        history=result.history,
+        job_id=ctx.job_id,
+        activate=params.activate,
+        step=config.epochs,
+    )
+    ctx.log(f"registered action_lstm v{version.version}" + (" (active)" if version.active else ""))
+    return {
+        "model": model_ref(version),
+        "active": version.active,
+        "metrics": {"val": result.metrics},
+        "annotated": len(data.annotated_plans),
+        "generated": len(data.generated_plans),
+        "val_samples": len(data.val_plans),
+        "seconds": round(time.perf_counter() - started, 3),
+    }
