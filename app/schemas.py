@@ -434,3 +434,87 @@ class AnnotationPublic(BaseModel):
 class AnnotationsPublic(BaseModel):
     data: list[AnnotationPublic]
     count: int
+
+
+# --- generated samples -------------------------------------------------------------------------
+
+ReviewState = Literal["pending", "accepted", "corrected", "rejected"]
+
+
+class SamplePublic(BaseModel):
+    id: int
+    scene_id: int
+    task: str
+    model_version_id: int | None
+    job_id: int | None
+    choices: list[int]
+    distributions: list[list[float]] = Field(description="Per or-node: p of each branch.")
+    plan: list[str]
+    feasible: bool
+    uncertainty: float = Field(description="Mean entropy (nats) of its or-node distributions.")
+    review_state: ReviewState
+    reviewer: str | None
+    reviewed_at: datetime | None
+    annotation_id: int | None = Field(description="The annotation a correction became.")
+    version: int
+    created_at: datetime | None
+
+
+class SamplesPublic(BaseModel):
+    data: list[SamplePublic]
+    count: int
+
+
+class SampleReview(Strict):
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {"action": "accept"},
+                {"action": "correct", "choices": [0, 1, 0, 0, 0, 1]},
+                {"action": "reject", "comment": "the box is wrong"},
+            ]
+        }
+    )
+
+    action: Literal["accept", "correct", "reject"]
+    choices: Choices | None = Field(default=None, description="The right choices (correct).")
+    reviewer: Text = ""
+    comment: Annotated[str, Field(max_length=MAX_TEXT)] = ""
+    version: int | None = Field(
+        default=None, ge=0, description="To review a reviewed sample again: the version read."
+    )
+
+
+class SampleReviewed(SamplePublic):
+    annotation: AnnotationPublic | None = Field(
+        description="For a correction: the annotation it made, with the plan its choices yield."
+    )
+
+
+# --- model versions ----------------------------------------------------------------------------
+
+
+class ModelVersionPublic(BaseModel):
+    id: int
+    kind: ModelKind
+    version: int
+    active: bool
+    loaded: bool = Field(description="This process serves it now.")
+    checksum: str
+    size_bytes: int
+    domain_hash: str
+    config: dict[str, Any]
+    data_ids: dict[str, Any] = Field(description="How many annotations/samples it saw.")
+    metrics: dict[str, Any] = Field(description="Per split: the paper's metrics and ours.")
+    job_id: int | None
+    created_at: datetime | None
+    activated_at: datetime | None
+
+
+class ModelVersionDetail(ModelVersionPublic):
+    history: list[Any] = Field(description="The training curve.")
+
+
+class ModelVersionsPublic(BaseModel):
+    data: list[ModelVersionPublic]
+    count: int

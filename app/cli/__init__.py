@@ -12,6 +12,7 @@ import sys
 # One module per area; each defines register(subparsers) and sets `func` on its parsers.
 COMMAND_MODULES = [
     "app.cli.data",
+    "app.cli.serve",
 ]
 
 

@@ -1,0 +1,68 @@
+"""`aogplan serve [--host H] [--port P] [--demo]`: run the service (one uvicorn worker).
+
+`--demo` seeds the demo data (the household domain and the benchmark splits, images
+included) on first start, and lets POST /plan answer without an API key. Every other setting
+comes from the `AOGPLAN_*` environment (app/config.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "serve",
+        help="run the service (HTTP API, pages, in-process worker)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    parser.add_argument("--port", type=_port, default=8000, help="TCP port (default 8000)")
+    parser.add_argument(
+        "--demo",
+        action="store_true",
+        help="seed the demo data on first start; POST /plan needs no API key",
+    )
+    parser.add_argument(
+        "--log-level",
+        default="info",
+        choices=["critical", "error", "warning", "info", "debug"],
+        help="uvicorn's log level (default info)",
+    )
+    parser.set_defaults(func=run)
+
+
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 < port < 65536:
+        raise argparse.ArgumentTypeError(f"port {port} is outside 1..65535")
+    return port
+
+
+def run(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from app.config import Settings
+    from app.main import create_app
+
+    logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
+    settings = Settings(plan_requires_key=False) if args.demo else Settings()
+    if args.demo:
+        _seed_demo(settings)
+    app = create_app(settings)
+    print(f"aogplan: serving on http://{args.host}:{args.port} (API docs at /docs)", flush=True)
+    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, workers=1)
+    return 0
+
+
+def _seed_demo(settings: Any) -> None:
+    """Seed the demo data unless it is there already (app.seed does the work, idempotently)."""
+    seed = importlib.import_module("app.seed")
+    seed.seed_demo(settings)
