@@ -333,3 +333,8 @@ class ModelVersion(Base):
     active: Mapped[bool] = mapped_column(Boolean, default=False)
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
     activated_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime)
+
+
+# The security layer's tables (users, login sessions, API keys, login attempts) live in their
+# own module on this metadata; importing it here makes Alembic and create_all see them.
+from app.security import tables as _security_tables  # noqa: E402, F401
