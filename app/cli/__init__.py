@@ -13,6 +13,10 @@ import sys
 COMMAND_MODULES = [
     "app.cli.data",
     "app.cli.serve",
+    "app.cli.db",
+    "app.cli.jobs",
+    "app.cli.models",
+    "app.cli.worker",
 ]
 
 

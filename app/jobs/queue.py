@@ -218,13 +218,19 @@ def claim(
     *,
     lease_seconds: float,
     kinds: list[str] | None = None,
+    job_id: int | None = None,
 ) -> Claim | None:
-    """Take the next queued job (highest priority, then oldest) and a lease on it, atomically."""
+    """Take the next queued job (highest priority, then oldest) and a lease on it, atomically.
+
+    `kinds` limits the worker to some kinds; `job_id` to one job (`aogplan jobs run --local`).
+    """
     with database.transaction() as session:
         requeue_expired(session)
         query = select(Job).where(Job.state == "queued")
         if kinds:
             query = query.where(Job.kind.in_(kinds))
+        if job_id is not None:
+            query = query.where(Job.id == job_id)
         query = query.order_by(Job.priority.desc(), Job.id).limit(1)
         if not database.is_sqlite:
             # Other workers skip the row we hold instead of waiting for it.

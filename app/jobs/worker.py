@@ -60,13 +60,14 @@ class Worker:
         if self.current is not None:
             self.current.shutdown_event.set()
 
-    def run_once(self) -> bool:
-        """Claim and run one job; False when the queue had nothing for this worker."""
+    def run_once(self, job_id: int | None = None) -> bool:
+        """Claim and run one job (or job `job_id`); False when there was nothing to claim."""
         held = queue.claim(
             self.database,
             self.worker_id,
             lease_seconds=self.settings.job_lease_seconds,
             kinds=self.kinds,
+            job_id=job_id,
         )
         if held is None:
             return False

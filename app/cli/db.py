@@ -1,0 +1,64 @@
+"""`aogplan db upgrade [REVISION]` / `aogplan db downgrade REVISION` / `aogplan db current`.
+
+Migrates the database named by AOGPLAN_DATABASE_URL (default: the SQLite file in the data
+directory) with the Alembic revisions in migrations/. The service upgrades on start by itself.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser("db", help="migrate the database schema", description=__doc__)
+    commands = parser.add_subparsers(dest="db_command", metavar="SUBCOMMAND", required=True)
+    up = commands.add_parser("upgrade", help="migrate up (default: to the newest revision)")
+    up.add_argument("revision", nargs="?", default="head")
+    up.set_defaults(func=run_upgrade)
+    down = commands.add_parser("downgrade", help="migrate down to REVISION ('base' drops all)")
+    down.add_argument("revision", help="a revision id, -1 for one step, or base")
+    down.set_defaults(func=run_downgrade)
+    current = commands.add_parser("current", help="print the revision the database is at")
+    current.set_defaults(func=run_current)
+
+
+def _database():  # type: ignore[no-untyped-def]
+    from app.config import get_settings
+    from app.db import get_database
+
+    return get_database(get_settings())
+
+
+def run_upgrade(args: argparse.Namespace) -> int:
+    from app.db import current_revision, upgrade
+
+    database = _database()
+    upgrade(database, args.revision)
+    print(f"database at revision {current_revision(database)} ({_where(database)})")
+    return 0
+
+
+def run_downgrade(args: argparse.Namespace) -> int:
+    from app.db import current_revision, downgrade
+
+    database = _database()
+    downgrade(database, args.revision)
+    print(f"database at revision {current_revision(database) or 'base'} ({_where(database)})")
+    return 0
+
+
+def run_current(args: argparse.Namespace) -> int:
+    from app.db import current_revision, head_revision
+
+    database = _database()
+    current = current_revision(database)
+    state = "up to date" if current == head_revision() else f"newest is {head_revision()}"
+    print(f"{current or 'base (empty)'} - {state} ({_where(database)})")
+    return 0
+
+
+def _where(database: Any) -> str:
+    from sqlalchemy.engine import make_url
+
+    return make_url(database.url).render_as_string(hide_password=True)
