@@ -1,0 +1,517 @@
+"""The oracle annotator (spec §5) against plans written out by hand, and its properties."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from household_scenes import obj, scene
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from ml.domain.aog import AOG, AtomicAction
+from ml.domain.scene import Scene
+from ml.household import load_household
+from ml.household.generator import generate
+from ml.household.oracle import MIN_MARGIN, OracleError, annotate
+from ml.household.simulator import R, execute, is_feasible
+
+DOMAIN = load_household()
+FAIL = ["task_fail(task_fail)"]
+
+# (task, scene, the plan a careful person writes for it). Agent at the default (0.5, 1.0).
+CASES = [
+    # 1: both near / both far / bowl near the cup / cup without water / bowl already full
+    (
+        "pour_cup_into_bowl",
+        scene(obj("cup", (0.5, 0.9), content="water"), obj("bowl", (0.55, 0.85))),
+        ["grasp(cup)", "pour_into(bowl)", "place_back(cup)"],
+    ),
+    (
+        "pour_cup_into_bowl",
+        scene(obj("cup", (0.2, 0.3), content="water"), obj("bowl", (0.8, 0.3))),
+        ["move_to(cup)", "grasp(cup)", "move_to(bowl)", "pour_into(bowl)", "place_back(cup)"],
+    ),
+    (
+        "pour_cup_into_bowl",
+        scene(obj("cup", (0.2, 0.3), content="water"), obj("bowl", (0.3, 0.35))),
+        ["move_to(cup)", "grasp(cup)", "pour_into(bowl)", "place_back(cup)"],
+    ),
+    ("pour_cup_into_bowl", scene(obj("cup", (0.5, 0.9)), obj("bowl", (0.55, 0.85))), FAIL),
+    (
+        "pour_cup_into_bowl",
+        scene(obj("cup", (0.5, 0.9), content="water"), obj("bowl", (0.6, 0.9), content="water")),
+        FAIL,
+    ),
+    # 2: pot nearer (cold, lid closed) / dispenser nearer (on, lid open) / only the pot usable
+    (
+        "make_tea",
+        scene(
+            obj("cup", (0.45, 0.9)),
+            obj("tea_box", (0.3, 0.3), content="tea"),
+            obj("pot", (0.35, 0.35), content="water"),
+            obj("water_dispenser", (0.9, 0.2), content="water"),
+        ),
+        [
+            "grasp(cup)",
+            "move_to(tea_box)",
+            "open(tea_box)",
+            "grasp(tea_box)",
+            "pour_into(cup)",
+            "place_back(tea_box)",
+            "heat(pot)",
+            "grasp(pot)",
+            "pour_into(cup)",
+            "place_back(pot)",
+            "hold(cup)",
+        ],
+    ),
+    (
+        "make_tea",
+        scene(
+            obj("cup", (0.1, 0.2), content="water"),
+            obj("tea_box", (0.2, 0.2), content="tea", lid="open"),
+            obj("water_dispenser", (0.5, 0.3), content="water", power="on"),
+            obj("pot", (0.9, 0.8), content="water", temperature="hot"),
+        ),
+        [
+            "move_to(cup)",
+            "grasp(cup)",
+            "pour_away(water)",
+            "grasp(tea_box)",
+            "pour_into(cup)",
+            "place_back(tea_box)",
+            "move_to(water_dispenser)",
+            "pour_into(cup)",
+            "hold(cup)",
+        ],
+    ),
+    (
+        "make_tea",
+        scene(
+            obj("cup", (0.45, 0.9)),
+            obj("tea_box", (0.55, 0.9), content="tea", lid="open"),
+            obj("water_dispenser", (0.6, 0.85), content="empty"),
+            obj("pot", (0.2, 0.2), content="water", temperature="hot"),
+        ),
+        [
+            "grasp(cup)",
+            "grasp(tea_box)",
+            "pour_into(cup)",
+            "place_back(tea_box)",
+            "move_to(pot)",
+            "grasp(pot)",
+            "pour_into(cup)",
+            "place_back(pot)",
+            "hold(cup)",
+        ],
+    ),
+    (
+        "make_tea",
+        scene(obj("cup", (0.45, 0.9)), obj("tea_box", (0.3, 0.3)), obj("pot", (0.3, 0.4))),
+        FAIL,
+    ),
+    # 3: the pot is nearer, but this task takes the dispenser / no dispenser
+    (
+        "make_tea_dispenser",
+        scene(
+            obj("cup", (0.5, 0.9)),
+            obj("tea_box", (0.6, 0.85), content="tea", lid="open"),
+            obj("pot", (0.55, 0.95), content="water"),
+            obj("water_dispenser", (0.5, 0.2), content="water"),
+        ),
+        [
+            "grasp(cup)",
+            "grasp(tea_box)",
+            "pour_into(cup)",
+            "place_back(tea_box)",
+            "move_to(water_dispenser)",
+            "turn_on(water_dispenser)",
+            "pour_into(cup)",
+            "hold(cup)",
+        ],
+    ),
+    (
+        "make_tea_dispenser",
+        scene(
+            obj("cup", (0.5, 0.9)),
+            obj("tea_box", (0.6, 0.85), content="tea"),
+            obj("pot", (0.55, 0.95), content="water"),
+        ),
+        FAIL,
+    ),
+    # 4: eraser near, board far / eraser far, board near it / no board
+    (
+        "clean_board",
+        scene(obj("eraser", (0.45, 0.9)), obj("board", (0.5, 0.3))),
+        ["grasp(eraser)", "move_to(board)", "clean(board)", "place_back(eraser)"],
+    ),
+    (
+        "clean_board",
+        scene(obj("eraser", (0.1, 0.1)), obj("board", (0.25, 0.15))),
+        ["move_to(eraser)", "grasp(eraser)", "clean(board)", "place_back(eraser)"],
+    ),
+    ("clean_board", scene(obj("eraser", (0.1, 0.1))), FAIL),
+    # 5: the pot nearer (already hot) / the dispenser near the cup (off) / nothing to pour
+    (
+        "get_hot_water",
+        scene(
+            obj("cup", (0.5, 0.9), content="water"),
+            obj("pot", (0.3, 0.5), content="water", temperature="hot"),
+            obj("water_dispenser", (0.8, 0.3), content="water"),
+        ),
+        [
+            "grasp(cup)",
+            "pour_away(water)",
+            "move_to(pot)",
+            "grasp(pot)",
+            "pour_into(cup)",
+            "place_back(pot)",
+            "hold(cup)",
+        ],
+    ),
+    (
+        "get_hot_water",
+        scene(
+            obj("cup", (0.8, 0.2)),
+            obj("water_dispenser", (0.9, 0.3), content="water"),
+            obj("pot", (0.2, 0.8), content="water"),
+        ),
+        ["move_to(cup)", "grasp(cup)", "turn_on(water_dispenser)", "pour_into(cup)", "hold(cup)"],
+    ),
+    (
+        "get_hot_water",
+        scene(obj("cup", (0.5, 0.9)), obj("pot", (0.3, 0.5)), obj("water_dispenser", (0.8, 0.3))),
+        FAIL,
+    ),
+    # 6: the dispenser is nearer but the task names the pot / the pot is empty
+    (
+        "get_hot_water_pot",
+        scene(
+            obj("cup", (0.5, 0.9)),
+            obj("water_dispenser", (0.6, 0.9), content="water"),
+            obj("pot", (0.2, 0.2), content="water"),
+        ),
+        [
+            "grasp(cup)",
+            "move_to(pot)",
+            "heat(pot)",
+            "grasp(pot)",
+            "pour_into(cup)",
+            "place_back(pot)",
+            "hold(cup)",
+        ],
+    ),
+    (
+        "get_hot_water_pot",
+        scene(
+            obj("cup", (0.5, 0.9)),
+            obj("water_dispenser", (0.6, 0.9), content="water"),
+            obj("pot", (0.2, 0.2)),
+        ),
+        FAIL,
+    ),
+    # 7: the dispenser nearer (cold water is fine) / only the pot / no cup
+    (
+        "pour_water",
+        scene(
+            obj("cup", (0.3, 0.3), content="water"),
+            obj("water_dispenser", (0.4, 0.35), content="water"),
+            obj("pot", (0.35, 0.6), content="water"),
+        ),
+        ["move_to(cup)", "grasp(cup)", "pour_away(water)", "pour_into(cup)", "hold(cup)"],
+    ),
+    (
+        "pour_water",
+        scene(obj("cup", (0.5, 0.9)), obj("pot", (0.8, 0.2), content="water")),
+        [
+            "grasp(cup)",
+            "move_to(pot)",
+            "grasp(pot)",
+            "pour_into(cup)",
+            "place_back(pot)",
+            "hold(cup)",
+        ],
+    ),
+    ("pour_water", scene(obj("pot", (0.8, 0.2), content="water")), FAIL),
+    # 8: the pot near the cup / the pot empty
+    (
+        "pour_water_pot",
+        scene(obj("cup", (0.2, 0.5)), obj("pot", (0.3, 0.55), content="water")),
+        [
+            "move_to(cup)",
+            "grasp(cup)",
+            "grasp(pot)",
+            "pour_into(cup)",
+            "place_back(pot)",
+            "hold(cup)",
+        ],
+    ),
+    ("pour_water_pot", scene(obj("cup", (0.2, 0.5)), obj("pot", (0.3, 0.55))), FAIL),
+    # 9: teapot far / teapot empty
+    (
+        "pour_tea_teapot",
+        scene(obj("cup", (0.5, 0.9), content="water"), obj("teapot", (0.5, 0.2), content="tea")),
+        [
+            "grasp(cup)",
+            "pour_away(water)",
+            "move_to(teapot)",
+            "grasp(teapot)",
+            "pour_into(cup)",
+            "place_back(teapot)",
+            "hold(cup)",
+        ],
+    ),
+    ("pour_tea_teapot", scene(obj("cup", (0.5, 0.9)), obj("teapot", (0.5, 0.2))), FAIL),
+    # 10: both far, door closed / both near, door open / no clothes
+    (
+        "wash_clothes_machine",
+        scene(obj("clothes", (0.2, 0.3)), obj("washing_machine", (0.8, 0.7))),
+        [
+            "move_to(clothes)",
+            "grasp(clothes)",
+            "move_to(washing_machine)",
+            "open(washing_machine)",
+            "put_into(washing_machine)",
+            "close(washing_machine)",
+            "turn_on(washing_machine)",
+        ],
+    ),
+    (
+        "wash_clothes_machine",
+        scene(obj("clothes", (0.45, 0.9)), obj("washing_machine", (0.6, 0.85), door="open")),
+        [
+            "grasp(clothes)",
+            "put_into(washing_machine)",
+            "close(washing_machine)",
+            "turn_on(washing_machine)",
+        ],
+    ),
+    ("wash_clothes_machine", scene(obj("washing_machine", (0.8, 0.7))), FAIL),
+    # 11: far with the door open / near, door closed / no clothes inside
+    (
+        "wash_clothes_in_machine",
+        scene(obj("washing_machine", (0.5, 0.3), content="clothes", door="open")),
+        ["move_to(washing_machine)", "close(washing_machine)", "turn_on(washing_machine)"],
+    ),
+    (
+        "wash_clothes_in_machine",
+        scene(obj("washing_machine", (0.5, 0.85), content="clothes")),
+        ["turn_on(washing_machine)"],
+    ),
+    (
+        "wash_clothes_in_machine",
+        scene(obj("washing_machine", (0.5, 0.85)), obj("clothes", (0.4, 0.9))),
+        FAIL,
+    ),
+    # 12: clothes far, closet (closed) near them / clothes near, closet (open) far / no closet
+    (
+        "put_clothes_closet",
+        scene(obj("clothes", (0.2, 0.3)), obj("closet", (0.3, 0.4))),
+        ["move_to(clothes)", "grasp(clothes)", "open(closet)", "put_into(closet)", "close(closet)"],
+    ),
+    (
+        "put_clothes_closet",
+        scene(obj("clothes", (0.45, 0.9)), obj("closet", (0.8, 0.2), door="open")),
+        ["grasp(clothes)", "move_to(closet)", "put_into(closet)", "close(closet)"],
+    ),
+    ("put_clothes_closet", scene(obj("clothes", (0.45, 0.9))), FAIL),
+    # 13: the dispenser is nearer, the task names the (hot) pot / the pot is empty
+    (
+        "make_tea_pot",
+        scene(
+            obj("cup", (0.5, 0.9)),
+            obj("tea_box", (0.45, 0.85), content="tea"),
+            obj("water_dispenser", (0.55, 0.9), content="water", power="on"),
+            obj("pot", (0.2, 0.3), content="water", temperature="hot"),
+        ),
+        [
+            "grasp(cup)",
+            "open(tea_box)",
+            "grasp(tea_box)",
+            "pour_into(cup)",
+            "place_back(tea_box)",
+            "move_to(pot)",
+            "grasp(pot)",
+            "pour_into(cup)",
+            "place_back(pot)",
+            "hold(cup)",
+        ],
+    ),
+    (
+        "make_tea_pot",
+        scene(
+            obj("cup", (0.5, 0.9)),
+            obj("tea_box", (0.45, 0.85), content="tea"),
+            obj("water_dispenser", (0.55, 0.9), content="water"),
+            obj("pot", (0.2, 0.3)),
+        ),
+        FAIL,
+    ),
+    # 14: both far, already on / the dispenser empty
+    (
+        "get_hot_water_dispenser",
+        scene(
+            obj("cup", (0.8, 0.2), content="water"),
+            obj("water_dispenser", (0.2, 0.8), content="water", power="on"),
+        ),
+        [
+            "move_to(cup)",
+            "grasp(cup)",
+            "pour_away(water)",
+            "move_to(water_dispenser)",
+            "pour_into(cup)",
+            "hold(cup)",
+        ],
+    ),
+    (
+        "get_hot_water_dispenser",
+        scene(obj("cup", (0.8, 0.2)), obj("water_dispenser", (0.2, 0.8), power="on")),
+        FAIL,
+    ),
+    # 15: both near / no dispenser
+    (
+        "pour_water_dispenser",
+        scene(obj("cup", (0.5, 0.9)), obj("water_dispenser", (0.55, 0.85), content="water")),
+        ["grasp(cup)", "pour_into(cup)", "hold(cup)"],
+    ),
+    (
+        "pour_water_dispenser",
+        scene(obj("cup", (0.5, 0.9)), obj("pot", (0.55, 0.85), content="water")),
+        FAIL,
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("task", "s", "plan"), CASES, ids=[f"{c[0]}-{i}" for i, c in enumerate(CASES)]
+)
+def test_oracle_plan_equals_the_hand_written_plan(task: str, s: Scene, plan: list[str]) -> None:
+    label = annotate(DOMAIN.task(task), s)
+    assert [str(a) for a in label.plan] == plan
+    assert label.feasible == (plan != FAIL) == is_feasible(task, s)
+    assert DOMAIN.task(task).aog.plan(label.choices) == list(label.plan)
+    assert execute(task, s, plan).success
+
+
+def test_every_task_has_a_feasible_and_an_infeasible_hand_written_case() -> None:
+    feasible = {t for t, _, p in CASES if p != FAIL}
+    infeasible = {t for t, _, p in CASES if p == FAIL}
+    assert feasible == infeasible == set(DOMAIN.task_names)
+
+
+# -- the margin rule -----------------------------------------------------------------------
+
+
+def test_margin_is_the_closest_reach_distance_to_r() -> None:
+    s = scene(obj("cup", (0.5, 1.0 - R - 0.01)), obj("pot", (0.1, 0.1), content="water"))
+    label = annotate(DOMAIN.task("pour_water_pot"), s)
+    assert label.margin == pytest.approx(0.01) and not label.kept
+    s = scene(obj("cup", (0.5, 1.0 - R - 0.05)), obj("pot", (0.1, 0.1), content="water"))
+    label = annotate(DOMAIN.task("pour_water_pot"), s)
+    assert label.margin == pytest.approx(0.05) and label.kept and MIN_MARGIN == 0.02
+
+
+def test_margin_counts_two_usable_sources_at_almost_the_same_distance() -> None:
+    # Agent at the cup; the pot 0.50 away, the dispenser 0.51: a borderline source choice.
+    s = scene(
+        obj("cup", (0.5, 0.9)),
+        obj("pot", (0.5, 0.4), content="water"),
+        obj("water_dispenser", (0.5, 0.39), content="water"),
+    )
+    label = annotate(DOMAIN.task("pour_water"), s)
+    assert label.plan[1] == AtomicAction("move_to", "pot")
+    assert label.margin == pytest.approx(0.01) and not label.kept
+    # With the dispenser empty there is no comparison: only the Reach distances count.
+    s = scene(
+        obj("cup", (0.5, 0.9)),
+        obj("pot", (0.5, 0.4), content="water"),
+        obj("water_dispenser", (0.5, 0.39)),
+    )
+    assert annotate(DOMAIN.task("pour_water"), s).margin > 0.05
+
+
+def test_infeasible_scenes_have_no_margin_to_keep() -> None:
+    label = annotate(DOMAIN.task("clean_board"), scene(obj("cup", (0.5, 0.9))))
+    assert label.choices == (1,) and math.isinf(label.margin) and label.kept
+
+
+# -- structure, not labels ----------------------------------------------------------------
+
+
+def _without_labels(aog: AOG) -> AOG:
+    data = aog.to_dict()
+    for node in data["nodes"]:
+        node.pop("label", None)
+    return AOG.from_dict(data, DOMAIN.vocabulary, task=aog.task)
+
+
+def test_the_oracle_reads_the_graph_structure_not_node_labels() -> None:
+    for task, s, _ in CASES:
+        aog = DOMAIN.task(task).aog
+        assert annotate(_without_labels(aog), s).choices == annotate(DOMAIN.task(task), s).choices
+
+
+def test_an_or_node_without_a_rule_is_a_clear_error() -> None:
+    data = {
+        "nodes": [
+            {"id": "root", "type": "or", "children": ["a", "b"]},
+            {"id": "a", "type": "leaf", "action": "grasp", "object": "cup"},
+            {"id": "b", "type": "leaf", "action": "grasp", "object": "pot"},
+        ]
+    }
+    aog = AOG.from_dict(data, DOMAIN.vocabulary, task="pour_water")
+    with pytest.raises(OracleError, match="no rule for or-node 'root'"):
+        annotate(aog, scene(obj("cup", (0.5, 0.9))))
+
+
+# -- properties ----------------------------------------------------------------------------
+
+TASKS = st.sampled_from(DOMAIN.task_names)
+
+
+@st.composite
+def arbitrary_scenes(draw: st.DrawFn) -> Scene:
+    """Any valid scene: a random subset of classes, random states, boxes and agent."""
+    objects = []
+    for cls in draw(st.sets(st.sampled_from(DOMAIN.vocabulary.class_names), max_size=11)):
+        w = draw(st.floats(0.02, 0.3))
+        h = draw(st.floats(0.02, 0.3))
+        x = draw(st.floats(0.0, 1.0 - w))
+        y = draw(st.floats(0.0, 1.0 - h))
+        attributes = {
+            spec.name: draw(st.sampled_from(spec.values))
+            for spec in DOMAIN.vocabulary.attributes_of(cls)
+        }
+        objects.append({"class": cls, "bbox": [x, y, w, h], "attributes": attributes})
+    agent = {"x": draw(st.floats(0.0, 1.0)), "y": draw(st.floats(0.0, 1.0))}
+    return Scene.from_dict({"objects": objects, "agent": agent}, DOMAIN.vocabulary)
+
+
+def _some_parse_succeeds(task: str, s: Scene) -> bool:
+    plans = DOMAIN.task(task).aog.parse_plans()
+    return any(execute(task, s, p).success for p in plans if p[0].action != "task_fail")
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(task=TASKS, s=arbitrary_scenes())
+def test_oracle_plan_succeeds_in_any_scene(task: str, s: Scene) -> None:
+    label = annotate(DOMAIN.task(task), s)
+    outcome = execute(task, s, label.plan)
+    assert outcome.success, outcome.reason
+    # Feasible (§5) means exactly: some parse of the task's graph reaches the goal.
+    assert label.feasible == is_feasible(task, s) == _some_parse_succeeds(task, s)
+
+
+@settings(max_examples=100, deadline=None)
+@given(task=TASKS, seed=st.integers(0, 2**32 - 1), feasible=st.booleans())
+def test_oracle_plan_of_a_generated_scene_succeeds_and_round_trips(
+    task: str, seed: int, feasible: bool
+) -> None:
+    aog = DOMAIN.task(task).aog
+    s, label = generate(DOMAIN.task(task), np.random.default_rng(seed), feasible=feasible)
+    assert execute(task, s, label.plan).success
+    assert label.feasible == feasible and label.margin >= MIN_MARGIN
+    assert aog.choices_for_plan(label.plan) == list(label.choices)
+    assert aog.plan(aog.choices_for_plan(label.plan)) == list(label.plan)
