@@ -161,3 +161,53 @@ def test_bad_settings_are_refused_with_their_name() -> None:
         MicroBatcher(Recorder(), max_batch_size=0)
     with pytest.raises(ValueError, match="max_wait_ms"):
         MicroBatcher(Recorder(), max_wait_ms=-1)
+
+
+# --- through the app: POST /plan requests really share forward passes ---------------------------
+
+
+@pytest.fixture(scope="module")
+def served_settings(tmp_path_factory):
+    from api_helpers import make_settings, prepare_database, register_model
+
+    settings = make_settings(tmp_path_factory.mktemp("batching"), plan_batch_max_wait_ms=5.0)
+    prepare_database(settings)
+    register_model(settings, "action_lstm")
+    return settings
+
+
+def _concurrent_plans(settings, n: int):
+    from api_helpers import PLAN_BODY, api_key, serving
+
+    from app.main import create_app
+
+    app = create_app(settings)
+    headers = api_key(settings, "plan")
+
+    async def main():
+        async with serving(app) as client:
+            await client.post("/plan", json=PLAN_BODY, headers=headers)  # warm up
+            stats = app.state.planner.batcher.stats
+            calls_before, items_before = stats.calls, stats.items
+            responses = await asyncio.gather(
+                *(client.post("/plan", json=PLAN_BODY, headers=headers) for _ in range(n))
+            )
+            return responses, stats.calls - calls_before, stats.items - items_before
+
+    return run(main())
+
+
+def test_32_concurrent_plan_requests_share_a_few_forward_passes(served_settings) -> None:
+    responses, calls, items = _concurrent_plans(served_settings, 32)
+    assert [r.status_code for r in responses] == [200] * 32
+    plans = {tuple((s["action"], s["object"]) for s in r.json()["plan"]) for r in responses}
+    assert len(plans) == 1  # the same request gets the same plan, batched or not
+    assert items == 32
+    assert calls <= 8, f"{calls} forward passes for 32 concurrent requests"
+
+
+def test_naive_mode_runs_one_forward_pass_per_plan_request(served_settings) -> None:
+    naive = served_settings.model_copy(update={"plan_batching": False})
+    responses, calls, items = _concurrent_plans(naive, 16)
+    assert [r.status_code for r in responses] == [200] * 16
+    assert (calls, items) == (16, 16)
