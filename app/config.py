@@ -11,7 +11,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 Environment = Literal["development", "production", "test"]
@@ -31,8 +31,13 @@ class Settings(BaseSettings):
         description="SQLAlchemy URL; empty = sqlite:///<data_dir>/aogplan.db. "
         "PostgreSQL: postgresql+psycopg://user@host/dbname",
     )
-    # Checked by the security layer (it refuses placeholders outside development).
-    secret_key: str = "development-only-insecure-secret"
+    # Signs session cookies and CSRF tokens. Required in production (a missing or placeholder
+    # value is refused below); elsewhere an empty one means a random key kept in
+    # <data_dir>/secret_key (app/security/secret.py), never a constant in the code.
+    secret_key: str = Field(default="", repr=False)
+    # The first admin, created on a start that finds no users (read once; see SECURITY.md).
+    admin_username: str = "admin"
+    admin_password: SecretStr | None = Field(default=None, repr=False)
     migrate_on_start: bool = Field(default=True, description="alembic upgrade head on start")
     sqlite_busy_timeout_ms: int = Field(default=30_000, ge=0)
 
@@ -43,7 +48,7 @@ class Settings(BaseSettings):
         default=True, description="False = one forward pass per request (the naive baseline)"
     )
     plan_batch_limit: int = Field(default=1000, ge=1, description="items per POST /plan/batch")
-    # None = decided by the environment: required in production, open in the demo and tests.
+    # None = required (`aogplan serve --demo` passes False: the demo's /plan is open).
     plan_requires_key: bool | None = None
 
     # The job queue (docs/service.md).
@@ -69,7 +74,11 @@ class Settings(BaseSettings):
         if not self.database_url:
             self.database_url = f"sqlite:///{self.data_dir / 'aogplan.db'}"
         if self.plan_requires_key is None:
-            self.plan_requires_key = self.environment == "production"
+            self.plan_requires_key = True
+        if self.environment == "production":
+            from app.security.secret import check_production_secret
+
+            check_production_secret(self.secret_key)
         if self.job_heartbeat_seconds >= self.job_lease_seconds:
             raise ValueError(
                 f"job_heartbeat_seconds ({self.job_heartbeat_seconds}) must be shorter than "

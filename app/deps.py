@@ -6,8 +6,8 @@ PlanService behind the micro-batcher).
 
 Permissions: every route declares what it needs with `require(permission)` (the REST API and
 the pages) or `require_scope(scope)` (API-key clients such as POST /plan). These two factories
-are THE single place where permissions are enforced; the security layer replaces their bodies
-(sessions, API keys, roles) without touching a route. Until then they allow everything.
+are THE single place where permissions are enforced: they call app.security.enforce (sessions,
+API keys, roles; the matrix is app.security.permissions) without any route knowing how.
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ ModelCacheDep = Annotated[Any, Depends(get_models)]
 
 
 class Principal:
-    """Who is calling. Until the security layer lands everyone is this anonymous principal."""
+    """Who is calling (app.security.enforce.Caller adds how: session, API key, anonymous)."""
 
     def __init__(self, name: str = "anonymous", role: str | None = None) -> None:
         self.name, self.role = name, role
@@ -85,12 +85,15 @@ ANONYMOUS = Principal()
 
 
 def require(permission: Permission) -> Callable[..., Principal]:
-    """A dependency that lets the call through only with `permission` (allows all for now)."""
+    """A dependency that lets the call through only with `permission` (app/security)."""
 
-    def check(request: Request) -> Principal:
-        # The security layer enforces `permission` here: 401 without a login or key, 403 when
-        # the role lacks it. Nothing else in the code base decides who may do what.
-        return getattr(request.state, "principal", ANONYMOUS)
+    async def check(request: Request) -> Principal:
+        # 401 without a login or key, 403 when the role or key scope lacks `permission`, 403
+        # for a cookie-carried change without its CSRF token. The matrix is
+        # app.security.permissions; nothing else decides who may do what.
+        from app.security.enforce import authorize
+
+        return await authorize(request, permission)
 
     check.permission = permission  # type: ignore[attr-defined]  # read by the route-walking test
     return check
@@ -102,8 +105,10 @@ def require_scope(scope: Scope) -> Callable[..., Principal]:
     Whether POST /plan needs a key at all is `settings.plan_requires_key` (off in the demo).
     """
 
-    def check(request: Request) -> Principal:
-        return getattr(request.state, "principal", ANONYMOUS)
+    async def check(request: Request) -> Principal:
+        from app.security.enforce import authorize_scope
+
+        return await authorize_scope(request, scope)
 
     check.scope = scope  # type: ignore[attr-defined]
     return check

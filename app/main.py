@@ -21,6 +21,7 @@ from app.config import Settings, get_settings
 from app.db import get_database
 from app.errors import ApiError, install_error_handlers
 from app.planning import PlanService
+from app.security.install import install_security
 
 log = logging.getLogger("app")
 
@@ -36,6 +37,8 @@ ROUTERS = [
     "app.routes.jobs",
     "app.routes.models",
     "app.routes.transfer",
+    "app.routes.auth",
+    "app.routes.accounts",
     "app.routes.pages",
 ]
 
@@ -185,4 +188,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_error_handlers(app)
     _include_routers(app)
     app.add_middleware(BodySizeLimit, json_limit=MAX_JSON_BYTES, upload_limit=MAX_UPLOAD_BYTES)
+    # Last, so that its headers middleware wraps every response (413s included).
+    install_security(app, settings)
     return app
