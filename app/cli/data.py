@@ -24,7 +24,12 @@ def register(subparsers: Any) -> None:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    build.add_argument("--seed", type=_seed, required=True, help="the seed (an integer >= 0)")
+    build.add_argument(
+        "--seed",
+        type=_seed,
+        default=0,
+        help="the seed, an integer >= 0 (default 0: the recorded benchmark)",
+    )
     build.add_argument("--out", required=True, help="output folder (created if missing)")
     build.add_argument(
         "--no-images", action="store_true", help="skip the PNGs (rows get image: null)"

@@ -34,6 +34,7 @@ from ml.household.oracle import OracleLabel
 from ml.household.render import IMAGE_SIZE, render_png
 from ml.samples import AnnotatedSample, PlanSample, PoolItem
 
+DEFAULT_SEED = 0  # the seed of the recorded benchmark (docs, demo data)
 SPLITS = ("train", "val", "pool", "test", "test_unseen")
 LABELED_SPLITS = ("train", "val", "test", "test_unseen")
 # Stable numbers for the seed streams: (seed, split code, task number, attempt).
@@ -42,6 +43,9 @@ FAIL_RATE = 0.15  # the share of infeasible samples per task aimed at (spec §6:
 MIN_BRANCH_SHARE = 0.10
 MIN_FAIL_SHARE, MAX_FAIL_SHARE = 0.08, 0.20
 MAX_ATTEMPTS = 100
+# Below this many samples per task the 10% rules cannot hold (one sample is already > 10%
+# of fewer than 10), so a smaller set is drawn once, unchecked.
+MIN_BALANCED = 10
 
 
 @dataclass(frozen=True)
@@ -243,14 +247,20 @@ def build_samples(
     *,
     domain: Domain | None = None,
     train_per_task: int | None = None,
+    splits: Sequence[str] | None = None,
     config: GeneratorConfig | None = None,
 ) -> dict[str, list[Sample]]:
-    """Every split's samples for `seed`, labeled (pool rows carry no label), no images."""
+    """The splits' samples for `seed` (all of them unless `splits` names some), labeled
+    (pool rows carry no label), no images. A split's samples do not depend on which other
+    splits are built."""
     domain = domain or load_household()
     config = config or GeneratorConfig()
+    wanted = _checked_splits(splits)
     out: dict[str, list[Sample]] = {}
     seen_scenes: dict[str, str] = {}
     for spec in SPLIT_SPECS:
+        if spec.name not in wanted:
+            continue
         tasks = [t for t in domain.tasks.values() if t.seen == spec.seen or spec.unseen_too]
         if spec.name == "train" and train_per_task is not None:
             counts = {t.name: train_per_task for t in tasks}
@@ -262,7 +272,7 @@ def build_samples(
         for task in tasks:
             stream = (seed, _SPLIT_CODES[spec.name], task.index)
             for scene, label in _draw_task_samples(
-                task, counts[task.name], stream, config, balanced=True
+                task, counts[task.name], stream, config, balanced=counts[task.name] >= MIN_BALANCED
             ):
                 sample_id = f"{spec.name}-{len(samples) + 1:05d}"
                 key = _fingerprint(scene)
@@ -272,6 +282,15 @@ def build_samples(
                 samples.append(_sample(sample_id, spec, task, scene, label))
         out[spec.name] = samples
     return out
+
+
+def _checked_splits(splits: Sequence[str] | None) -> tuple[str, ...]:
+    if splits is None:
+        return SPLITS
+    unknown = [s for s in splits if s not in SPLITS] or ([] if splits else [""])
+    if unknown:
+        raise ValueError(f"unknown split {unknown[0]!r}; allowed: {', '.join(SPLITS)}")
+    return tuple(splits)
 
 
 def _sample(
@@ -412,10 +431,11 @@ def build_benchmark(
     *,
     train_per_task: int | None = None,
     images: bool = True,
+    splits: Sequence[str] | None = None,
     workers: int | None = None,
 ) -> dict[str, Any]:
-    """Write every split as `OUT/<split>.jsonl`, the images, and `OUT/stats.json`; return the
-    statistics. The same seed writes the same bytes."""
+    """Write every split (or those `splits` names) as `OUT/<split>.jsonl`, the images and
+    `OUT/stats.json`; return the statistics. The same seed writes the same bytes."""
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     if train_per_task is not None and train_per_task < 1:
@@ -424,12 +444,13 @@ def build_benchmark(
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} exists and is not a folder")
     domain = load_household()
-    splits = build_samples(seed, domain=domain, train_per_task=train_per_task)
+    _checked_splits(splits)
+    built = build_samples(seed, domain=domain, train_per_task=train_per_task, splits=splits)
     out.mkdir(parents=True, exist_ok=True)
     jobs = []
     if images:
         (out / "images").mkdir(exist_ok=True)
-    for name, samples in splits.items():
+    for name, samples in built.items():
         rows = []
         for s in samples:
             row = s.to_row()
@@ -449,7 +470,7 @@ def build_benchmark(
     stats = {
         "seed": seed,
         "images": images,
-        "splits": {name: split_stats(samples, domain) for name, samples in splits.items()},
+        "splits": {name: split_stats(samples, domain) for name, samples in built.items()},
     }
     (out / "stats.json").write_text(json.dumps(stats, indent=1) + "\n", encoding="utf-8")
     return stats
