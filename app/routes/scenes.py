@@ -5,9 +5,11 @@ scene as it is now, so nothing is overwritten silently).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import json
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -17,7 +19,7 @@ from PIL import Image, UnidentifiedImageError
 from pydantic import ValidationError
 
 from app.deps import DomainDep, ReadSessionDep, SessionDep, SettingsDep, require
-from app.errors import ApiError, invalid, validation_fields
+from app.errors import ApiError, invalid, scene_error, validation_fields
 from app.models import Scene
 from app.schemas import (
     ErrorResponse,
@@ -33,6 +35,7 @@ from app.schemas import (
 )
 from app.storage import scenes as stored
 from app.storage.errors import NotFound
+from ml.domain.errors import SceneError
 
 router = APIRouter(prefix="/api/scenes", tags=["scenes"])
 
@@ -47,6 +50,15 @@ MAX_IMAGE_PIXELS = 40_000_000  # a decompression bomb is refused before it is de
 
 NOT_FOUND = {404: {"model": ErrorResponse, "description": "No scene with that id."}}
 CONFLICT = {409: {"model": ErrorResponse, "description": "Stale version: `detail.current`."}}
+
+
+@contextlib.contextmanager
+def scene_errors_at(prefix: list[str | int]) -> Iterator[None]:
+    """The domain's scene errors located under `prefix` (a scene's fields are top-level)."""
+    try:
+        yield
+    except SceneError as exc:
+        raise scene_error(exc, prefix) from None
 
 
 def scene_public(scene: Scene) -> dict[str, Any]:
@@ -65,16 +77,17 @@ def scene_public(scene: Scene) -> dict[str, Any]:
 )
 def create_scene(body: SceneCreate, session: SessionDep, domain: DomainDep) -> dict[str, Any]:
     """Create a scene from its objects (a detector's output, say), without an image."""
-    scene = stored.create_scene(
-        session,
-        domain,
-        objects=[o.model_dump(by_alias=True) for o in body.objects],
-        agent=body.agent.model_dump() if body.agent else None,
-        name=body.name,
-        split=body.split,
-        source="api",
-        task=body.task,
-    )
+    with scene_errors_at(["body"]):
+        scene = stored.create_scene(
+            session,
+            domain,
+            objects=[o.model_dump(by_alias=True) for o in body.objects],
+            agent=body.agent.model_dump() if body.agent else None,
+            name=body.name,
+            split=body.split,
+            source="api",
+            task=body.task,
+        )
     return scene_public(scene)
 
 
