@@ -17,6 +17,9 @@ COMMAND_MODULES = [
     "app.cli.jobs",
     "app.cli.models",
     "app.cli.worker",
+    "app.cli.users",
+    "app.cli.keys",
+    "app.cli.backup",
 ]
 
 

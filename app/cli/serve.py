@@ -56,6 +56,9 @@ def run(args: argparse.Namespace) -> int:
     settings = Settings(plan_requires_key=False) if args.demo else Settings()
     if args.demo:
         _seed_demo(settings)
+    from app.security.bootstrap import login_notice
+
+    print(login_notice(settings, f"http://{args.host}:{args.port}", demo=args.demo), flush=True)
     app = create_app(settings)
     print(f"aogplan: serving on http://{args.host}:{args.port} (API docs at /docs)", flush=True)
     uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, workers=1)

@@ -54,16 +54,19 @@ def demo_admin(database: Database) -> tuple[str, str] | None:
     return "admin", password
 
 
-def demo_login_notice(database: Database, base_url: str) -> str:
-    """What `aogplan serve --demo` prints about signing in."""
-    created = demo_admin(database)
-    if created is None:
+def login_notice(settings: Settings, base_url: str, *, demo: bool) -> str:
+    """What `aogplan serve` prints about signing in (the demo makes its admin here)."""
+    from app.db import get_database, upgrade
+
+    database = get_database(settings)
+    upgrade(database)
+    created = demo_admin(database) if demo else None
+    if created is not None:
+        name, password = created
         return (
-            f"aogplan: sign in at {base_url}/login with your account "
-            "(add one with: aogplan users create-admin)"
+            f"aogplan: demo admin created; sign in at {base_url}/login as {name!r} with "
+            f"password {password!r} (shown once; change it: aogplan users set-password {name})"
         )
-    name, password = created
-    return (
-        f"aogplan: demo admin created; sign in at {base_url}/login as {name!r} with password "
-        f"{password!r} (shown once; change it with: aogplan users set-password {name})"
-    )
+    if user_count(database) == 0 and settings.admin_password is None:
+        return "aogplan: no users yet; create the first admin with: aogplan users create-admin"
+    return f"aogplan: sign in at {base_url}/login (add people at {base_url}/admin)"

@@ -1,0 +1,209 @@
+"""`aogplan backup OUT` and `aogplan restore IN [--force]`: the database and the data directory.
+
+`backup` writes a directory OUT with
+- `aogplan.db`: a consistent copy of the SQLite database made with SQLite's online backup API
+  (safe while the service and workers write: it copies one committed state, WAL included);
+- `data/`: the data directory's files (images, checkpoints, benchmark files), copied after the
+  database, so every file a row of the copy refers to is in it (files are written before
+  their rows commit);
+- `manifest.json`: when, from which schema revision, and the sha256 of every file.
+Stop the service before `restore`: it verifies every checksum first, then replaces the database
+(online backup API again) and copies the files back. Backups hold password hashes and the
+session secret: keep them where the database itself may be kept.
+PostgreSQL deployments back up with `pg_dump` (this command says so).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import hashlib
+import json
+import shutil
+import sqlite3
+from pathlib import Path
+from typing import Any
+
+MANIFEST = "manifest.json"
+DB_NAME = "aogplan.db"
+FORMAT = 1
+
+
+def register(subparsers: Any) -> None:
+    backup = subparsers.add_parser(
+        "backup",
+        help="write a consistent copy of the database and the data directory",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    backup.add_argument("out", type=Path, help="a directory to create (must not exist or be empty)")
+    backup.set_defaults(func=run_backup)
+    restore = subparsers.add_parser(
+        "restore",
+        help="bring back a backup made by `aogplan backup` (stop the service first)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    restore.add_argument("source", type=Path, help="the directory `aogplan backup` wrote")
+    restore.add_argument(
+        "--force", action="store_true", help="replace a database that already holds data"
+    )
+    restore.set_defaults(func=run_restore)
+
+
+def _sqlite_path(settings: Any) -> Path:
+    from sqlalchemy.engine import make_url
+
+    if not settings.is_sqlite:
+        raise ValueError(
+            "backup and restore copy SQLite databases; for PostgreSQL use pg_dump / pg_restore "
+            "(and copy the data directory)"
+        )
+    database = make_url(settings.database_url).database
+    if not database or database == ":memory:":
+        raise ValueError(f"database_url {settings.database_url!r} names no database file")
+    return Path(database).resolve()
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for chunk in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def _data_files(data_dir: Path, skip: set[Path]) -> list[Path]:
+    """Files of the data directory to copy: not the live database, its WAL, or temp files."""
+    if not data_dir.is_dir():
+        return []
+    files = []
+    for path in sorted(data_dir.rglob("*")):
+        if not path.is_file() or path.is_symlink() or path.resolve() in skip:
+            continue
+        if path.name.startswith(".") and path.name != ".keep" or path.suffix == ".tmp":
+            continue
+        files.append(path)
+    return files
+
+
+def _copy_database(source: Path, target: Path) -> None:
+    """SQLite's online backup: one consistent committed state, even under concurrent writes."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    src = sqlite3.connect(f"file:{source}?mode=ro", uri=True, timeout=30)
+    dst = sqlite3.connect(target, timeout=30)
+    try:
+        with dst:
+            src.backup(dst)
+    finally:
+        dst.close()
+        src.close()
+
+
+def backup(settings: Any, out: Path) -> dict[str, Any]:
+    """Write the backup directory; returns its manifest."""
+    from app.db import current_revision, get_database
+
+    db_path = _sqlite_path(settings)
+    if not db_path.exists():
+        raise FileNotFoundError(f"no database at {db_path}; nothing to back up")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ValueError(f"{out} exists and is not an empty directory; choose a new one")
+    revision = current_revision(get_database(settings))
+    out.mkdir(parents=True, exist_ok=True)
+    _copy_database(db_path, out / DB_NAME)
+    skip = {db_path, Path(f"{db_path}-wal"), Path(f"{db_path}-shm"), Path(f"{db_path}-journal")}
+    files: dict[str, str] = {DB_NAME: _sha256(out / DB_NAME)}
+    data_dir = settings.data_dir
+    for path in _data_files(data_dir, skip):
+        relative = path.relative_to(data_dir).as_posix()
+        target = out / "data" / relative
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(path, target)
+        files[f"data/{relative}"] = _sha256(target)
+    manifest = {
+        "format": FORMAT,
+        "created_at": dt.datetime.now(dt.UTC).isoformat(),
+        "revision": revision,
+        "files": files,
+    }
+    (out / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
+    return manifest
+
+
+def _verify(source: Path) -> dict[str, Any]:
+    manifest_path = source / MANIFEST
+    if not manifest_path.is_file():
+        raise FileNotFoundError(f"{source} has no {MANIFEST}: not a backup made by aogplan backup")
+    try:
+        manifest = json.loads(manifest_path.read_text())
+        files = manifest["files"]
+    except (ValueError, KeyError, TypeError):
+        raise ValueError(f"{manifest_path} is not a valid backup manifest") from None
+    if manifest.get("format") != FORMAT:
+        raise ValueError(f"backup format {manifest.get('format')!r}; this version reads {FORMAT}")
+    root = source.resolve()
+    for relative, checksum in files.items():
+        path = (source / relative).resolve()
+        # A manifest naming ../ paths could make restore write anywhere; refuse it.
+        if root not in path.parents or (relative != DB_NAME and not relative.startswith("data/")):
+            raise ValueError(f"backup manifest names a file outside the backup: {relative!r}")
+        if not path.is_file():
+            raise FileNotFoundError(f"backup is incomplete: {relative} is missing")
+        if _sha256(path) != checksum:
+            raise ValueError(f"backup is damaged: {relative} does not match its checksum")
+    return manifest
+
+
+def _has_data(db_path: Path) -> bool:
+    if not db_path.exists() or db_path.stat().st_size == 0:
+        return False
+    connection = sqlite3.connect(db_path, timeout=30)
+    try:
+        tables = [r[0] for r in connection.execute("SELECT name FROM sqlite_master")]
+        return any(t != "alembic_version" for t in tables)
+    finally:
+        connection.close()
+
+
+def restore(settings: Any, source: Path, *, force: bool = False) -> dict[str, Any]:
+    """Verify the backup, then replace the database and copy its files back."""
+    manifest = _verify(source)
+    db_path = _sqlite_path(settings)
+    if _has_data(db_path) and not force:
+        raise ValueError(
+            f"{db_path} already holds data; stop the service and pass --force to replace it"
+        )
+    db_path.parent.mkdir(parents=True, exist_ok=True)
+    # Backup API in the other direction: the live file (and its WAL) is rewritten in place.
+    _copy_database(source / DB_NAME, db_path)
+    data_dir = settings.data_dir
+    for relative in manifest["files"]:
+        if relative == DB_NAME:
+            continue
+        target = data_dir / relative.removeprefix("data/")
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(source / relative, target)
+    return manifest
+
+
+def run_backup(args: argparse.Namespace) -> int:
+    from app.config import get_settings
+
+    manifest = backup(get_settings(), args.out)
+    n = len(manifest["files"]) - 1
+    revision = manifest["revision"]
+    print(f"backup written to {args.out}: the database (revision {revision}) and {n} files")
+    return 0
+
+
+def run_restore(args: argparse.Namespace) -> int:
+    from app.config import get_settings
+
+    manifest = restore(get_settings(), args.source, force=args.force)
+    n = len(manifest["files"]) - 1
+    print(
+        f"restored {args.source} (made {manifest['created_at']}, revision "
+        f"{manifest['revision']}): the database and {n} files; the service migrates on start"
+    )
+    return 0
