@@ -52,11 +52,34 @@ def make_settings(data_dir: Path, **overrides: Any) -> Settings:
     return Settings(**values)
 
 
+def tiny_config(config_class: Any, **wanted: Any) -> dict[str, Any]:
+    """The tiny-size fields that `config_class` has (the method's configs still evolve)."""
+    import dataclasses
+
+    known = {f.name for f in dataclasses.fields(config_class)}
+    return {k: v for k, v in wanted.items() if k in known}
+
+
+def tiny_aog_config() -> dict[str, Any]:
+    from ml.models.aog_lstm import AOGLSTMConfig
+
+    return tiny_config(
+        AOGLSTMConfig, hidden=16, feature_hidden=16, object_hidden=8, scorer_hidden=16, epochs=2,
+        val_every=1,
+    )  # fmt: skip
+
+
+def tiny_action_config() -> dict[str, Any]:
+    from ml.models.action_lstm import ActionLSTMConfig
+
+    return tiny_config(ActionLSTMConfig, hidden=16, feature_hidden=16, epochs=2, eval_every=1)
+
+
 def tiny_action_lstm(domain: Any, *, seed: int = 0, infeasible: bool = False) -> Any:
     from ml.models.action_lstm import ActionLSTM, ActionLSTMConfig, model_spec
 
     torch.manual_seed(seed)
-    model = ActionLSTM(ActionLSTMConfig(hidden=16, feature_hidden=16), model_spec(domain))
+    model = ActionLSTM(ActionLSTMConfig(**tiny_action_config()), model_spec(domain))
     if infeasible:
         with torch.no_grad():
             model.action_head.bias[model.spec.action_tokens.index("task_fail")] += 50.0
@@ -67,8 +90,7 @@ def tiny_action_lstm(domain: Any, *, seed: int = 0, infeasible: bool = False) ->
 def tiny_aog_lstm(domain: Any, *, seed: int = 0) -> Any:
     from ml.models.aog_lstm import AOGLSTMConfig, build_aog_lstm
 
-    config = AOGLSTMConfig(hidden=16, feature_hidden=16, object_hidden=8, scorer_hidden=16)
-    return build_aog_lstm(config, domain, seed=seed)
+    return build_aog_lstm(AOGLSTMConfig(**tiny_aog_config()), domain, seed=seed)
 
 
 def register_model(settings: Settings, kind: str, *, activate: bool = True, **build: Any) -> int:
