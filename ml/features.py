@@ -160,15 +160,16 @@ class GraphTables:
         self.leaf_object = np.full(shape, self.n_objects, dtype=np.int64)
         self.leaf_node = np.zeros(shape, dtype=np.int64)
         self.leaf_mask = np.zeros(shape, dtype=bool)
-        # The atomic actions (as action * n_objects + object) of the leaves that precede a leaf
-        # in pre-order: what the plan may already have done when it gets there.
+        # What the plan does before a leaf in every parse that reaches it: the leaves of the
+        # earlier children of its and-node ancestors (alternatives of an or-node excluded).
+        # As atomic actions (action * n_objects + object) and as the objects they involve.
         self.leaf_preceding = np.zeros(
             (self.n_rows, self.max_leaves, self.n_actions * self.n_objects), dtype=np.float32
         )
+        self.leaf_context = np.zeros((self.n_rows, self.max_leaves, self.n_objects), np.float32)
         self.leaf_position: list[dict[int, int]] = []  # per row: node -> leaf position
         for r, aog in enumerate(aogs):
             positions: dict[int, int] = {}
-            seen: list[int] = []
             for node in aog.nodes:
                 if node.type != LEAF:
                     continue
@@ -179,8 +180,11 @@ class GraphTables:
                 self.leaf_action[r, l], self.leaf_object[r, l] = a, o
                 self.leaf_node[r, l] = node.index
                 self.leaf_mask[r, l] = True
-                self.leaf_preceding[r, l, seen] = 1.0
-                seen.append(a * self.n_objects + o)
+            for node_index, l in positions.items():  # noqa: E741
+                for step in _plan_predecessors(aog, node_index):
+                    a, o = self.action_index[step.action], self.object_index[step.object]
+                    self.leaf_preceding[r, l, a * self.n_objects + o] = 1.0
+                    self.leaf_context[r, l, o] = 1.0
             self.leaf_position.append(positions)
 
         # Heights: a leaf is 0, an inner node 1 + its tallest child (an empty and-node is 1).
@@ -224,12 +228,29 @@ class GraphTables:
             "leaf_node": torch.from_numpy(self.leaf_node),
             "leaf_mask": torch.from_numpy(self.leaf_mask),
             "leaf_preceding": torch.from_numpy(self.leaf_preceding),
+            "leaf_context": torch.from_numpy(self.leaf_context),
+            "task_number": self.task_number,
         }
         for h, (nodes, children, is_or) in enumerate(self.levels):
             out[f"level{h}_nodes"] = torch.from_numpy(nodes)
             out[f"level{h}_children"] = torch.from_numpy(children)
             out[f"level{h}_is_or"] = torch.from_numpy(is_or)
         return out
+
+
+def _plan_predecessors(aog: AOG, index: int) -> list:
+    """Atomic actions that may precede node `index` in a plan: the leaves under the earlier
+    children of each and-node on the path from the root."""
+    parent = {c: n.index for n in aog.nodes for c in n.children}
+    out = []
+    child = index
+    while child in parent:
+        up = aog.nodes[parent[child]]
+        if up.type == AND:
+            for sibling in up.children[: up.children.index(child)]:
+                out.extend(aog.leaves_under(sibling))
+        child = up.index
+    return out
 
 
 def _log1mexp(x: torch.Tensor) -> torch.Tensor:
@@ -284,6 +305,7 @@ def aggregate_feasibility(
 # -- parse states ---------------------------------------------------------------------------
 
 COMPLETE = -1  # the transition target when a choice completes the parse
+INVALID = -2  # a branch the or-node does not have
 
 
 class ParseStates:
@@ -337,6 +359,9 @@ class ParseStates:
         branch_leaves = np.zeros((n_b, t.max_leaves), dtype=np.float32)
         first_leaf = np.full(n_b, t.max_leaves, dtype=np.int64)  # pad: no leaf
         first_object = np.full(n_b, t.n_objects, dtype=np.int64)  # pad: the agent column
+        first_action = np.full(n_b, t.n_actions, dtype=np.int64)  # pad: "no action"
+        # What kind of branch: 0 = a single leaf, 1 = empty (ε), 2 = a subtree, 3 = padding.
+        branch_kind = np.full(n_b, 3, dtype=np.int64)
         positions = t.leaf_position[row]
         for b, child in enumerate(children):
             branch_node[b] = child
@@ -345,6 +370,9 @@ class ParseStates:
             if leaves:
                 first_leaf[b] = leaves[0]
                 first_object[b] = t.leaf_object[row, leaves[0]]
+                first_action[b] = t.leaf_action[row, leaves[0]]
+            node_type = aog.nodes[child].type
+            branch_kind[b] = 0 if node_type == LEAF else (1 if not leaves else 2)
         # Where the plan so far has been: per primitive action, the object of its most recent
         # leaf; the agent's initial position (column n_objects) where it has not occurred.
         last_object = np.full(t.n_actions, t.n_objects, dtype=np.int64)
@@ -364,6 +392,8 @@ class ParseStates:
             "branch_leaves": branch_leaves,
             "first_leaf": first_leaf,
             "first_object": first_object,
+            "first_action": first_action,
+            "branch_kind": branch_kind,
             "last_object": last_object,
             "has_action": has_action,
             "last_action": last_action,
@@ -382,6 +412,45 @@ class ParseStates:
             self._tensors = {k: torch.from_numpy(np.stack([r[k] for r in rows])) for k in keys}
         return self._tensors
 
+    def expand_all(self, max_states: int = 200_000) -> None:
+        """Number every reachable state of every task (breadth-first), so that decoding never
+        meets a new one. A domain past `max_states` is refused with a message."""
+        frontier = [self.state(row, ()) for row in range(self.tables.n_rows)]
+        while frontier:
+            nxt = []
+            for s in frontier:
+                row, prefix = self._keys[s]
+                for b in range(int(self._rows[s]["n_branches"])):
+                    if (s, b) in self._next:
+                        continue
+                    new_prefix = (*prefix, b)
+                    if self._aogs[row].walk(new_prefix).complete:
+                        self._next[(s, b)] = COMPLETE
+                        continue
+                    known = len(self._keys)
+                    target = self.state(row, new_prefix)
+                    self._next[(s, b)] = target
+                    if target >= known:
+                        nxt.append(target)
+                if len(self._keys) > max_states:
+                    raise ValueError(
+                        f"the domain's AOGs have more than {max_states} parse states; "
+                        "split the larger graphs into tasks"
+                    )
+            frontier = nxt
+        self._transitions = None
+
+    def transitions(self) -> torch.Tensor:
+        """(n_states, max_branches): the next state, COMPLETE, or INVALID (no such branch).
+
+        Call after `expand_all`; a transition not yet numbered reads as INVALID."""
+        if self._transitions is None or self._transitions.shape[0] != len(self):
+            table = torch.full((len(self), self.tables.max_branches), INVALID, dtype=torch.long)
+            for (s, b), target in self._next.items():
+                table[s, b] = target
+            self._transitions = table
+        return self._transitions
+
     def advance(self, states: torch.Tensor, choices: torch.Tensor) -> torch.Tensor:
         """Next states for (B,) states and their chosen branches; COMPLETE where done."""
         pairs = states * self.tables.max_branches + choices
@@ -399,6 +468,7 @@ class ParseStates:
                 else:
                     nxt = self.state(row, new_prefix)
                 self._next[(s, b)] = nxt
+                self._transitions = None
             targets.append(nxt)
         out = torch.tensor(targets, dtype=states.dtype)[inverse]
         return out

@@ -1,0 +1,130 @@
+"""Sample generation: the AOG-LSTM labels pool items greedily, with an uncertainty per sample.
+
+Every sample of a batch decodes together, one or-node per step: the parse states
+(task, choice prefix) are numbered up front (ml.features.ParseStates), so a step is one model
+step plus a table lookup of the next state; no per-sample Python until the results are
+written out. A sample's uncertainty is the mean entropy (nats) of its or-node distributions;
+`generate_samples` ranks the samples by it, most uncertain first.
+
+    from ml.generate import generate_samples
+    samples = generate_samples(model, domain, pool_items, batch_size=512)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+
+from ml.domain.aog import AtomicAction
+from ml.domain.domain import Domain
+from ml.domain.scene import Scene
+from ml.features import COMPLETE
+from ml.models.aog_lstm import AOGLSTM, AOGLSTMEnsemble, encode_batch
+from ml.samples import GeneratedSample, PoolItem
+
+
+@dataclass
+class Parses:
+    """Greedy parses of a batch: choices (B, T) with -1 after the end, distributions
+    (B, T, n_b) (zeros after the end and on branches an or-node lacks), lengths (B,),
+    and entropy (B, T) in nats."""
+
+    choices: torch.Tensor
+    distributions: torch.Tensor
+    lengths: torch.Tensor
+    entropy: torch.Tensor
+
+    @property
+    def uncertainty(self) -> torch.Tensor:
+        """Mean entropy of each sample's or-node distributions (B,)."""
+        return self.entropy.sum(1) / self.lengths.clamp(min=1)
+
+
+def entropy(probs: torch.Tensor) -> torch.Tensor:
+    """Entropy in nats over the last dimension; zero-probability branches contribute 0."""
+    logs = torch.where(probs > 0, probs.clamp(min=1e-30).log(), torch.zeros_like(probs))
+    return -(probs * logs).sum(-1)
+
+
+@torch.inference_mode()
+def predict_parses(
+    model: AOGLSTM | AOGLSTMEnsemble, tasks: Sequence[str], scenes: Sequence[Scene]
+) -> Parses:
+    """Greedy parses for one batch of (task, scene), every sample stepping together."""
+    was_training = model.training
+    model.eval()
+    try:
+        batch, _ = encode_batch(model.codec, tasks, scenes)
+        transitions = model.states.transitions()
+        n_states = model.states.tensors()["n_branches"].shape[0]
+        if transitions.shape[0] != n_states:
+            raise RuntimeError("parse states were added after expand_all; a bug")
+        ctx = model.begin(batch)
+        states = batch.states[:, 0]
+        size = len(batch)
+        active = torch.ones(size, dtype=torch.bool)
+        choices, dists, ents = [], [], []
+        max_steps = transitions.shape[0] + 1  # a parse never revisits a state
+        for _ in range(max_steps):
+            probs = model.step(ctx, states).softmax(-1)  # (B, n_b)
+            choice = probs.argmax(-1)  # (B,)
+            choices.append(torch.where(active, choice, -1))
+            dists.append(probs * active.unsqueeze(-1))
+            ents.append(entropy(probs) * active)
+            nxt = transitions[states, choice]
+            active = active & (nxt != COMPLETE)
+            if not active.any():
+                break
+            # Finished samples keep stepping on their last state (masked): cheaper than
+            # re-slicing every tensor of the decoding context each step.
+            states = torch.where(active, nxt, states)
+        choice_t = torch.stack(choices, 1)
+        return Parses(choice_t, torch.stack(dists, 1), (choice_t >= 0).sum(1), torch.stack(ents, 1))
+    finally:
+        model.train(was_training)
+
+
+def generate_samples(
+    model: AOGLSTM | AOGLSTMEnsemble,
+    domain: Domain,
+    pool_items: Sequence[PoolItem],
+    batch_size: int = 512,
+) -> list[GeneratedSample]:
+    """Label every pool item with its greedy parse; ranked by uncertainty, descending."""
+    if batch_size < 1:
+        raise ValueError(f"batch_size={batch_size!r}; must be >= 1")
+    if model.domain.hash() != domain.hash():
+        raise ValueError("the model was trained on another domain (its AOG hash differs)")
+    out: list[tuple[float, int, GeneratedSample]] = []
+    # Parses repeat across scenes (a few hundred distinct per domain): walk each once.
+    walked: dict[tuple[str, tuple[int, ...]], tuple[tuple[AtomicAction, ...], list[int]]] = {}
+    for start in range(0, len(pool_items), batch_size):
+        chunk = pool_items[start : start + batch_size]
+        parses = predict_parses(model, [p.task for p in chunk], [p.scene for p in chunk])
+        lengths = parses.lengths.tolist()
+        choices = parses.choices.tolist()
+        dists = parses.distributions.tolist()
+        uncertainty = parses.uncertainty.tolist()
+        for i, item in enumerate(chunk):
+            chosen = tuple(choices[i][: lengths[i]])
+            key = (item.task, chosen)
+            if key not in walked:
+                aog = domain.task(item.task).aog
+                walk = aog.walk(chosen)
+                walked[key] = (walk.plan, [aog.n_branches(n) for n in walk.or_nodes])
+            plan, widths = walked[key]
+            distributions = tuple(tuple(dists[i][t][:w]) for t, w in enumerate(widths))
+            sample = GeneratedSample(
+                task=item.task,
+                scene=item.scene,
+                choices=chosen,
+                distributions=distributions,
+                plan=plan,
+                uncertainty=uncertainty[i],
+                sample_id=item.sample_id,
+            )
+            out.append((-uncertainty[i], start + i, sample))
+    out.sort(key=lambda x: (x[0], x[1]))
+    return [s for _, _, s in out]

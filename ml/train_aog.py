@@ -1,0 +1,255 @@
+"""Training the AOG-LSTM on annotated or-node choices, with model selection on val.
+
+    from ml.train_aog import train_aog_lstm
+    result = train_aog_lstm(domain, annotated, val, AOGLSTMConfig(), seed=0)
+    result.model, result.metrics, result.history
+
+Samples are encoded once into tensors; an epoch is a seeded permutation sliced into
+minibatches, so the inner loop has no per-sample Python. Every `val_every` epochs the model
+parses val greedily; the epoch with the best (sequence accuracy, or-node accuracy, -loss) is
+kept. An ensemble trains its members one after another with seeds seed, seed + 1, ...
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections import defaultdict
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+
+from ml.domain.domain import Domain
+from ml.generate import predict_parses
+from ml.models.aog_lstm import (
+    AOGLSTM,
+    IGNORE,
+    AOGBatch,
+    AOGLSTMConfig,
+    AOGLSTMEnsemble,
+    build_aog_lstm,
+    encode_batch,
+)
+from ml.samples import AnnotatedSample
+from ml.training import TrainCallbacks, TrainResult, check_cancel, report_epoch
+
+
+def _encode(model: AOGLSTM | AOGLSTMEnsemble, samples: Sequence[AnnotatedSample]):
+    return encode_batch(
+        model.codec,
+        [s.task for s in samples],
+        [s.scene for s in samples],
+        [s.choices for s in samples],
+    )
+
+
+@torch.inference_mode()
+def aog_metrics(
+    model: AOGLSTM | AOGLSTMEnsemble,
+    samples: Sequence[AnnotatedSample],
+    batch_size: int = 1024,
+) -> dict[str, Any]:
+    """How well the model parses annotated samples.
+
+    - `or_node_accuracy`: per annotated or-node, with the graph pruned by the annotated
+      choices before it (teacher forcing), the fraction chosen right;
+    - `sequence_accuracy`: the greedy parse (pruned by its own predictions) equals the
+      annotation exactly, i.e. the plan is right;
+    - `loss`: eq. 2 per or-node; per or-node label and per task breakdowns.
+    """
+    if not samples:
+        return {}
+    was_training = model.training
+    model.eval()
+    states = model.states
+    correct = total = 0
+    loss_sum = 0.0
+    per_label: dict[str, list[int]] = defaultdict(lambda: [0, 0])
+    per_task: dict[str, list[int]] = defaultdict(lambda: [0, 0])
+    seq_correct = 0
+    for start in range(0, len(samples), batch_size):
+        chunk = samples[start : start + batch_size]
+        batch, targets = _encode(model, chunk)
+        logits, loss = model(batch, targets)
+        n = int(batch.mask.sum())
+        loss_sum += float(loss) * n
+        hit = (logits.argmax(-1) == targets) & batch.mask
+        correct += int(hit.sum())
+        total += n
+        or_nodes = states.tensors()["or_node"][batch.states].tolist()
+        hit_l, mask_l = hit.tolist(), batch.mask.tolist()
+        parses = predict_parses(model, [s.task for s in chunk], [s.scene for s in chunk])
+        predicted = parses.choices.tolist()
+        for i, s in enumerate(chunk):
+            aog = model.domain.task(s.task).aog
+            for t in range(len(mask_l[i])):
+                if mask_l[i][t]:
+                    entry = per_label[aog.or_node_label(or_nodes[i][t])]
+                    entry[0] += hit_l[i][t]
+                    entry[1] += 1
+            k = len(s.choices)
+            ok = predicted[i][:k] == list(s.choices) and (
+                len(predicted[i]) == k or predicted[i][k] == -1
+            )
+            seq_correct += ok
+            per_task[s.task][0] += ok
+            per_task[s.task][1] += 1
+    model.train(was_training)
+    return {
+        "or_node_accuracy": correct / max(total, 1),
+        "sequence_accuracy": seq_correct / len(samples),
+        "loss": loss_sum / max(total, 1),
+        "n_samples": len(samples),
+        "n_or_nodes": total,
+        "per_or_node": {k: v[0] / v[1] for k, v in sorted(per_label.items())},
+        "per_or_node_count": {k: v[1] for k, v in sorted(per_label.items())},
+        "per_task_sequence": {k: v[0] / v[1] for k, v in sorted(per_task.items())},
+    }
+
+
+def _selection_key(metrics: dict[str, Any]) -> tuple[float, float, float]:
+    return (metrics["sequence_accuracy"], metrics["or_node_accuracy"], -metrics["loss"])
+
+
+def _train_member(
+    member: AOGLSTM,
+    train: AOGBatch,
+    targets: torch.Tensor,
+    val: Sequence[AnnotatedSample],
+    config: AOGLSTMConfig,
+    seed: int,
+    callbacks: TrainCallbacks | None,
+    epoch_offset: int,
+    total_epochs: int,
+    history: list[dict],
+    member_index: int,
+) -> dict[str, Any]:
+    torch.manual_seed(seed)  # dropout draws
+    order = torch.Generator().manual_seed(seed)
+    if config.optimizer == "adam":
+        optimizer = torch.optim.AdamW(
+            member.parameters(), lr=config.lr, weight_decay=config.weight_decay
+        )
+    else:
+        optimizer = torch.optim.SGD(
+            member.parameters(),
+            lr=config.lr,
+            momentum=config.momentum,
+            weight_decay=config.weight_decay,
+        )
+    # Cosine decay to 5% of lr: a settled model at the end, whatever epoch val selects.
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimizer,
+        lambda e: (
+            0.05 + 0.95 * 0.5 * (1 + torch.cos(torch.tensor(torch.pi * e / config.epochs)).item())
+        ),
+    )
+    n = len(train)
+    lengths = train.mask.sum(1)
+    best: tuple[tuple[float, float, float], dict, dict] | None = None
+    for epoch in range(1, config.epochs + 1):
+        check_cancel(callbacks, epoch_offset + epoch)
+        member.train()
+        perm = torch.randperm(n, generator=order)
+        loss_sum, steps = 0.0, 0
+        for start in range(0, n, config.batch_size):
+            idx = perm[start : start + config.batch_size]
+            width = int(lengths[idx].max())  # trim padding to this minibatch's longest parse
+            batch = train.index(idx)
+            batch = AOGBatch(
+                batch.scenes, batch.rows, batch.states[:, :width], batch.mask[:, :width]
+            )
+            _, loss = member(batch, targets[idx, :width])
+            optimizer.zero_grad(set_to_none=True)
+            objective = loss + config.l1 * member.l1_penalty() if config.l1 else loss
+            objective.backward()
+            torch.nn.utils.clip_grad_norm_(member.parameters(), config.grad_clip)
+            optimizer.step()
+            loss_sum += float(loss.detach()) * len(idx)
+            steps += len(idx)
+        scheduler.step()
+        record: dict[str, Any] = {
+            "member": member_index,
+            "epoch": epoch,
+            "loss": loss_sum / max(steps, 1),
+        }
+        if val and (epoch % config.val_every == 0 or epoch == config.epochs):
+            metrics = aog_metrics(member, val)
+            record.update(
+                val_loss=metrics["loss"],
+                val_or_node_accuracy=metrics["or_node_accuracy"],
+                val_sequence_accuracy=metrics["sequence_accuracy"],
+            )
+            key = _selection_key(metrics)
+            if best is None or key > best[0]:
+                best = (key, copy.deepcopy(member.state_dict()), {**metrics, "epoch": epoch})
+        history.append(record)
+        report_epoch(
+            callbacks,
+            epoch_offset + epoch,
+            total_epochs,
+            record["loss"],
+            {k: v for k, v in record.items() if k.startswith("val_")},
+        )
+    if best is None:  # no val split: the last epoch
+        return {"epoch": config.epochs}
+    member.load_state_dict(best[1])
+    return best[2]
+
+
+def train_aog_lstm(
+    domain: Domain,
+    annotated: Sequence[AnnotatedSample],
+    val: Sequence[AnnotatedSample] = (),
+    config: AOGLSTMConfig | None = None,
+    seed: int = 0,
+    callbacks: TrainCallbacks | None = None,
+) -> TrainResult:
+    """Train an AOG-LSTM (an ensemble when config.ensemble > 1) and select it on val.
+
+    Raises ValueError for no annotations, an unknown task, or choices that are not a parse
+    of their task's AOG; TrainingCancelled when the callbacks ask to stop.
+    """
+    config = config or AOGLSTMConfig()
+    if not annotated:
+        raise ValueError("no annotated samples to train the AOG-LSTM on")
+    threads = torch.get_num_threads()
+    # The model is small (batches of 40 × ~10 or-nodes): more threads than cores only adds
+    # contention, so use what the config says (the machine's 2 cores by default).
+    torch.set_num_threads(config.threads)
+    started = time.perf_counter()
+    try:
+        model = build_aog_lstm(config, domain, seed)
+        members = list(model.members) if isinstance(model, AOGLSTMEnsemble) else [model]
+        train, targets = _encode(model, list(annotated))
+        val = list(val)
+        history: list[dict] = []
+        member_metrics = []
+        total = config.epochs * len(members)
+        for k, member in enumerate(members):
+            member_metrics.append(
+                _train_member(
+                    member,
+                    train,
+                    targets,
+                    val,
+                    config,
+                    seed + k,
+                    callbacks,
+                    k * config.epochs,
+                    total,
+                    history,
+                    k,
+                )
+            )
+        model.eval()
+        metrics: dict[str, Any] = dict(aog_metrics(model, val)) if val else {}
+        metrics["selected_epochs"] = [m.get("epoch") for m in member_metrics]
+        metrics["train_seconds"] = time.perf_counter() - started
+        metrics["n_train"] = len(annotated)
+        metrics["threads"] = config.threads
+        assert int((targets != IGNORE).sum()) == int(train.mask.sum())
+        return TrainResult(model=model, metrics=metrics, history=history)
+    finally:
+        torch.set_num_threads(threads)
