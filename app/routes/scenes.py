@@ -6,8 +6,6 @@ scene as it is now, so nothing is overwritten silently).
 from __future__ import annotations
 
 import contextlib
-import hashlib
-import io
 import json
 from collections.abc import Iterator
 from pathlib import Path
@@ -15,9 +13,9 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, File, Form, Query, UploadFile
 from fastapi.responses import FileResponse
-from PIL import Image, UnidentifiedImageError
 from pydantic import ValidationError
 
+from app import uploads
 from app.deps import DomainDep, ReadSessionDep, SessionDep, SettingsDep, require
 from app.errors import ApiError, invalid, scene_error, validation_fields
 from app.models import Scene
@@ -38,15 +36,6 @@ from app.storage.errors import NotFound
 from ml.domain.errors import SceneError
 
 router = APIRouter(prefix="/api/scenes", tags=["scenes"])
-
-# What an uploaded image may be: the type is read from its bytes, never its name.
-IMAGE_FORMATS = {
-    "PNG": ("png", "image/png"),
-    "JPEG": ("jpg", "image/jpeg"),
-    "WEBP": ("webp", "image/webp"),
-}
-MAX_IMAGE_BYTES = 20 * 1024 * 1024
-MAX_IMAGE_PIXELS = 40_000_000  # a decompression bomb is refused before it is decoded
 
 NOT_FOUND = {404: {"model": ErrorResponse, "description": "No scene with that id."}}
 CONFLICT = {409: {"model": ErrorResponse, "description": "Stale version: `detail.current`."}}
@@ -132,7 +121,7 @@ def upload_scene(
         domain,
         objects=objects,
         agent=agent,
-        name=name or Path(image.filename or "").name[:300],
+        name=name or uploads.display_name(image.filename),
         split=split,
         source="upload",
         task=task or None,
@@ -146,41 +135,17 @@ def upload_scene(
 def store_image(data_dir: Path, images_dir: Path, upload: UploadFile) -> tuple[str, int, int]:
     """Check an uploaded image by its bytes, re-encode it (no metadata) under its hash.
 
-    Returns the path relative to the data directory, and the pixel size.
+    app.uploads does the checking (type from the bytes, size and pixel limits before decoding,
+    re-encoding); returns the path relative to the data directory, and the pixel size.
     """
-    data = upload.file.read(MAX_IMAGE_BYTES + 1)
-    if len(data) > MAX_IMAGE_BYTES:
-        raise ApiError(413, f"image over the limit of {MAX_IMAGE_BYTES} bytes")
     try:
-        with Image.open(io.BytesIO(data)) as probe:
-            kind = probe.format
-            width, height = probe.size
-            if kind not in IMAGE_FORMATS:
-                raise ApiError(415, f"image type {kind} not accepted; allowed: PNG, JPEG, WebP")
-            if width * height > MAX_IMAGE_PIXELS:
-                raise ApiError(
-                    413, f"image of {width}x{height} pixels over the limit of {MAX_IMAGE_PIXELS}"
-                )
-            probe.load()
-            clean = probe.convert("RGBA" if probe.mode in ("RGBA", "LA", "P") else "RGB")
-    except (UnidentifiedImageError, OSError, Image.DecompressionBombError, SyntaxError) as exc:
+        uploads.check_filename(upload.filename)
+        path, image = uploads.store_image(upload.file.read(uploads.MAX_IMAGE_BYTES + 1), images_dir)
+    except uploads.UploadRejected as exc:
         raise ApiError(
-            415, f"not a readable PNG, JPEG or WebP image ({type(exc).__name__})"
+            exc.status, exc.message, fields=[{"loc": ["body", "image"], "msg": exc.message}]
         ) from None
-    ext, _ = IMAGE_FORMATS[kind]
-    if ext == "jpg" and clean.mode == "RGBA":
-        clean = clean.convert("RGB")
-    out = io.BytesIO()
-    clean.save(out, format=kind)
-    encoded = out.getvalue()
-    name = f"{hashlib.sha256(encoded).hexdigest()}.{ext}"
-    images_dir.mkdir(parents=True, exist_ok=True)
-    target = images_dir / name
-    if not target.exists():
-        tmp = target.with_suffix(".tmp")
-        tmp.write_bytes(encoded)
-        tmp.replace(target)
-    return str(target.relative_to(data_dir)), width, height
+    return str(path.relative_to(data_dir)), image.width, image.height
 
 
 @router.get("", response_model=ScenesPublic, dependencies=[Depends(require("read"))])
@@ -237,12 +202,7 @@ def get_scene_image(scene_id: int, session: ReadSessionDep, settings: SettingsDe
     path = (root / scene.image).resolve()
     if root not in path.parents or not path.is_file():
         raise NotFound("image file of scene", scene_id)
-    media = {
-        ".png": "image/png",
-        ".jpg": "image/jpeg",
-        ".jpeg": "image/jpeg",
-        ".webp": "image/webp",
-    }.get(path.suffix.lower(), "application/octet-stream")
+    media = uploads.content_type_for(path)
     return FileResponse(
         path,
         media_type=media,
