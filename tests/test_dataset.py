@@ -18,10 +18,10 @@ from ml.household.dataset import (
     SPLITS,
     build_benchmark,
     extra_train,
-    format_stats,
     read_split,
 )
 from ml.household.simulator import execute
+from ml.household.stats import format_stats
 
 DOMAIN = load_household()
 # The installed console script when there is one (what a user runs), else the same entry point.
@@ -200,6 +200,7 @@ def _row(benchmark_dir: Path, **changes) -> str:
             {"scene": {"objects": [{"class": "sofa"}]}},
             "line 2: objects\\[0\\].class: unknown class",
         ),
+        ({"feasible": False}, "line 2: feasible is False but the plan says True"),
     ],
 )
 def test_read_split_names_the_line_and_the_problem(

@@ -69,7 +69,8 @@ def _positive(text: str) -> int:
 
 
 def run_build(args: argparse.Namespace) -> int:
-    from ml.household.dataset import build_benchmark, format_stats
+    from ml.household.dataset import build_benchmark
+    from ml.household.stats import format_stats
 
     start = time.perf_counter()
     stats = build_benchmark(

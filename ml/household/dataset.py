@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,10 +28,18 @@ import numpy as np
 from ml.domain.aog import AtomicAction
 from ml.domain.domain import Domain, Task
 from ml.domain.scene import Scene
+from ml.domain.vocabulary import TASK_FAIL
 from ml.household import load_household
 from ml.household.generator import GeneratorConfig, generate
 from ml.household.oracle import OracleLabel
 from ml.household.render import IMAGE_SIZE, render_png
+from ml.household.stats import (
+    MAX_FAIL_SHARE,
+    MIN_BRANCH_SHARE,
+    MIN_FAIL_SHARE,
+    balance_problems,
+    split_stats,
+)
 from ml.samples import AnnotatedSample, PlanSample, PoolItem
 
 DEFAULT_SEED = 0  # the seed of the recorded benchmark (docs, demo data)
@@ -40,8 +48,6 @@ LABELED_SPLITS = ("train", "val", "test", "test_unseen")
 # Stable numbers for the seed streams: (seed, split code, task number, attempt).
 _SPLIT_CODES = {"train": 1, "val": 2, "pool": 3, "test": 4, "test_unseen": 5, "extra": 6}
 FAIL_RATE = 0.15  # the share of infeasible samples per task aimed at (spec §6: 8-20%)
-MIN_BRANCH_SHARE = 0.10
-MIN_FAIL_SHARE, MAX_FAIL_SHARE = 0.08, 0.20
 MAX_ATTEMPTS = 100
 # Below this many samples per task the 10% rules cannot hold (one sample is already > 10%
 # of fewer than 10), so a smaller set is drawn once, unchecked.
@@ -128,8 +134,11 @@ class Sample:
                     )
         size = row.get("image_size") or IMAGE_SIZE
         feasible = row.get("feasible")
-        if choices is not None and feasible is None:
-            feasible = choices[0] == 0
+        if plan is not None:
+            planned = all(a.action != TASK_FAIL for a in plan)
+            if feasible is not None and feasible != planned:
+                raise ValueError(f"feasible is {feasible} but the plan says {planned}")
+            feasible = planned
         return cls(
             id=str(row["id"]),
             split=str(row.get("split", "")),
@@ -191,34 +200,6 @@ def n_infeasible(n: int) -> int:
     low = math.ceil(max(MIN_FAIL_SHARE, MIN_BRANCH_SHARE) * n)
     high = math.floor(MAX_FAIL_SHARE * n)
     return min(max(round(FAIL_RATE * n), low), high) if low <= high else round(FAIL_RATE * n)
-
-
-def branch_counts(task: Task, labels: Iterable[tuple[int, ...]]) -> dict[int, list[int]]:
-    """Or-node index -> how often each branch was chosen, over the parses given."""
-    counts: dict[int, list[int]] = {}
-    for choices in labels:
-        walk = task.aog.walk(choices)
-        for or_node, choice in zip(walk.or_nodes, choices, strict=True):
-            counts.setdefault(or_node, [0] * task.aog.n_branches(or_node))[choice] += 1
-    return counts
-
-
-def balance_problems(task: Task, labels: Sequence[tuple[int, ...]]) -> list[str]:
-    """What of spec §6's balance rules these labels of one task break (empty: none)."""
-    problems = []
-    n = len(labels)
-    failed = sum(1 for c in labels if c[0] == 1)
-    if n and not MIN_FAIL_SHARE <= failed / n <= MAX_FAIL_SHARE:
-        problems.append(f"{task.name}: infeasible in {failed}/{n} samples, outside 8-20%")
-    for or_node, counts in sorted(branch_counts(task, labels).items()):
-        reached = sum(counts)
-        for branch, count in enumerate(counts):
-            if count < MIN_BRANCH_SHARE * reached:
-                problems.append(
-                    f"{task.name}: or-node {task.aog.or_node_label(or_node)!r} branch {branch} "
-                    f"chosen {count}/{reached} times, under 10%"
-                )
-    return problems
 
 
 def _draw_task_samples(
@@ -329,92 +310,6 @@ def extra_train(
         scene, label = generate(task, rng, feasible=rng.random() >= FAIL_RATE, config=config)
         samples.append(_sample(f"extra-{k + 1:05d}", spec, task, scene, label))
     return samples
-
-
-# -- statistics ----------------------------------------------------------------------------
-
-
-def split_stats(samples: Sequence[Sample], domain: Domain | None = None) -> dict[str, Any]:
-    """Per task: counts, infeasible share and (labeled splits) per or-node branch counts."""
-    domain = domain or load_household()
-    by_task: dict[str, list[Sample]] = {}
-    for s in samples:
-        by_task.setdefault(s.task, []).append(s)
-    tasks: dict[str, Any] = {}
-    for name, items in by_task.items():
-        task = domain.task(name)
-        entry: dict[str, Any] = {"index": task.index, "n": len(items)}
-        labeled = [s.choices for s in items if s.choices is not None]
-        if labeled:
-            failed = sum(1 for c in labeled if c[0] == 1)
-            entry["infeasible"] = failed
-            entry["fail_rate"] = round(failed / len(labeled), 4)
-            entry["or_nodes"] = {
-                str(or_node): {
-                    "label": task.aog.or_node_label(or_node),
-                    "reached": sum(counts),
-                    "branches": counts,
-                }
-                for or_node, counts in sorted(branch_counts(task, labeled).items())
-            }
-            entry["balance_problems"] = balance_problems(task, labeled)
-        tasks[name] = entry
-    return {"n": len(samples), "tasks": tasks}
-
-
-def format_stats(stats: dict[str, Any]) -> str:
-    """The statistics as text tables: counts and fail rates, then branch frequencies."""
-    splits = stats["splits"]
-    names = list(splits)
-    tasks: dict[str, int] = {}
-    for split in splits.values():
-        for name, entry in split["tasks"].items():
-            tasks[name] = entry["index"]
-    order = sorted(tasks, key=tasks.get)  # type: ignore[arg-type]
-    lines = [f"household benchmark, seed {stats['seed']}", ""]
-    header = f"{'#':>2} {'task':<24}" + "".join(f"{n:>18}" for n in names)
-    lines += ["samples per task (infeasible share)", header, "-" * len(header)]
-    for name in order:
-        cells = []
-        for split in names:
-            entry = splits[split]["tasks"].get(name)
-            if entry is None:
-                cells.append(f"{'-':>18}")
-            elif "fail_rate" in entry:
-                cells.append(f"{entry['n']:>8} ({entry['fail_rate']:>6.1%})")
-            else:
-                cells.append(f"{entry['n']:>8} {'':>8}")
-        lines.append(f"{tasks[name]:>2} {name:<24}" + "".join(cells))
-    total = "".join(f"{splits[s]['n']:>18}" for s in names)
-    lines += ["-" * len(header), f"{'':>2} {'total':<24}" + total, ""]
-
-    labeled = [s for s in names if any("or_nodes" in e for e in splits[s]["tasks"].values())]
-    lines.append("or-node branch frequencies, % of the samples reaching the or-node (b0/b1/..)")
-    header = f"{'task / or-node':<52}" + "".join(f"{s:>13}" for s in labeled)
-    lines += [header, "-" * len(header)]
-    for name in order:
-        nodes: dict[str, str] = {}
-        for split in labeled:
-            for key, node in splits[split]["tasks"].get(name, {}).get("or_nodes", {}).items():
-                nodes.setdefault(key, node["label"])
-        for key in sorted(nodes, key=int):
-            cells = []
-            for split in labeled:
-                node = splits[split]["tasks"].get(name, {}).get("or_nodes", {}).get(key)
-                if node is None:
-                    cells.append(f"{'-':>13}")
-                    continue
-                shares = "/".join(f"{100 * c / node['reached']:.0f}" for c in node["branches"])
-                cells.append(f"{shares:>13}")
-            lines.append(f"{(name + ' ' + nodes[key])[:51]:<52}" + "".join(cells))
-    problems = [
-        p for s in names for e in splits[s]["tasks"].values() for p in e.get("balance_problems", [])
-    ]
-    lines += [
-        "",
-        "balance rules (spec §6): " + ("all met" if not problems else "; ".join(problems)),
-    ]
-    return "\n".join(lines)
 
 
 # -- writing -------------------------------------------------------------------------------
