@@ -34,11 +34,13 @@ def readyz(request: Request) -> Any:
         problems.append(f"database unreachable: {type(exc).__name__}: {exc}"[:300])
     models: dict[str, int | None] = {}
     cache = request.app.state.models
+    status = cache.status() if hasattr(cache, "status") else {}
     for kind in MODEL_KINDS:
         loaded = cache.get(kind)
         models[kind] = int(loaded.version) if loaded is not None else None
         if loaded is None:
-            problems.append(f"no active {kind} model loaded (run the 'pipeline' job)")
+            reason = (status.get(kind) or {}).get("error")
+            problems.append(reason or f"no active {kind} model loaded (run the 'pipeline' job)")
     ready = database_ok and not problems
     body = {"ready": ready, "database": database_ok, "models": models, "problems": problems}
     return JSONResponse(body, status_code=200 if ready else 503)
