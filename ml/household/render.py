@@ -48,25 +48,51 @@ def caption(cls: str, attributes: dict[str, str]) -> str:
     return f"{cls}: {states}" if states else cls
 
 
+def _intersection(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> int:
+    dx = min(a[2], b[2]) - max(a[0], b[0])
+    dy = min(a[3], b[3]) - max(a[1], b[1])
+    return dx * dy if dx > 0 and dy > 0 else 0
+
+
 def render(scene: Scene, size: tuple[int, int] = IMAGE_SIZE) -> Image.Image:
     width, height = size
     image = Image.new("RGB", size, BACKGROUND)
     draw = ImageDraw.Draw(image, "RGBA")
     font = _font(max(10, height // 36))
     # Big boxes first, so small ones (a cup on a table) stay visible on top.
-    for obj in sorted(scene.objects, key=lambda o: (-o.bbox[2] * o.bbox[3], o.cls)):
+    objects = sorted(scene.objects, key=lambda o: (-o.bbox[2] * o.bbox[3], o.cls))
+    boxes = []
+    for obj in objects:
         x, y, w, h = obj.bbox
         box = (round(x * width), round(y * height), round((x + w) * width), round((y + h) * height))
         color = CLASS_COLORS.get(obj.cls, _FALLBACK_COLOR)
         draw.rectangle(box, fill=(*color, 40), outline=color, width=3)
+        boxes.append((obj, box, color))
+    # Labels after every box, so no box hides a label; each takes the first spot around its
+    # box that no earlier label covers.
+    placed: list[tuple[int, int, int, int]] = []
+    for obj, box, color in boxes:
         text = caption(obj.cls, obj.attributes)
         left, top, right, bottom = draw.textbbox((0, 0), text, font=font)
-        tw, th = right - left, bottom - top
-        # The label sits on the box's top edge, inside the image.
-        tx = min(max(box[0], 0), width - tw - 6)
-        ty = box[1] - th - 6 if box[1] - th - 6 >= 0 else box[1] + 2
-        draw.rectangle((tx, ty, tx + tw + 6, ty + th + 6), fill=(*color, 220))
-        draw.text((tx + 3 - left, ty + 3 - top), text, fill=(255, 255, 255), font=font)
+        tw, th = right - left + 6, bottom - top + 6
+        spots = [
+            (box[0], box[1] - th),  # on the top edge, outside
+            (box[0], box[1] + 3),  # inside, at the top
+            (box[0], box[3]),  # under the bottom edge
+            (box[0], box[3] - th - 3),  # inside, at the bottom
+        ]
+        best, best_cover = None, None
+        for sx, sy in spots:
+            sx, sy = min(max(sx, 0), width - tw), min(max(sy, 0), height - th)
+            rect = (sx, sy, sx + tw, sy + th)
+            cover = sum(_intersection(rect, other) for other in placed)
+            if best_cover is None or cover < best_cover:
+                best, best_cover = rect, cover
+            if cover == 0:
+                break
+        placed.append(best)  # type: ignore[arg-type]
+        draw.rectangle(best, fill=(*color, 225))
+        draw.text((best[0] + 3 - left, best[1] + 3 - top), text, fill=(255, 255, 255), font=font)
     ax, ay = round(scene.agent[0] * width), round(scene.agent[1] * height)
     r = max(6, height // 40)
     draw.ellipse((ax - r, ay - r, ax + r, ay + r), fill=AGENT_COLOR, outline=(255, 255, 255))
