@@ -8,8 +8,10 @@ from __future__ import annotations
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError, VerifyMismatchError
 
-# argon2-cffi's defaults (RFC 9106 "low memory": t=3, m=64 MiB, p=4): ~50 ms per hash here.
-_hasher = PasswordHasher()
+# OWASP's Argon2id baseline (m=19 MiB, t=2, p=1): tens of milliseconds per hash on one core,
+# so a login stays quick on a 2-core machine under training load, while each guess offline
+# still costs 19 MiB of memory. Old hashes with other parameters keep verifying.
+_hasher = PasswordHasher(time_cost=2, memory_cost=19_456, parallelism=1)
 
 MIN_PASSWORD_LENGTH = 10
 MAX_PASSWORD_LENGTH = 1024  # hashing a megabyte password is a cheap denial of service
