@@ -150,11 +150,14 @@ def install_error_handlers(app: FastAPI) -> None:
         return _respond(ApiError(exc.status_code, message, detail=detail, headers=headers))
 
     @app.exception_handler(RequestValidationError)
-    async def _validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
+    async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
         fields = validation_fields(list(exc.errors()))
-        return _respond(
-            ApiError(422, summarize(fields) if fields else "invalid request", fields=fields)
-        )
+        message = summarize(fields) if fields else "invalid request"
+        content_type = request.headers.get("content-type", "")
+        if any(f["loc"] == ["body"] for f in fields) and "json" not in content_type:
+            # `curl -d` sends a form type: say what the API expects instead of "not a dict".
+            message += f"; send JSON with 'Content-Type: application/json' (got {content_type!r})"
+        return _respond(ApiError(422, message, fields=fields))
 
     @app.exception_handler(SceneError)
     async def _scene_error(_request: Request, exc: SceneError) -> JSONResponse:

@@ -282,3 +282,32 @@ def test_the_demo_setting_opens_plan_without_a_key(api_settings) -> None:
     with TestClient(create_app(demo)) as client:
         response = client.post("/plan", json=PLAN_BODY)
     assert response.status_code == 200, response.text
+
+
+def test_a_form_encoded_body_is_told_to_send_json(client) -> None:
+    response = client.post(
+        "/plan", content=json.dumps(PLAN_BODY), headers={"content-type": "text/plain"}
+    )
+    assert response.status_code == 422
+    assert "Content-Type: application/json" in response.json()["error"]["message"]
+
+
+def test_docs_list_every_api_route_and_batching_setting(client) -> None:
+    from pathlib import Path
+
+    from app.config import Settings
+
+    docs = (Path(__file__).resolve().parents[1] / "docs" / "api.md").read_text()
+    # Accounts and keys are documented with the permission matrix, in SECURITY.md.
+    elsewhere = ("/api/users", "/api/keys", "/api/session")
+    for route in client.app.routes:
+        path = getattr(route, "path", "")
+        if not getattr(route, "include_in_schema", False) or path.startswith(elsewhere):
+            continue
+        if path.startswith(("/api/", "/plan", "/healthz", "/readyz")):
+            documented = path.replace("{scene_id}", "{id}").replace("{annotation_id}", "{id}")
+            documented = documented.replace("{sample_id}", "{id}").replace("{job_id}", "{id}")
+            assert documented in docs, f"{path} is missing from docs/api.md"
+    for name in Settings.model_fields:
+        if name.startswith("plan_"):
+            assert name.upper() in docs, f"AOGPLAN_{name.upper()} is missing from docs/api.md"
