@@ -360,8 +360,10 @@ class ParseStates:
         first_leaf = np.full(n_b, t.max_leaves, dtype=np.int64)  # pad: no leaf
         first_object = np.full(n_b, t.n_objects, dtype=np.int64)  # pad: the agent column
         first_action = np.full(n_b, t.n_actions, dtype=np.int64)  # pad: "no action"
-        # What kind of branch: 0 = a single leaf, 1 = empty (ε), 2 = a subtree, 3 = padding.
-        branch_kind = np.full(n_b, 3, dtype=np.int64)
+        # What kind of branch: 0 = a single leaf, 1 = empty (ε), 2 = a subtree whose
+        # alternatives are all subtrees, 3 = a subtree beside a leaf or an empty branch (e.g.
+        # "the plan, or fail"), 4 = padding.
+        branch_kind = np.full(n_b, 4, dtype=np.int64)
         positions = t.leaf_position[row]
         for b, child in enumerate(children):
             branch_node[b] = child
@@ -373,6 +375,9 @@ class ParseStates:
                 first_action[b] = t.leaf_action[row, leaves[0]]
             node_type = aog.nodes[child].type
             branch_kind[b] = 0 if node_type == LEAF else (1 if not leaves else 2)
+        subtrees = branch_kind[: len(children)] == 2
+        if subtrees.any() and not subtrees.all():
+            branch_kind[: len(children)][subtrees] = 3
         # Where the plan so far has been: per primitive action, the object of its most recent
         # leaf; the agent's initial position (column n_objects) where it has not occurred.
         last_object = np.full(t.n_actions, t.n_objects, dtype=np.int64)

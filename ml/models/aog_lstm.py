@@ -241,6 +241,9 @@ class LeafFeasibility(nn.Module):
         self.pair = nn.Embedding(n_pairs, state_dim)
         self.action = nn.Embedding(self.n_a, state_dim)
         self.object = nn.Embedding(self.n_o, state_dim)
+        # Shared by every leaf (e.g. "an absent object cannot be acted on"): one vector that
+        # pays the L1 penalty once, where per-pair weights would pay it per pair.
+        self.shared = nn.Parameter(torch.zeros(state_dim))
         self.preceding = nn.Embedding(n_pairs, n_pairs)
         # The state of each object that the plan involves before the leaf, per atomic action:
         # pouring into the cup may depend on the source poured from.
@@ -266,7 +269,7 @@ class LeafFeasibility(nn.Module):
         o = leaf_object.clamp(max=self.n_o - 1)
         pair = a * self.n_o + o
         own = object_state.gather(1, leaf_object.unsqueeze(-1).expand(-1, -1, s))  # (B, L, s)
-        weights = self.pair(pair) + self.action(a) + self.object(o)  # (B, L, s)
+        weights = self.pair(pair) + self.action(a) + self.object(o) + self.shared  # (B, L, s)
         logit = (weights * own).sum(-1) + self.bias(pair).squeeze(-1)  # (B, L)
         logit = logit + (self.preceding(pair) * preceding).sum(-1)
         relation = self.context.weight.view(-1, self.n_o, s)[pair]  # (B, L, n_o, s)
@@ -284,23 +287,40 @@ class BranchScorer(nn.Module):
     """ "ours": one score per branch, linear in what the branch is about, by kind of branch.
 
     Kinds: a single leaf (one kind per primitive action: every `move_to` branch is scored
-    alike, whichever object it is about), an empty branch, a subtree. The inputs: the
-    subtree's feasibility (log-odds), the distances from the branch's first-leaf object to
-    where the plan so far has been (per primitive action, its most recent object; the
-    agent's start where it has not occurred), which actions have occurred, the state of the
-    first-leaf object and of the previous leaf's object. `hidden > 0` adds a small MLP on the
-    same inputs for interactions a linear score cannot express.
+    alike, whichever object it is about), an empty branch, a subtree among subtrees, a
+    subtree beside a leaf or an empty branch (e.g. "the plan, or fail"). Per kind, the score is
+
+        softplus(a_k) * feasibility + b_k * distance + w_k . subject's state + c_k
+
+    - feasibility: the branch subtree's log-odds of being carried out; its weight is kept
+      positive, since a branch that cannot be carried out is never the better choice;
+    - distance: from the branch's first-leaf object to where the agent is now, a learnt
+      convex mix (shared by all kinds) over "the object of the most recent leaf with
+      action a" for every primitive action a, and the agent's start;
+    - the subject: the branch's first-leaf object, or where that is no scene object (as
+      `water` in pour_away(water)) the object of the previous leaf; its state is its
+      present flag and attribute one-hots;
+    - an empty branch ("do nothing") is the baseline: its score is its bias alone, so that
+      what it means is never mixed across or-nodes.
+
+    `hidden > 0` adds a small MLP on the same inputs for interactions a linear score cannot
+    express; `config.lstm_in_scorer` adds a per-kind linear read of the LSTM state h_t.
     """
 
     def __init__(self, tables: GraphTables, state_dim: int, config: AOGLSTMConfig) -> None:
         super().__init__()
         n_a = tables.n_actions
         self.n_a = n_a
-        self.n_kinds = n_a + 3  # leaf kinds per action, empty, subtree, padding
-        self.dim = 1 + (n_a + 1) + n_a + 2 * state_dim
+        self.n_kinds = n_a + 4  # leaf kinds per action, empty, 2 subtree kinds, padding
+        self.dim = state_dim
         self.weights = nn.Embedding(self.n_kinds, self.dim)
+        self.feasible = nn.Embedding(self.n_kinds, 1)
+        self.distance = nn.Embedding(self.n_kinds, 1)
         self.bias = nn.Embedding(self.n_kinds, 1)
+        self.where = nn.Parameter(torch.zeros(n_a + 1))  # logits over the position slots
         nn.init.normal_(self.weights.weight, std=0.01)
+        nn.init.zeros_(self.feasible.weight)
+        nn.init.zeros_(self.distance.weight)
         nn.init.zeros_(self.bias.weight)
         self.lstm = None
         if config.lstm_in_scorer:
@@ -309,13 +329,14 @@ class BranchScorer(nn.Module):
         self.mlp = None
         if config.scorer_hidden > 0:
             self.mlp = nn.Sequential(
-                nn.Linear(self.dim + self.n_kinds, config.scorer_hidden),
+                nn.Linear(self.dim + 2 + self.n_kinds, config.scorer_hidden),
                 nn.ReLU(),
                 nn.Dropout(config.dropout),
                 nn.Linear(config.scorer_hidden, 1),
             )
 
     def l1(self) -> torch.Tensor:
+        # Not the few distance weights (one per kind): L1 there only blunts comparisons.
         return self.weights.weight.abs().sum()
 
     def kinds(self, branch_kind: torch.Tensor, first_action: torch.Tensor) -> torch.Tensor:
@@ -323,18 +344,26 @@ class BranchScorer(nn.Module):
         return torch.where(branch_kind == 0, leaf_kind, self.n_a + branch_kind - 1)
 
     def forward(
-        self, x: torch.Tensor, kind: torch.Tensor, h: torch.Tensor | None = None
+        self,
+        feasible: torch.Tensor,
+        distances: torch.Tensor,
+        x: torch.Tensor,
+        kind: torch.Tensor,
+        h: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        # x: (..., dim), kind: (...) -> scores (...)
-        # An empty branch ("do nothing") is the baseline the others are scored against: a
-        # bias, no inputs, so that what it means is never mixed across or-nodes.
-        x = x * (kind != self.n_a).unsqueeze(-1)
-        score = (self.weights(kind) * x).sum(-1) + self.bias(kind).squeeze(-1)
+        # feasible: (..., 1); distances: (..., n_a + 1); x: (..., dim); kind: (...) -> (...)
+        inputs = kind != self.n_a  # empty branches read nothing
+        now = (distances * self.where.softmax(0)).sum(-1) * inputs  # (...)
+        x = x * inputs.unsqueeze(-1)
+        score = F.softplus(self.feasible(kind)).squeeze(-1) * feasible.squeeze(-1) * inputs
+        score = score + self.distance(kind).squeeze(-1) * now
+        score = score + (self.weights(kind) * x).sum(-1) + self.bias(kind).squeeze(-1)
         if self.lstm is not None and h is not None:
             score = score + (self.lstm(kind) * h).sum(-1)
         if self.mlp is not None:
             onehot = F.one_hot(kind, self.n_kinds).to(x.dtype)
-            score = score + self.mlp(torch.cat([x, onehot], dim=-1)).squeeze(-1)
+            extra = torch.cat([feasible * inputs.unsqueeze(-1), now.unsqueeze(-1), x, onehot], -1)
+            score = score + self.mlp(extra).squeeze(-1)
         return score
 
 
@@ -420,26 +449,20 @@ class AOGLSTM(nn.Module):
         # Decisions turn on differences of a few hundredths of the image: scale distances up
         # so that a linear score reaches a confident margin with weights of moderate size.
         dist = dist * DISTANCE_SCALE
-        has = table["has_action"][states].unsqueeze(2).expand(-1, -1, n_b, -1)
+        # The state of what the branch is about: its first leaf's object, or, where that is
+        # no scene object (pour_away(water)), the object the plan touched last.
         state = ctx["object_state"]  # (B, n + 1, s)
         first_state = state.gather(1, first_object.view(batch, -1, 1).expand(-1, -1, s))
+        first_state = first_state.view(batch, steps, n_b, s)
         previous = table["last_leaf_object"][states]  # (B, T)
         prev_state = state.gather(1, previous.unsqueeze(-1).expand(-1, -1, s))  # (B, T, s)
-        x = torch.cat(
-            [
-                feasible,
-                dist,
-                has,
-                first_state.view(batch, steps, n_b, s),
-                prev_state.unsqueeze(2).expand(-1, -1, n_b, -1),
-            ],
-            dim=-1,
-        )  # (B, T, n_b, dim)
+        in_scene = first_state[..., :1] > 0  # the present flag
+        x = torch.where(in_scene, first_state, prev_state.unsqueeze(2))  # (B, T, n_b, s)
         kind = self.scorer.kinds(table["branch_kind"][states], table["first_action"][states])
         hidden = None
         if h is not None and self.config.lstm_in_scorer:
             hidden = self.dropout(h).unsqueeze(2).expand(-1, -1, n_b, -1)
-        logits = self.scorer(x, kind, hidden)  # (B, T, n_b)
+        logits = self.scorer(feasible, dist, x, kind, hidden)  # (B, T, n_b)
         return logits.masked_fill(~valid, NEG_INF)
 
     def l1_penalty(self) -> torch.Tensor:
