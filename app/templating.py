@@ -56,9 +56,11 @@ def render(
     request: Request, name: str, context: dict[str, Any] | None = None, status_code: int = 200
 ) -> HTMLResponse:
     """Render a page template with what every page needs (the CSRF token, the active nav)."""
-    ctx: dict[str, Any] = {"csrf_token": csrf_token_for(request), "user": None}
-    ctx["user"] = getattr(request.state, "user", None)
+    user = getattr(request.state, "user", None)
+    ctx: dict[str, Any] = {"csrf_token": csrf_token_for(request), "user": user}
     ctx.update(context or {})
+    # Scripts name the person in what they save (annotator, reviewer).
+    ctx["page_data"] = {**ctx.get("page_data", {}), "user": getattr(user, "name", "") or ""}
     return templates.TemplateResponse(request, name, ctx, status_code=status_code)
 
 

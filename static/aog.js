@@ -127,17 +127,21 @@ export const planOf = (aog, w) => w.plan.map((i) => aog.nodes[i].atomic);
  * reads top to bottom): each leaf takes a row; a parent sits midway between its first and
  * last child.
  */
-export function layout(aog, { colWidth = 132, rowHeight = 24, pad = 14 } = {}) {
+export function layout(aog, { colWidth = 150, rowHeight = 22, pad = 24 } = {}) {
   const { nodes } = aog;
   const pos = new Array(nodes.length);
-  let row = 0;
+  let y = pad;
   let maxDepth = 0;
+  let right = 0;
   const place = (i, depth) => {
     const n = nodes[i];
     maxDepth = Math.max(maxDepth, depth);
     if (!n.children.length) {
-      pos[i] = { x: pad + depth * colWidth, y: pad + row * rowHeight + rowHeight / 2, depth };
-      row += 1;
+      // An ε branch does nothing: a thinner row keeps the graph compact.
+      const h = isEpsilon(n) ? Math.round(rowHeight * 0.64) : rowHeight;
+      pos[i] = { x: pad + depth * colWidth, y: y + h / 2, depth };
+      y += h;
+      right = Math.max(right, pos[i].x + 12 + leafText(n).length * 6.9);
       return;
     }
     for (const c of n.children) place(c, depth + 1);
@@ -145,10 +149,13 @@ export function layout(aog, { colWidth = 132, rowHeight = 24, pad = 14 } = {}) {
     pos[i] = { x: pad + depth * colWidth, y: (Math.min(...ys) + Math.max(...ys)) / 2, depth };
   };
   if (nodes.length) place(0, 0);
-  // Leaves are drawn at their own depth; labels extend right of them.
-  const width = pad * 2 + maxDepth * colWidth + 190;
-  const height = pad * 2 + row * rowHeight;
-  return { pos, width, height, rowHeight };
+  return { pos, width: Math.ceil(right + pad), height: Math.ceil(y + pad), rowHeight };
+}
+
+/** An or-node's label as drawn: `O{open(tea_box) | ε}` reads better as `open(tea_box)?`. */
+export function displayLabel(label) {
+  const m = /^O\{\s*(.+?)\s*\|\s*ε\s*\}$/.exec(String(label || ""));
+  return m ? `${m[1]}?` : String(label || "");
 }
 
 /**
@@ -189,6 +196,8 @@ export function drawAog(svgEl, aog, opts = {}) {
       edges.append(
         svg("path", {
           class: cls.join(" "),
+          "data-or-node": n.type === "or" ? n.index : null,
+          "data-branch": n.type === "or" ? b : null,
           d: `M${p.x + 7},${p.y} C${mid},${p.y} ${mid},${q.y} ${q.x - 7},${q.y}`,
         }),
       );
@@ -197,7 +206,9 @@ export function drawAog(svgEl, aog, opts = {}) {
           "g",
           {
             class: `branch-key${w.kept[c] ? "" : " pruned"}${n.index === w.next ? " live" : ""}`,
-            transform: `translate(${q.x - 22},${q.y - 9})`,
+            "data-or-node": n.index,
+            "data-branch": b,
+            transform: `translate(${q.x - 21},${q.y - 7})`,
           },
           svg("rect", { width: 14, height: 14, rx: 3 }),
           svg("text", { x: 7, y: 11, "text-anchor": "middle" }, String(b + 1)),
@@ -224,7 +235,7 @@ export function drawAog(svgEl, aog, opts = {}) {
     });
     if (n.type === "or") {
       g.append(svg("path", { d: "M0,-8 L8,0 L0,8 L-8,0 Z" }));
-      g.append(svg("text", { class: "or-label", x: 10, y: -7 }, shortLabel(n.label)));
+      g.append(svg("text", { class: "or-label", x: 10, y: -7 }, shortLabel(displayLabel(n.label))));
       if (orderOf.has(n.index) || n.index === w.next) {
         const num = orderOf.get(n.index) ?? w.orNodes.length + 1;
         g.append(
@@ -278,7 +289,7 @@ export function drawAog(svgEl, aog, opts = {}) {
 // Long or-node labels (O{open(tea_box) | ε}) would run into the next column.
 function shortLabel(label) {
   const s = String(label || "");
-  return s.length > 22 ? `${s.slice(0, 21)}…` : s;
+  return s.length > 20 ? `${s.slice(0, 19)}…` : s;
 }
 
 /** The or-nodes of an AOG in depth-first order (all of them, not only one parse's). */

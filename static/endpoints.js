@@ -29,9 +29,10 @@ export const tasks = {
 export const samples = {
   list: (params) => get(`/api/samples${qs(params)}`),
   get: (id) => get(`/api/samples/${id}`),
-  accept: (id, version) => post(`/api/samples/${id}/accept`, { version }),
-  reject: (id, version) => post(`/api/samples/${id}/reject`, { version }),
-  correct: (id, version, choices) => post(`/api/samples/${id}/correct`, { version, choices }),
+  // action: accept | correct (with choices: they become an annotation) | reject. `version` is
+  // the one read, so two reviewers never overwrite each other silently (409).
+  review: (id, action, version, { choices, reviewer } = {}) =>
+    post(`/api/samples/${id}/review`, { action, version, choices, reviewer }),
 };
 
 export const jobs = {
@@ -43,8 +44,8 @@ export const jobs = {
 
 export const models = {
   list: (params) => get(`/api/models${qs(params)}`),
-  get: (id) => get(`/api/models/${id}`),
-  activate: (id) => post(`/api/models/${id}/activate`),
+  get: (kind, version) => get(`/api/models/${kind}/${version}`),
+  activate: (kind, version) => post(`/api/models/${kind}/${version}/activate`),
 };
 
 export const plan = (task, scene, decoder) => post("/plan", { task, scene, decoder });

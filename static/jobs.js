@@ -118,7 +118,10 @@ function historySeries(history) {
       acc.get(name).push([h.step, v]);
     }
   }
-  const toSeries = (m) => [...m].map(([name, points]) => ({ name, points }));
+  // One stage (a single job): the metric's name alone; the pipeline keeps its stage prefix.
+  const stages = new Set((history || []).map((h) => h.stage || "training"));
+  const short = (name) => (stages.size > 1 ? title(name) : title(name.split(": ").pop()));
+  const toSeries = (m) => [...m].map(([name, points]) => ({ name: short(name), points }));
   return { loss: toSeries(loss), acc: toSeries(acc) };
 }
 
@@ -156,6 +159,7 @@ function renderDetail(job) {
     const pre = $("#job-log");
     const atBottom = pre.scrollHeight - pre.scrollTop - pre.clientHeight < 24;
     for (const line of job.log) {
+      if (line.id <= lastLogId) continue; // two polls may overlap; each line shows once
       pre.append(document.createTextNode(`${new Date(line.at).toLocaleTimeString()}  ${line.level === "info" ? "" : `[${line.level}] `}${line.message}\n`));
       lastLogId = Math.max(lastLogId, line.id);
     }
@@ -172,7 +176,15 @@ function resultText(result) {
   return parts.slice(0, 6).join(" · ");
 }
 
-async function poll() {
+let polling = null;
+
+/** Refresh the list and the selected job; overlapping calls share one refresh. */
+function poll() {
+  if (!polling) polling = refresh().finally(() => (polling = null));
+  return polling;
+}
+
+async function refresh() {
   clearTimeout(timer);
   try {
     const r = await jobs.list({ limit: 30 });

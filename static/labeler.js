@@ -214,16 +214,33 @@ async function save() {
 
 function showConflict(err) {
   setSaveState("conflict", err.message);
-  const banner = $("#conflict");
-  const theirs = err.body?.error?.detail?.current?.version;
+  const current = err.body?.error?.detail?.current;
+  const theirs = current?.scene ?? current;
   replace(
     $("#conflict-text"),
     "Someone else saved this scene",
-    theirs ? ` (it is now at version ${theirs})` : "",
-    " while you were editing. Your latest changes were NOT saved, and nothing of theirs was overwritten. Reload to see their version, then redo your change.",
+    theirs?.version ? ` (it is now at version ${theirs.version})` : "",
+    " while you were editing. Your latest changes were NOT saved, and nothing of theirs was overwritten.",
+    theirs?.objects ? el("span", { class: "conflict-diff" }, ` ${changesText(scene.objects, theirs.objects)}`) : "",
+    " Reload to see their version, then redo your change.",
   );
-  banner.hidden = false;
+  $("#conflict").hidden = false;
   $("#conflict-reload").focus();
+}
+
+// What the other person changed, against the version this page started from.
+function changesText(base, theirs) {
+  const key = (o) => JSON.stringify([o.bbox, o.attributes || {}]);
+  const before = new Map(base.map((o) => [o.class, key(o)]));
+  const after = new Map(theirs.map((o) => [o.class, key(o)]));
+  const added = [...after.keys()].filter((c) => !before.has(c));
+  const removed = [...before.keys()].filter((c) => !after.has(c));
+  const changed = [...after.keys()].filter((c) => before.has(c) && before.get(c) !== after.get(c));
+  const parts = [];
+  if (added.length) parts.push(`added ${added.map(title).join(", ")}`);
+  if (removed.length) parts.push(`removed ${removed.map(title).join(", ")}`);
+  if (changed.length) parts.push(`changed ${changed.map(title).join(", ")}`);
+  return parts.length ? `They ${parts.join("; ")}.` : "Their boxes match the ones you started from.";
 }
 
 $("#conflict-reload").addEventListener("click", () => location.reload());
@@ -364,7 +381,7 @@ function renderClassPicker() {
             onclick: () => setClass(selected, c),
             title: used.has(c) && used.get(c) !== selected ? "already in this scene" : "",
           },
-          el("kbd", {}, i < 9 ? String(i + 1) : "·"),
+          i < 9 ? el("kbd", {}, String(i + 1)) : el("span", { class: "kbd-blank" }),
           el("span", { class: "swatch", style: `background:${classColor(classes, c)}` }),
           el("span", {}, title(c)),
           used.has(c) ? el("span", { class: "used-mark", "aria-label": "in scene" }, "✓") : null,

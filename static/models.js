@@ -8,7 +8,7 @@ for (const button of $$("[data-activate]")) {
     const label = button.dataset.label;
     button.disabled = true;
     try {
-      await models.activate(Number(button.dataset.activate));
+      await models.activate(button.dataset.kind, Number(button.dataset.version));
       toast(`${label} is now active.`, "ok");
       location.reload();
     } catch (err) {

@@ -245,9 +245,12 @@ async function save() {
   $("#save").disabled = true;
   try {
     if (data.correcting && suggestion) {
-      await samples.correct(suggestion.sample_id, suggestion.sample_version, choices);
+      await samples.review(suggestion.sample_id, "correct", suggestion.sample_version, {
+        choices,
+        reviewer: data.user || "",
+      });
     } else {
-      const body = { scene_id: scene.id, task: task.name, choices };
+      const body = { scene_id: scene.id, task: task.name, choices, annotator: data.user || "" };
       if (savedVersion !== null) body.version = savedVersion;
       const r = await annotations.save(body);
       savedVersion = r?.version ?? savedVersion;

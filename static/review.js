@@ -3,7 +3,7 @@
 // Correct (C: the or-node labeler, pre-filled; saving makes it an annotation), Reject (R).
 
 import { branchText, normalizeAog, walk } from "./aog.js";
-import { count, rows, samples, scenes } from "./endpoints.js";
+import { samples } from "./endpoints.js";
 import { SceneView } from "./scene-view.js";
 import { $, atomicText, el, pageData, replace, title, toast, typingIn } from "./ui.js";
 
@@ -13,38 +13,15 @@ const counts = { ...data.counts };
 const aogs = Object.fromEntries(
   Object.entries(data.tasks).map(([name, t]) => [name, normalizeAog(t.aog)]),
 );
-const PAGE = 50;
-let queue = [];
-let total = 0;
+// The server embeds the first batch of the queue (most uncertain first) with its scenes; when
+// it runs out while more samples match, a reload fetches the next batch.
+let queue = data.queue;
+let total = data.matching;
 let index = 0;
 let busy = false;
-const sceneCache = new Map();
 let view = null;
 
 sessionStorage.setItem("review-query", location.search);
-
-async function load() {
-  const params = {
-    task: filters.task,
-    review_state: filters.state,
-    min_uncertainty: filters.min_uncertainty,
-    max_uncertainty: filters.max_uncertainty,
-    order: "uncertainty_desc",
-    limit: PAGE,
-  };
-  try {
-    const r = await samples.list(params);
-    queue = rows(r);
-    total = count(r);
-  } catch (err) {
-    replace($("#sample-title"), "Samples could not be loaded");
-    replace($("#sample-meta"), err.message);
-    return;
-  }
-  index = 0;
-  renderQueue();
-  show();
-}
 
 function renderCounts() {
   for (const node of document.querySelectorAll("[data-count]")) {
@@ -96,13 +73,7 @@ function renderQueue() {
 
 const fmt = (x) => (typeof x === "number" ? x.toFixed(3) : "—");
 
-async function sceneOf(sample) {
-  if (sample.scene?.objects) return { id: sample.scene_id, ...sample.scene };
-  if (!sceneCache.has(sample.scene_id)) sceneCache.set(sample.scene_id, scenes.get(sample.scene_id));
-  return sceneCache.get(sample.scene_id);
-}
-
-async function show() {
+function show() {
   const s = queue[index];
   const buttons = ["#accept", "#correct", "#reject"].map((q) => $(q));
   for (const b of buttons) b.disabled = !s;
@@ -121,14 +92,8 @@ async function show() {
     s.model ? ` · ${s.model.kind} v${s.model.version}` : "",
   );
   renderParse(s);
-  let sc;
-  try {
-    sc = await sceneOf(s);
-  } catch (err) {
-    toast(`Scene ${s.scene_id}: ${err.message}`, "error");
-    return;
-  }
-  if (queue[index] !== s) return; // the reviewer moved on while it loaded
+  const sc = data.scenes[s.scene_id];
+  if (!sc) return;
   const stage = $("#stage");
   stage.replaceChildren();
   view = new SceneView(stage, {
@@ -203,7 +168,7 @@ async function decide(action) {
   }
   busy = true;
   try {
-    const r = action === "accept" ? await samples.accept(s.id, s.version) : await samples.reject(s.id, s.version);
+    const r = await samples.review(s.id, action, s.version, { reviewer: data.user || "" });
     const newState = r?.review_state ?? (action === "accept" ? "accepted" : "rejected");
     counts[s.review_state] = Math.max(0, (counts[s.review_state] ?? 0) - 1);
     counts[newState] = (counts[newState] ?? 0) + 1;
@@ -217,7 +182,7 @@ async function decide(action) {
       index = Math.min(index + 1, queue.length - 1);
     }
     renderQueue();
-    if (!queue.length && total > 0) await load();
+    if (!queue.length && total > 0) location.reload();
     else show();
   } catch (err) {
     toast(`Not recorded: ${err.message}`, "error", 8000);
@@ -244,4 +209,5 @@ document.addEventListener("keydown", (e) => {
   }
 });
 
-load();
+renderQueue();
+show();

@@ -103,6 +103,7 @@ export class SceneView {
   drawBoxes() {
     const { classes = [], classAttrs = {} } = this.opts;
     this.boxLayer.replaceChildren();
+    const measured = [];
     this.objects.forEach((o, i) => {
       const b = this.px(o);
       const color = classColor(classes, o.class);
@@ -116,12 +117,11 @@ export class SceneView {
       g.append(svg("rect", { class: "box-rect", x: b.x, y: b.y, width: b.w, height: b.h }));
       const states = stateText(o, classAttrs);
       const text = states ? `${title(o.class)} · ${states}` : title(o.class);
-      const tagW = 8 + text.length * 6.4;
       const ty = b.y >= 18 ? b.y - 18 : b.y;
-      g.append(
-        svg("rect", { class: "box-tag", x: b.x, y: ty, width: tagW, height: 18, rx: 3 }),
-        svg("text", { class: "box-tag-text", x: b.x + 4, y: ty + 13 }, text),
-      );
+      const tag = svg("rect", { class: "box-tag", x: b.x, y: ty, width: 8 + text.length * 7, height: 18, rx: 3 });
+      const label = svg("text", { class: "box-tag-text", x: b.x + 4, y: ty + 13 }, text);
+      g.append(tag, label);
+      measured.push([tag, label]);
       if (sel && this.opts.editable) {
         for (const [hx, hy, name] of handlePoints(b)) {
           g.append(
@@ -138,6 +138,11 @@ export class SceneView {
       }
       this.boxLayer.append(g);
     });
+    // Fit each tag to its text as the browser sets it (fonts differ between machines).
+    for (const [tag, label] of measured) {
+      const w = label.getComputedTextLength?.();
+      if (w) tag.setAttribute("width", w + 8);
+    }
   }
 
   drawAgent() {

@@ -165,7 +165,7 @@ def dashboard(request: Request, session: ReadSessionDep) -> HTMLResponse:
     annotated = counts_by(session, Annotation.task_id)
     generated = counts_by(session, GeneratedSample.task_id)
     reviews: dict[int, dict[str, int]] = {}
-    for (task_id, state), n in session.execute(
+    for task_id, state, n in session.execute(
         select(GeneratedSample.task_id, GeneratedSample.review_state, func.count()).group_by(
             GeneratedSample.task_id, GeneratedSample.review_state
         )
@@ -492,6 +492,10 @@ def _next_unannotated(session: Session, task: Task, after: int) -> int | None:
     return found
 
 
+# The review page embeds this many samples of its queue; the next batch is a page reload.
+REVIEW_BATCH = 60
+
+
 @router.get("/review", response_class=HTMLResponse, dependencies=ReadPage)
 def review_page(
     request: Request,
@@ -505,13 +509,80 @@ def review_page(
     """Generated samples, most uncertain first: accept, correct or reject each."""
     tasks = tasks_of(session)
     problems = []
-    if state not in ("", *REVIEW_STATES):
+    if state not in REVIEW_STATES:
         problems.append(f"unknown review state {state!r}; allowed: {', '.join(REVIEW_STATES)}")
         state = "pending"
-    if task and _task_by_name(session, task) is None:
-        problems.append(f"unknown task {task!r}")
+    task_row = _task_by_name(session, task) if task else None
+    if task and task_row is None:
+        problems.append(
+            f"unknown task {task!r}; allowed: {', '.join(t.name for t in tasks) or 'none'}"
+        )
         task = ""
+    if (
+        min_uncertainty is not None
+        and max_uncertainty is not None
+        and min_uncertainty > max_uncertainty
+    ):
+        problems.append(
+            f"uncertainty from {min_uncertainty} is above to {max_uncertainty}; both ignored"
+        )
+        min_uncertainty = max_uncertainty = None
+    # The uncertainty range filters here: the samples API filters by task and state only.
+    where = [GeneratedSample.review_state == state]
+    if task_row is not None:
+        where.append(GeneratedSample.task_id == task_row.id)
+    if min_uncertainty is not None:
+        where.append(GeneratedSample.uncertainty >= min_uncertainty)
+    if max_uncertainty is not None:
+        where.append(GeneratedSample.uncertainty <= max_uncertainty)
+    matching = session.scalar(select(func.count()).select_from(GeneratedSample).where(*where))
+    batch = list(
+        session.scalars(
+            select(GeneratedSample)
+            .where(*where)
+            .order_by(GeneratedSample.uncertainty.desc(), GeneratedSample.id)
+            .limit(REVIEW_BATCH)
+        )
+    )
+    models = {
+        m.id: {"kind": m.kind, "version": m.version}
+        for m in session.scalars(
+            select(ModelVersion).where(
+                ModelVersion.id.in_({s.model_version_id for s in batch if s.model_version_id})
+            )
+        )
+    }
+    scene_ids = {s.scene_id for s in batch}
+    scenes = {
+        sc.id: scene_json(sc)
+        for sc in session.scalars(select(Scene).where(Scene.id.in_(scene_ids)))
+    }
+    names = {t.id: t.name for t in tasks}
+    queue = [
+        {
+            "id": s.id,
+            "scene_id": s.scene_id,
+            "task": names.get(s.task_id, ""),
+            "choices": s.choices,
+            "distributions": s.distributions,
+            "plan": s.plan,
+            "feasible": s.feasible,
+            "uncertainty": s.uncertainty,
+            "review_state": s.review_state,
+            "reviewer": s.reviewer,
+            "version": s.version,
+            "model": models.get(s.model_version_id),
+        }
+        for s in batch
+    ]
     counts = counts_by(session, GeneratedSample.review_state)
+    filters = {
+        "task": task,
+        "state": state,
+        "min_uncertainty": min_uncertainty,
+        "max_uncertainty": max_uncertainty,
+    }
+    used_tasks = {q["task"] for q in queue}
     return render(
         request,
         "review.html",
@@ -521,21 +592,17 @@ def review_page(
             "states": REVIEW_STATES,
             "counts": counts,
             "problems": problems,
-            "filters": {
-                "task": task,
-                "state": state,
-                "min_uncertainty": min_uncertainty,
-                "max_uncertainty": max_uncertainty,
-            },
+            "filters": filters,
+            "matching": matching or 0,
             "page_data": {
                 **vocabulary_json(domain),
-                "filters": {
-                    "task": task,
-                    "state": state,
-                    "min_uncertainty": min_uncertainty,
-                    "max_uncertainty": max_uncertainty,
+                "filters": filters,
+                "queue": queue,
+                "matching": matching or 0,
+                "scenes": scenes,
+                "tasks": {
+                    t.name: task_json(session, t, domain) for t in tasks if t.name in used_tasks
                 },
-                "tasks": {t.name: task_json(session, t, domain) for t in tasks},
                 "counts": {s: counts.get(s, 0) for s in REVIEW_STATES},
             },
         },

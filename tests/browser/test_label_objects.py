@@ -1,0 +1,103 @@
+"""Object labeling in a real browser: draw, label, autosave, reload; and the edit conflict."""
+
+from __future__ import annotations
+
+import pytest
+from playwright.sync_api import expect
+from ui_helpers import add_scene, screenshot
+
+pytestmark = pytest.mark.browser
+
+
+def drag(page, start: tuple[float, float], end: tuple[float, float]) -> None:  # type: ignore[no-untyped-def]
+    """Drag with the mouse between two points given as fractions of the scene image."""
+    box = page.locator("#stage svg.scene-svg image").bounding_box()
+    x0, y0 = box["x"] + start[0] * box["width"], box["y"] + start[1] * box["height"]
+    x1, y1 = box["x"] + end[0] * box["width"], box["y"] + end[1] * box["height"]
+    page.mouse.move(x0, y0)
+    page.mouse.down()
+    page.mouse.move((x0 + x1) / 2, (y0 + y1) / 2, steps=4)
+    page.mouse.move(x1, y1, steps=4)
+    page.mouse.up()
+
+
+def test_draw_a_box_label_it_and_reload(page, server) -> None:  # type: ignore[no-untyped-def]
+    scene_id = add_scene(server.settings, seed=11, with_objects=False, name="kitchen 11")
+    page.goto(f"/scenes/{scene_id}")
+    status = page.locator("#save-status")
+    assert status.inner_text() == "Saved"
+    assert page.locator("#stage g.box").count() == 0
+
+    drag(page, (0.20, 0.30), (0.45, 0.60))
+    assert page.locator("#stage g.box").count() == 1
+    # Label it by key: 2 is the second class in canonical order (pot); its states show up.
+    page.keyboard.press("2")
+    assert page.locator("#stage g.box").get_attribute("data-class") == "pot"
+    page.get_by_label("Hot").check()
+    assert page.locator("#stage g.box text").text_content() == "pot · temperature: hot"
+    # Autosave reaches the server on its own; the state is visible while it happens.
+    expect(page.locator("#save-status")).to_have_attribute("data-state", "saved")
+    screenshot(page, "label-objects-drawn")
+
+    page.reload()
+    boxes = page.locator("#stage g.box")
+    assert boxes.count() == 1
+    assert boxes.get_attribute("data-class") == "pot"
+    assert page.locator("#object-list").inner_text().count("pot") == 1
+    assert "temperature: hot" in page.locator("#object-list").inner_text()
+    # Undo after the reload has nothing to undo; the box stays.
+    assert page.locator("#undo").is_disabled()
+    screenshot(page, "label-objects-reloaded")
+
+
+def test_undo_redo_and_keyboard_only_box(page, server) -> None:  # type: ignore[no-untyped-def]
+    scene_id = add_scene(server.settings, seed=12, with_objects=False)
+    page.goto(f"/scenes/{scene_id}")
+    page.keyboard.press("n")  # a new box by keyboard, with the current class (cup)
+    page.keyboard.press("Shift+ArrowRight")
+    assert page.locator("#stage g.box").count() == 1
+    x_after_nudge = page.locator("#inspector .bbox-text").inner_text()
+    assert x_after_nudge.startswith("x 0.420")
+    page.keyboard.press("Control+z")
+    assert page.locator("#inspector .bbox-text").inner_text().startswith("x 0.400")
+    page.keyboard.press("Control+Shift+z")
+    assert page.locator("#inspector .bbox-text").inner_text().startswith("x 0.420")
+    page.keyboard.press("Delete")
+    assert page.locator("#stage g.box").count() == 0
+    expect(page.locator("#save-status")).to_have_attribute("data-state", "saved")
+    page.reload()
+    assert page.locator("#stage g.box").count() == 0
+
+
+def test_two_people_edit_the_same_scene_and_the_second_sees_the_conflict(
+    new_context, server
+) -> None:  # type: ignore[no-untyped-def]
+    scene_id = add_scene(server.settings, seed=13)
+    first = new_context("ui-ann-1", "annotator").new_page()
+    second = new_context("ui-ann-2", "annotator").new_page()
+    first.goto(f"/scenes/{scene_id}")
+    second.goto(f"/scenes/{scene_id}")
+    n_boxes = first.locator("#stage g.box").count()
+    assert n_boxes >= 2
+
+    # The first person deletes a box; it is saved.
+    first.locator("#object-list button").first.click()
+    first.keyboard.press("Delete")
+    expect(first.locator("#save-status")).to_have_attribute("data-state", "saved")
+
+    # The second, still on the old version, moves a box: the save is refused, visibly.
+    second.locator("#object-list button").first.click()
+    second.keyboard.press("ArrowDown")
+    expect(second.locator("#save-status")).to_have_attribute("data-state", "conflict")
+    overlay = second.locator("#conflict")
+    assert overlay.is_visible()
+    assert "NOT saved" in overlay.inner_text()
+    assert "version 2" in overlay.inner_text()
+    assert "They removed" in overlay.inner_text()
+    screenshot(second, "label-objects-conflict")
+
+    # Nothing of the first person's work was overwritten: reloading shows their version.
+    second.locator("#conflict-reload").click()
+    second.wait_for_load_state()
+    assert second.locator("#stage g.box").count() == n_boxes - 1
+    assert second.locator("#save-status").inner_text() == "Saved"
