@@ -18,6 +18,7 @@ import hashlib
 import io
 import os
 import secrets
+import struct
 import unicodedata
 from dataclasses import dataclass
 from pathlib import Path
@@ -91,6 +92,15 @@ def _describe(data: bytes) -> str:
     return "not an image this service reads"
 
 
+def _check_size(width: int, height: int) -> None:
+    if width > MAX_SIDE or height > MAX_SIDE or width * height > MAX_IMAGE_PIXELS:
+        raise UploadRejected(
+            413,
+            f"image of {width}x{height} pixels over the limits ({MAX_IMAGE_PIXELS} pixels, "
+            f"{MAX_SIDE} per side); refused before decoding",
+        )
+
+
 def clean_image(data: bytes) -> CleanImage:
     """Check and re-encode an uploaded image; UploadRejected says what is wrong."""
     if len(data) > MAX_IMAGE_BYTES:
@@ -100,15 +110,12 @@ def clean_image(data: bytes) -> CleanImage:
         raise UploadRejected(
             415, f"the file is {_describe(data)}; allowed: {ALLOWED} (judged by its content)"
         )
+    if kind == "PNG" and len(data) >= 24:
+        # The size is in the first chunk; checked before Pillow sees the file at all.
+        _check_size(*struct.unpack(">II", data[16:24]))
     try:
         with Image.open(io.BytesIO(data), formats=[kind]) as image:
-            width, height = image.size
-            if width > MAX_SIDE or height > MAX_SIDE or width * height > MAX_IMAGE_PIXELS:
-                raise UploadRejected(
-                    413,
-                    f"image of {width}x{height} pixels over the limits ({MAX_IMAGE_PIXELS} "
-                    f"pixels, {MAX_SIDE} per side); refused before decoding",
-                )
+            _check_size(*image.size)
             image.load()  # a truncated or corrupt file fails here
             upright = ImageOps.exif_transpose(image)  # keep the orientation EXIF encoded
             mode = (
