@@ -12,6 +12,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
+from fastapi import Path
 from pydantic import BaseModel, ConfigDict, Field, SkipValidation
 
 # The most items POST /plan/batch takes in one request (documented in docs/api.md).
@@ -22,8 +23,13 @@ MAX_SCENE_OBJECTS = 64
 MAX_NAME = 64  # task, class, attribute and value names
 MAX_TEXT = 2000  # free text (job logs are not taken from clients)
 MAX_PAGE = 200
+# Ids and versions fit a 32-bit column on every backend (PostgreSQL INTEGER): a larger number
+# is a 422, not a database overflow.
+MAX_INT = 2**31 - 1
 
 Name = Annotated[str, Field(min_length=1, max_length=MAX_NAME)]
+IdPath = Annotated[int, Path(ge=1, le=MAX_INT, description="The row's id.")]
+VersionPath = Annotated[int, Path(ge=1, le=MAX_INT, description="The version number.")]
 Decoder = Literal["constrained", "greedy", "aog"]
 ModelKind = Literal["aog_lstm", "action_lstm"]
 
@@ -206,6 +212,10 @@ class Readiness(BaseModel):
 
 Limit = Annotated[int, Field(ge=1, le=MAX_PAGE, description=f"Page size (1..{MAX_PAGE}).")]
 Offset = Annotated[int, Field(ge=0, le=10_000_000, description="Rows to skip.")]
+IdQuery = Annotated[int, Field(ge=1, le=MAX_INT)]
+VersionQuery = Annotated[
+    int, Field(ge=0, le=MAX_INT, description="Refuse if the row's version is not this one.")
+]
 
 
 # --- jobs --------------------------------------------------------------------------------------
@@ -339,7 +349,7 @@ class SceneUpdate(Strict):
         json_schema_extra={"examples": [{"version": 3, "objects": SCENE_EXAMPLE["objects"]}]}
     )
 
-    version: int = Field(ge=0, description="The version the edit started from (else 409).")
+    version: int = Field(ge=0, le=MAX_INT, description="The version the edit started from.")
     name: Text | None = None
     split: Split | None = None
     task: Name | None = Field(default=None, description='"" clears it.')
@@ -392,7 +402,7 @@ class AnnotationCreate(Strict):
         }
     )
 
-    scene_id: int = Field(ge=1)
+    scene_id: int = Field(ge=1, le=MAX_INT)
     task: Name
     choices: Choices | None = Field(
         default=None, description="One branch index per visited or-node, in depth-first order."
@@ -403,12 +413,15 @@ class AnnotationCreate(Strict):
     annotator: Text = ""
     comment: Annotated[str, Field(max_length=MAX_TEXT)] = ""
     version: int | None = Field(
-        default=None, ge=0, description="To overwrite an existing one: the version read (else 409)."
+        default=None,
+        ge=0,
+        le=MAX_INT,
+        description="To overwrite an existing one: the version read (else 409).",
     )
 
 
 class AnnotationUpdate(Strict):
-    version: int = Field(ge=0, description="The version the edit started from (else 409).")
+    version: int = Field(ge=0, le=MAX_INT, description="The version the edit started from.")
     choices: Choices | None = None
     plan: Plan | None = None
     annotator: Text | None = None
@@ -481,7 +494,10 @@ class SampleReview(Strict):
     reviewer: Text = ""
     comment: Annotated[str, Field(max_length=MAX_TEXT)] = ""
     version: int | None = Field(
-        default=None, ge=0, description="To review a reviewed sample again: the version read."
+        default=None,
+        ge=0,
+        le=MAX_INT,
+        description="To review a reviewed sample again: the version read.",
     )
 
 

@@ -76,7 +76,12 @@ def tiny_action_config() -> dict[str, Any]:
 
 
 def tiny_action_lstm(domain: Any, *, seed: int = 0, infeasible: bool = False) -> Any:
-    from ml.models.action_lstm import ActionLSTM, ActionLSTMConfig, model_spec
+    from ml.models.action_lstm import ActionLSTM, ActionLSTMConfig
+
+    try:  # the spec's home while ml/ is being reorganized
+        from ml.plan_encoding import model_spec
+    except ImportError:
+        from ml.models.action_lstm import model_spec  # type: ignore[no-redef]
 
     torch.manual_seed(seed)
     model = ActionLSTM(ActionLSTMConfig(**tiny_action_config()), model_spec(domain))

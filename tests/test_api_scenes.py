@@ -177,3 +177,19 @@ def test_delete_with_a_stale_version_is_refused(client) -> None:
     assert client.delete(f"/api/scenes/{scene['id']}", params={"version": 7}).status_code == 409
     assert client.delete(f"/api/scenes/{scene['id']}", params={"version": 1}).status_code == 204
     assert client.get(f"/api/scenes/{scene['id']}").status_code == 404
+
+
+@pytest.mark.parametrize(
+    ("method", "url"),
+    [
+        ("get", "/api/scenes/9223372036854775808"),
+        ("get", "/api/annotations/99999999999"),
+        ("get", "/api/jobs/99999999999"),
+        ("get", "/api/samples/99999999999"),
+        ("get", "/api/models/action_lstm/99999999999"),
+        ("delete", "/api/scenes/1?version=99999999999"),
+    ],
+)
+def test_numbers_beyond_a_database_integer_are_422(client, method, url) -> None:
+    response = getattr(client, method)(url)
+    assert response.status_code == 422, response.text

@@ -17,9 +17,12 @@ from app.schemas import (
     AnnotationsPublic,
     AnnotationUpdate,
     ErrorResponse,
+    IdPath,
+    IdQuery,
     Limit,
     Offset,
     Split,
+    VersionQuery,
 )
 from app.storage import annotations as stored
 
@@ -71,7 +74,7 @@ def save_annotation(body: AnnotationCreate, session: SessionDep, domain: DomainD
     dependencies=[Depends(require("annotate"))],
     responses={**NOT_FOUND, **WRITE_ERRORS},
 )
-def update_annotation(annotation_id: int, body: AnnotationUpdate, session: SessionDep) -> Any:
+def update_annotation(annotation_id: IdPath, body: AnnotationUpdate, session: SessionDep) -> Any:
     """Change an annotation's choices (or plan) and comment; `version` must be the one read."""
     current = stored.get_annotation(session, annotation_id)
     choices = body.choices
@@ -96,7 +99,7 @@ def list_annotations(
     session: ReadSessionDep,
     domain: DomainDep,
     task: Annotated[str | None, Query(max_length=64)] = None,
-    scene_id: Annotated[int | None, Query(ge=1)] = None,
+    scene_id: Annotated[IdQuery | None, Query()] = None,
     split: Split | None = None,
     annotator: Annotated[str | None, Query(max_length=300)] = None,
     limit: Limit = 50,
@@ -123,7 +126,7 @@ def list_annotations(
     dependencies=[Depends(require("read"))],
     responses=NOT_FOUND,
 )
-def get_annotation(annotation_id: int, session: ReadSessionDep) -> Any:
+def get_annotation(annotation_id: IdPath, session: ReadSessionDep) -> Any:
     """One annotation with its choices, plan and AOG version."""
     return stored.annotation_public(stored.get_annotation(session, annotation_id))
 
@@ -135,9 +138,9 @@ def get_annotation(annotation_id: int, session: ReadSessionDep) -> Any:
     responses={**NOT_FOUND, 409: WRITE_ERRORS[409]},
 )
 def delete_annotation(
-    annotation_id: int,
+    annotation_id: IdPath,
     session: SessionDep,
-    version: Annotated[int | None, Query(ge=0, description="Refuse if it changed.")] = None,
+    version: Annotated[VersionQuery | None, Query()] = None,
 ) -> None:
     """Delete an annotation."""
     stored.delete_annotation(session, annotation_id, expected_version=version)

@@ -14,7 +14,9 @@ from app.errors import ApiError, invalid
 from app.jobs import queue
 from app.models import Job, utcnow
 from app.schemas import (
+    MAX_INT,
     ErrorResponse,
+    IdPath,
     JobCreate,
     JobDetail,
     JobKind,
@@ -114,9 +116,11 @@ def list_jobs(
     responses=NOT_FOUND,
 )
 def get_job(
-    job_id: int,
+    job_id: IdPath,
     session: ReadSessionDep,
-    log_after: Annotated[int, Query(ge=0, description="Only log lines after this id.")] = 0,
+    log_after: Annotated[
+        int, Query(ge=0, le=MAX_INT, description="Only log lines after this id.")
+    ] = 0,
 ) -> dict[str, Any]:
     """One job: state, progress (step / total, loss, metrics, curve), ETA, result, log."""
     job = _get(session, job_id)
@@ -138,7 +142,7 @@ def get_job(
         409: {"model": ErrorResponse, "description": "The job has already ended."},
     },
 )
-def cancel_job(job_id: int, session: SessionDep) -> dict[str, Any]:
+def cancel_job(job_id: IdPath, session: SessionDep) -> dict[str, Any]:
     """Cancel: a queued job at once, a running one at its next epoch/batch boundary."""
     try:
         job = queue.cancel(session, job_id)

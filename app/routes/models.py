@@ -18,6 +18,7 @@ from app.schemas import (
     ModelVersionDetail,
     ModelVersionPublic,
     ModelVersionsPublic,
+    VersionPath,
 )
 
 router = APIRouter(prefix="/api/models", tags=["models"])
@@ -55,7 +56,9 @@ def list_models(
     dependencies=[Depends(require("read"))],
     responses=NOT_FOUND,
 )
-def get_model(request: Request, kind: ModelKind, version: int, session: ReadSessionDep) -> Any:
+def get_model(
+    request: Request, kind: ModelKind, version: VersionPath, session: ReadSessionDep
+) -> Any:
     """One version: its config, the data it saw, its metrics per split and training curve."""
     return _public(request, registry.get_version(session, kind, version), detail=True)
 
@@ -70,7 +73,11 @@ def get_model(request: Request, kind: ModelKind, version: int, session: ReadSess
     },
 )
 def activate_model(
-    request: Request, kind: ModelKind, version: int, session: SessionDep, settings: SettingsDep
+    request: Request,
+    kind: ModelKind,
+    version: VersionPath,
+    session: SessionDep,
+    settings: SettingsDep,
 ) -> Any:
     """Make this version the active one of its kind (also how to roll back to an older one)."""
     row = registry.activate(session, settings, kind, version)

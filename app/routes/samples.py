@@ -13,7 +13,9 @@ from app.deps import DomainDep, ReadSessionDep, SessionDep, require
 from app.errors import invalid
 from app.models import Annotation
 from app.schemas import (
+    MAX_INT,
     ErrorResponse,
+    IdPath,
     Limit,
     Offset,
     ReviewState,
@@ -36,7 +38,8 @@ def list_samples(
     task: Annotated[str | None, Query(max_length=64)] = None,
     review_state: ReviewState | None = None,
     model: Annotated[
-        int | None, Query(ge=1, description="The aog_lstm version that generated them.")
+        int | None,
+        Query(ge=1, le=MAX_INT, description="The aog_lstm version that generated them."),
     ] = None,
     limit: Limit = 50,
     offset: Offset = 0,
@@ -64,7 +67,7 @@ def list_samples(
     dependencies=[Depends(require("read"))],
     responses=NOT_FOUND,
 )
-def get_sample(sample_id: int, session: ReadSessionDep) -> dict[str, Any]:
+def get_sample(sample_id: IdPath, session: ReadSessionDep) -> dict[str, Any]:
     """One sample: its parse (choices and every or-node distribution), plan and review."""
     return _with_annotation(session, stored.get_sample(session, sample_id))
 
@@ -79,7 +82,7 @@ def get_sample(sample_id: int, session: ReadSessionDep) -> dict[str, Any]:
         422: {"model": ErrorResponse, "description": "Choices that are not a parse."},
     },
 )
-def review_sample(sample_id: int, body: SampleReview, session: SessionDep) -> dict[str, Any]:
+def review_sample(sample_id: IdPath, body: SampleReview, session: SessionDep) -> dict[str, Any]:
     """Accept, correct (`choices`: they become an annotation) or reject a sample."""
     sample = stored.review_sample(
         session,

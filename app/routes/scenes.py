@@ -21,6 +21,7 @@ from app.errors import ApiError, invalid, scene_error, validation_fields
 from app.models import Scene
 from app.schemas import (
     ErrorResponse,
+    IdPath,
     Limit,
     Offset,
     SceneCreate,
@@ -30,6 +31,7 @@ from app.schemas import (
     ScenesPublic,
     SceneUpdate,
     Split,
+    VersionQuery,
 )
 from app.storage import scenes as stored
 from app.storage.errors import NotFound
@@ -182,7 +184,7 @@ def list_scenes(
     dependencies=[Depends(require("read"))],
     responses=NOT_FOUND,
 )
-def get_scene(scene_id: int, session: ReadSessionDep) -> dict[str, Any]:
+def get_scene(scene_id: IdPath, session: ReadSessionDep) -> dict[str, Any]:
     """One scene with its objects and version."""
     return scene_public(stored.get_scene(session, scene_id))
 
@@ -193,7 +195,7 @@ def get_scene(scene_id: int, session: ReadSessionDep) -> dict[str, Any]:
     dependencies=[Depends(require("read"))],
     responses={**NOT_FOUND, 200: {"content": {"image/png": {}, "image/jpeg": {}}}},
 )
-def get_scene_image(scene_id: int, session: ReadSessionDep, settings: SettingsDep) -> Any:
+def get_scene_image(scene_id: IdPath, session: ReadSessionDep, settings: SettingsDep) -> Any:
     """The scene's image, with its type from the stored file and `nosniff`."""
     scene = stored.get_scene(session, scene_id)
     if not scene.image:
@@ -217,7 +219,7 @@ def get_scene_image(scene_id: int, session: ReadSessionDep, settings: SettingsDe
     responses={**NOT_FOUND, **CONFLICT, 422: {"model": ErrorResponse}},
 )
 def update_scene(
-    scene_id: int, body: SceneUpdate, session: SessionDep, domain: DomainDep
+    scene_id: IdPath, body: SceneUpdate, session: SessionDep, domain: DomainDep
 ) -> dict[str, Any]:
     """Edit a scene (objects replace all of them); `version` must be the one you read."""
     changes: dict[str, Any] = {}
@@ -242,9 +244,9 @@ def update_scene(
     responses={**NOT_FOUND, **CONFLICT},
 )
 def delete_scene(
-    scene_id: int,
+    scene_id: IdPath,
     session: SessionDep,
-    version: Annotated[int | None, Query(ge=0, description="Refuse if it changed.")] = None,
+    version: Annotated[VersionQuery | None, Query()] = None,
 ) -> None:
     """Delete a scene, its objects and its annotations."""
     stored.delete_scene(session, scene_id, expected_version=version)
