@@ -149,7 +149,7 @@ export function layout(aog, { colWidth = 150, rowHeight = 22, pad = 24 } = {}) {
     pos[i] = { x: pad + depth * colWidth, y: (Math.min(...ys) + Math.max(...ys)) / 2, depth };
   };
   if (nodes.length) place(0, 0);
-  return { pos, width: Math.ceil(right + pad), height: Math.ceil(y + pad), rowHeight };
+  return { pos, width: Math.ceil(right + pad), height: Math.ceil(y + pad), rowHeight, colWidth };
 }
 
 /** An or-node's label as drawn: `O{open(tea_box) | ε}` reads better as `open(tea_box)?`. */
@@ -283,13 +283,28 @@ export function drawAog(svgEl, aog, opts = {}) {
     nodeLayer.append(g);
   }
   svgEl.append(edges, nodeLayer);
+  fitLabels(svgEl, lay);
   return { walk: w, layout: lay };
+}
+
+// Labels must end before the branch numbers of the next column: trim what the browser
+// measures as too long (the full label stays in the node's tooltip and the or-node list).
+function fitLabels(svgEl, lay) {
+  const room = lay.colWidth - 34;
+  for (const t of svgEl.querySelectorAll(".or-label, .and-label")) {
+    let text = t.textContent;
+    if (!t.getComputedTextLength) return;
+    while (text.length > 4 && t.getComputedTextLength() > room) {
+      text = text.slice(0, -1);
+      t.textContent = `${text.replace(/\s+$/, "")}…`;
+    }
+  }
 }
 
 // Long or-node labels (O{open(tea_box) | ε}) would run into the next column.
 function shortLabel(label) {
   const s = String(label || "");
-  return s.length > 20 ? `${s.slice(0, 19)}…` : s;
+  return s.length > 24 ? `${s.slice(0, 23)}…` : s;
 }
 
 /** The or-nodes of an AOG in depth-first order (all of them, not only one parse's). */

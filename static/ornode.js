@@ -203,7 +203,10 @@ function renderDecision(w) {
     }),
   );
   const hint = [];
-  if (sug && pending === sug.branch && !memory.has(w.next)) hint.push("Pre-filled with the model's choice. ");
+  if (sug && pending === sug.branch && !memory.has(w.next)) {
+    const m = suggestion.model;
+    hint.push(`Pre-filled with the model's choice${m ? ` (${m.kind} v${m.version})` : ""}. `);
+  }
   hint.push(pending === null ? "Press 1, 2… to choose." : "Enter confirms; 1, 2… change it.");
   replace($("#decision-help"), hint.join(""));
 }

@@ -14,7 +14,7 @@ from html.parser import HTMLParser
 from pathlib import Path
 
 import pytest
-from api_helpers import make_settings, prepare_database
+from api_helpers import make_settings, prepare_database, register_model
 from browser.ui_helpers import add_generated_samples, add_scene, seed_small, session_cookie
 from fastapi.testclient import TestClient
 from markupsafe import escape
@@ -45,6 +45,9 @@ def client_for(tmp_path: Path, seed: bool) -> Iterator[tuple[TestClient, dict]]:
         ids["scene"] = add_scene(settings, task="make_tea", seed=3, name=HOSTILE)
         ids["pool"] = [add_scene(settings, task="make_tea", seed=s, split="pool") for s in (4, 5)]
         ids["samples"] = add_generated_samples(settings, ids["pool"], "make_tea")
+        # An active AOG-LSTM (tiny, untrained): the or-node page asks it for a suggestion.
+        ids["fresh"] = add_scene(settings, task="make_tea", seed=6)
+        register_model(settings, "aog_lstm")
     cookie = session_cookie(settings, "pages-admin", "admin")
     with TestClient(create_app(settings)) as client:
         client.cookies.set(cookie["name"], cookie["value"])
@@ -191,6 +194,22 @@ def test_or_node_page_embeds_the_task_and_the_model_suggestion(seeded) -> None: 
     assert len(suggestion["distributions"]) == len(suggestion["choices"])
     # A scene of this task without an annotation to go on to after saving.
     assert isinstance(data["next_scene_id"], int)
+
+
+def test_or_node_page_asks_the_active_model_when_no_sample_exists(seeded) -> None:  # type: ignore[no-untyped-def]
+    from ml.household import load_household
+
+    client, ids = seeded
+    data = page_data(client.get(f"/scenes/{ids['fresh']}/tasks/make_tea").text)
+    suggestion = data["suggestion"]
+    assert suggestion["model"] == {"kind": "aog_lstm", "version": 1}
+    assert suggestion["sample_id"] is None and data["correcting"] is False
+    aog = load_household().task("make_tea").aog
+    walk = aog.walk(suggestion["choices"])
+    assert walk.complete  # a whole parse, one distribution per or-node it visits
+    assert len(suggestion["distributions"]) == len(suggestion["choices"])
+    for dist in suggestion["distributions"]:
+        assert len(dist) == 2 and abs(sum(dist) - 1) < 1e-4
 
 
 def test_review_page_orders_by_uncertainty_and_filters(seeded) -> None:  # type: ignore[no-untyped-def]

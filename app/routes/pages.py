@@ -428,12 +428,22 @@ def label_or_nodes(
     )
     if sample is not None:
         query = query.where(GeneratedSample.id == sample)
-    suggestion = session.scalar(query.order_by(GeneratedSample.id.desc()).limit(1))
-    model = (
-        session.get(ModelVersion, suggestion.model_version_id)
-        if suggestion and suggestion.model_version_id
-        else None
-    )
+    stored = session.scalar(query.order_by(GeneratedSample.id.desc()).limit(1))
+    if stored is not None:
+        model = (
+            session.get(ModelVersion, stored.model_version_id) if stored.model_version_id else None
+        )
+        suggestion = {
+            "sample_id": stored.id,
+            "sample_version": stored.version,
+            "review_state": stored.review_state,
+            "choices": stored.choices,
+            "distributions": stored.distributions,
+            "uncertainty": stored.uncertainty,
+            "model": {"kind": model.kind, "version": model.version} if model else None,
+        }
+    else:
+        suggestion = live_suggestion(request, session, scene, task.name)
     next_id = _next_unannotated(session, task, scene_id)
     tasks = tasks_of(session)
     return render(
@@ -461,24 +471,45 @@ def label_or_nodes(
                     if annotation
                     else None
                 ),
-                "suggestion": (
-                    {
-                        "sample_id": suggestion.id,
-                        "sample_version": suggestion.version,
-                        "review_state": suggestion.review_state,
-                        "choices": suggestion.choices,
-                        "distributions": suggestion.distributions,
-                        "uncertainty": suggestion.uncertainty,
-                        "model": {"kind": model.kind, "version": model.version} if model else None,
-                    }
-                    if suggestion
-                    else None
-                ),
-                "correcting": sample is not None and suggestion is not None,
+                "suggestion": suggestion,
+                "correcting": sample is not None and stored is not None,
                 "next_scene_id": next_id,
             },
         },
     )
+
+
+def live_suggestion(
+    request: Request, session: Session, scene: Scene, task: str
+) -> dict[str, Any] | None:
+    """The active AOG-LSTM's parse of this scene for `task`, with every or-node's distribution.
+
+    None without a loaded model, or when the scene cannot be read by the model's domain (the
+    page then works without a suggestion). One forward pass: milliseconds on a CPU.
+    """
+    cache = getattr(request.app.state, "models", None)
+    loaded = cache.get("aog_lstm") if cache is not None else None
+    if loaded is None:
+        return None
+    from app.storage.domain import current_domain
+    from app.storage.scenes import to_ml_scene
+    from ml.generate import generate_samples
+    from ml.samples import PoolItem
+
+    try:
+        domain = current_domain(session)
+        [generated] = generate_samples(
+            loaded.model, domain, [PoolItem(task, to_ml_scene(scene, domain))]
+        )
+    except ValueError:
+        return None
+    return {
+        "sample_id": None,
+        "choices": list(generated.choices),
+        "distributions": [list(d) for d in generated.distributions],
+        "uncertainty": generated.uncertainty,
+        "model": {"kind": loaded.kind, "version": loaded.version},
+    }
 
 
 def _next_unannotated(session: Session, task: Task, after: int) -> int | None:
