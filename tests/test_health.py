@@ -64,3 +64,61 @@ def test_health_over_a_real_uvicorn_server(tmp_path) -> None:
         assert httpx.get(f"{base}/healthz", timeout=10).json() == {"status": "ok"}
         ready = httpx.get(f"{base}/readyz", timeout=10)
         assert ready.status_code == 503 and ready.json()["database"] is True
+
+
+def test_aogplan_serve_runs_the_service_and_stops_on_sigterm(tmp_path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    from api_helpers import free_port
+
+    port = free_port()
+    env = {
+        **os.environ,
+        "AOGPLAN_DATA_DIR": str(tmp_path),
+        "AOGPLAN_ENVIRONMENT": "test",
+        "AOGPLAN_WORKER_IN_PROCESS": "false",
+    }
+    aogplan = Path(sys.executable).with_name("aogplan")
+    process = subprocess.Popen(
+        [str(aogplan), "serve", "--port", str(port), "--log-level", "warning"],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            assert process.poll() is None, process.stdout.read()
+            try:
+                if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=2).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            assert time.monotonic() < deadline, "aogplan serve did not answer within 60 s"
+            time.sleep(0.2)
+        tasks = httpx.get(f"http://127.0.0.1:{port}/openapi.json", timeout=5).json()
+        assert "/plan" in tasks["paths"]
+        assert (tmp_path / "aogplan.db").is_file()  # migrated on start, into the data dir
+    finally:
+        process.send_signal(signal.SIGTERM)
+        output, _ = process.communicate(timeout=30)
+    # uvicorn shuts down gracefully, then re-raises the signal so the exit status says why.
+    assert process.returncode in (0, -signal.SIGTERM), output
+    assert f"serving on http://127.0.0.1:{port}" in output
+
+
+def test_aogplan_serve_refuses_a_bad_port(capsys) -> None:
+    import pytest
+
+    from app.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["serve", "--port", "70000"])
+    assert exit_info.value.code == 2
+    assert "port 70000 is outside 1..65535" in capsys.readouterr().err
