@@ -141,7 +141,15 @@ export class SceneView {
     // Fit each tag to its text as the browser sets it (fonts differ between machines).
     for (const [tag, label] of measured) {
       const w = label.getComputedTextLength?.();
-      if (w) tag.setAttribute("width", w + 8);
+      if (!w) continue;
+      tag.setAttribute("width", w + 8);
+      // A box at the right edge keeps its tag inside the image.
+      const x = Number(tag.getAttribute("x"));
+      if (x + w + 8 > this.W) {
+        const nx = Math.max(0, this.W - w - 8);
+        tag.setAttribute("x", nx);
+        label.setAttribute("x", nx + 4);
+      }
     }
   }
 

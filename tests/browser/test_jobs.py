@@ -46,3 +46,17 @@ def test_start_a_job_and_see_its_progress_bar_move_and_finish(page, server) -> N
     expect(page.locator("#job-result")).to_contain_text("Finished")
     assert page.locator("#job-cancel").is_hidden()
     screenshot(page, "jobs-finished")
+
+
+def test_cancel_a_running_job(page, server) -> None:  # type: ignore[no-untyped-def]
+    long_run = {"config": {**TINY["config"], "epochs": 5000}}
+    page.goto("/jobs")
+    page.select_option("#job-kind", "train_aog_lstm")
+    page.fill("#job-params", json.dumps(long_run))
+    page.locator("#start-one").click()
+    expect(page.locator("#job-state .badge")).to_have_text("running", timeout=20_000)
+    page.locator("#job-cancel").click()
+    expect(page.locator("#job-state .badge")).to_have_text("cancelled", timeout=30_000)
+    expect(page.locator("#job-progress-bar")).to_have_attribute("data-state", "cancelled")
+    assert page.locator("#job-cancel").is_hidden()
+    screenshot(page, "jobs-cancelled")

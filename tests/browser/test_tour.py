@@ -64,3 +64,16 @@ def test_try_it_plans_with_the_active_model_step_by_step(page, server, models) -
     page.locator("#plan-go").click()
     expect(error).to_contain_text("not valid JSON")
     screenshot(page, "try-it-error")
+
+
+def test_models_page_rolls_back_to_an_older_version(page, server, models) -> None:  # type: ignore[no-untyped-def]
+    newest = register_model(server.settings, "action_lstm")  # becomes the active one
+    page.goto("/models")
+    section = page.locator('[data-kind="action_lstm"]')
+    active = section.locator("tr.active-row th")
+    expect(active).to_contain_text(f"v{newest}")
+    older = newest - 1
+    section.get_by_role("button", name=f"Roll back to v{older}").click()
+    expect(section.locator("tr.active-row th")).to_contain_text(f"v{older}")
+    expect(section.get_by_role("button", name=f"Activate v{newest}")).to_be_visible()
+    screenshot(page, "models-rolled-back")
