@@ -65,7 +65,9 @@ class Planner:
     @classmethod
     def for_model(cls, domain: Any, model: Any) -> Planner:
         """A planner around one model of any kind (the AOG-LSTM goes in the aog slot)."""
-        if getattr(model, "kind", "") == "aog_lstm":
+        from ml.checkpoint import model_kind
+
+        if model_kind(model) == "aog_lstm":
             return cls(domain, aog_model=model)
         return cls(domain, action_model=model)
 
@@ -97,7 +99,7 @@ class Planner:
             raise ValueError(f"the {decoder!r} decoder needs an Action-LSTM model")
         model = self.action_model
         scenes = [scene for _, scene in items]
-        from ml.models.action_lstm import encode_features
+        from ml.plan_encoding import encode_features
 
         features = encode_features(self.domain, self.scene_encoder, tasks, scenes)
         was_training = model.training

@@ -29,16 +29,11 @@ import torch
 
 from ml.curriculum import Curriculum
 from ml.decode import decode
-from ml.models.action_lstm import (
-    ActionLSTM,
-    ActionLSTMConfig,
-    ModelSpec,
-    encode_features,
-    encode_plans,
-    model_spec,
-)
+from ml.models.action_lstm import ActionLSTM, ActionLSTMConfig
 from ml.models.baselines import JointActionLSTM, MLPBaseline, NearestNeighbour, RNNBaseline
+from ml.plan_encoding import ModelSpec, encode_features, encode_plans, model_spec
 from ml.samples import PlanSample
+from ml.train_aog import train_aog_lstm
 from ml.training import TrainCallbacks, TrainResult, check_cancel, report_epoch
 
 SEQUENCE_MODELS: dict[str, type] = {
@@ -49,16 +44,7 @@ SEQUENCE_MODELS: dict[str, type] = {
     "nn": NearestNeighbour,
 }
 
-__all__ = ["SEQUENCE_MODELS", "build_model", "train_action_lstm"]
-
-
-def __getattr__(name: str) -> Any:
-    # ml.train_aog imports the AOG-LSTM; loaded on first use so that this module stands alone.
-    if name == "train_aog_lstm":
-        from ml.train_aog import train_aog_lstm
-
-        return train_aog_lstm
-    raise AttributeError(name)
+__all__ = ["SEQUENCE_MODELS", "build_model", "train_action_lstm", "train_aog_lstm"]
 
 
 def build_model(kind: str, config: ActionLSTMConfig, spec: ModelSpec) -> torch.nn.Module:
@@ -107,6 +93,25 @@ class EncodedSet:
         ids = self.seq["action"].clamp(min=0) * n_obj + self.seq["object"].clamp(min=0)
         ids = torch.where(self.seq["action"] == spec.n_actions, stop, ids)
         self.target_ids = torch.where(self.seq["action"] < 0, stop, ids)
+        self.allowed = self._allowed(domain, spec)
+
+    def _allowed(self, domain: Any, spec: ModelSpec) -> torch.Tensor:
+        """(N, T, J): which candidates (the AOGs' atomic actions, then stop) the task's AOG
+        allows at each step of the plan; everything once a plan has left the grammar."""
+        from ml.models.action_lstm import candidate_ids
+        from ml.planner import compile_domain
+
+        _, automaton = compile_domain(domain)
+        columns = torch.tensor(candidate_ids(spec)[2])
+        state = automaton.root_states(self.tasks)  # (N,)
+        steps = []
+        for t in range(self.target_ids.shape[1]):
+            row = automaton.allowed[state.clamp(min=0)][:, columns]  # (N, J)
+            steps.append(torch.where((state >= 0)[:, None], row, torch.ones_like(row)))
+            ids = self.target_ids[:, t].clamp(max=automaton.next_state.shape[1] - 1)
+            moved = automaton.next_state[state.clamp(min=0), ids]
+            state = torch.where(state >= 0, moved, state)
+        return torch.stack(steps, dim=1)
 
     def __len__(self) -> int:
         return len(self.tasks)
@@ -116,6 +121,7 @@ class EncodedSet:
         inputs = {k: v[idx] for k, v in self.features.items()}
         inputs["prev_action"] = self.seq["prev_action"][idx, :width]
         inputs["prev_object"] = self.seq["prev_object"][idx, :width]
+        inputs["allowed"] = self.allowed[idx, :width]
         targets = {k: self.seq[k][idx, :width] for k in ("action", "object", "atomic")}
         return inputs, targets
 
@@ -149,7 +155,7 @@ def validate(
         idx = torch.arange(start, min(start + batch_size, len(data)))
         inputs, targets = data.batch(idx)
         _, loss = model(inputs, targets)
-        loss_sum += float(loss) * len(idx)
+        loss_sum += loss.item() * len(idx)
         decoded = decode(
             model,
             {k: v[idx] for k, v in data.features.items()},
@@ -229,7 +235,7 @@ def train_action_lstm(
                 if config.grad_clip:
                     torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
                 optimizer.step()
-                loss_sum += float(loss) * len(idx)
+                loss_sum += loss.item() * len(idx)
                 steps_sum += len(idx)
             if not math.isfinite(loss_sum):
                 raise FloatingPointError(

@@ -8,18 +8,30 @@ The first input is the start token, the last target the stop token (one extra cl
 head). Loss eq. 6-7: the negative log-likelihood of action and object at every step, averaged
 over the steps of the batch (eq. 6 sums; the mean only rescales the learning rate).
 
-variant "paper" is the above. variant "ours" adds what the paper's features leave for the LSTM
-to find alone: every object as a token of its own (its features plus its distance to the
-agent and to each other object, from ml.features), an object encoder pooled into h0, and
-multi-head attention from each step's hidden state to the object tokens, whose result joins
-h_t in an MLP head. Nothing in it knows the household domain.
+variant "paper" is the above. variant "ours" keeps that backbone and adds what the paper's
+features leave for the LSTM to find alone, all of it generic:
+
+- every object as a token of its own (its scene row, its distances to the agent and to every
+  other object, which token it is), encoded and pooled into h0;
+- as LSTM input, besides the one-hots, the previous step's object's distances to every token;
+- a candidate scorer: every atomic action that occurs in some AOG (and stop) is scored at
+  every step from its action and object embeddings, its object's scene row, an attention
+  read-out from the candidate over the object tokens, h_t, which primitive actions the plan
+  has done, and the distances from the candidate's object to the object of the most recent
+  step of each primitive action ("where the plan has been"). Its score joins the two heads'
+  logits into one distribution over atomic actions;
+- grammar-aware training: that distribution is normalised over the atomic actions the task's
+  AOG allows at each step of the annotated plan (the prefix automaton of ml.decode), exactly
+  the choice constrained decoding makes; eq. 7's loss on the two heads is kept beside it.
+
+Nothing in it knows the household domain.
 
 Training and the decoders (ml.decode) use `forward` and `begin`/`step` respectively.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
@@ -27,43 +39,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ml.domain.scene import image_feature_dim
+from ml.plan_encoding import IGNORE, ModelSpec
 
 VARIANTS = ("paper", "ours")
 OPTIMIZERS = ("sgd", "adam")
-IGNORE = -100  # padding in target tensors
-
-
-@dataclass(frozen=True)
-class ModelSpec:
-    """The vocabulary and feature sizes a sequence model was built for (stored in checkpoints)."""
-
-    action_tokens: tuple[str, ...]
-    object_tokens: tuple[str, ...]
-    atomic_actions: tuple[str, ...]  # every leaf of every AOG, "action(object)"; the joint head
-    image_dim: int
-    task_dim: int
-    object_dim: int = 0  # per-object token size ("ours"); 0 = no object tokens
-    n_slots: int = 0
-    max_plan_len: int = 0
-
-    @property
-    def n_actions(self) -> int:
-        return len(self.action_tokens)
-
-    @property
-    def n_objects(self) -> int:
-        return len(self.object_tokens)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> ModelSpec:
-        known = {f.name for f in fields(cls)}
-        return cls(
-            **{k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k in known}
-        )
+NEG = -1e9  # the score of an atomic action a model cannot produce
 
 
 @dataclass(frozen=True)
@@ -73,8 +53,9 @@ class ActionLSTMConfig:
     variant: str = "paper"
     hidden: int = 512  # the LSTM (and h0) size
     feature_hidden: int = 256  # each of relu(W_fI f^I), relu(W_fT f^T)
-    object_hidden: int = 128  # "ours": object token size
-    attention_heads: int = 4  # "ours"
+    object_hidden: int = 64  # "ours": object token size
+    embed_dim: int = 16  # "ours": action and object embeddings of the candidate scorer
+    scorer_hidden: int = 64  # "ours": the candidate scorer's MLP
     dropout: float = 0.0
     # training
     epochs: int = 300
@@ -103,7 +84,7 @@ class ActionLSTMConfig:
             problems.append(
                 f"select_decoder {self.select_decoder!r} (allowed: greedy, constrained)"
             )
-        for name in ("hidden", "feature_hidden", "object_hidden", "attention_heads"):
+        for name in ("hidden", "feature_hidden", "object_hidden", "embed_dim", "scorer_hidden"):
             if getattr(self, name) < 1:
                 problems.append(f"{name} {getattr(self, name)} (must be >= 1)")
         for name in ("epochs", "batch_size", "curriculum_k", "eval_every"):
@@ -115,11 +96,6 @@ class ActionLSTMConfig:
             problems.append(f"lr {self.lr} (must be > 0)")
         if self.weight_decay < 0 or self.momentum < 0 or self.grad_clip < 0:
             problems.append("weight_decay, momentum and grad_clip must be >= 0")
-        if self.variant == "ours" and self.object_hidden % self.attention_heads:
-            problems.append(
-                f"object_hidden {self.object_hidden} must be a multiple of "
-                f"attention_heads {self.attention_heads}"
-            )
         if problems:
             raise ValueError("ActionLSTMConfig: bad " + "; bad ".join(problems))
 
@@ -138,100 +114,6 @@ class ActionLSTMConfig:
         return cls(**data)
 
 
-def model_spec(domain: Any) -> ModelSpec:
-    """The spec of a sequence model for `domain`: its tokens, AOG leaves and feature sizes."""
-    from ml.features import object_row_dim
-
-    vocab = domain.vocabulary
-    leaves = sorted({str(a) for t in domain.tasks.values() for a in t.aog.leaves()})
-    n_slots = len(vocab.object_tokens) + 1  # every object token, then the agent
-    return ModelSpec(
-        action_tokens=tuple(vocab.action_tokens),
-        object_tokens=tuple(vocab.object_tokens),
-        atomic_actions=tuple(leaves),
-        image_dim=image_feature_dim(vocab),
-        task_dim=domain.n_tasks,
-        object_dim=object_row_dim(vocab) + 2 * n_slots,
-        n_slots=n_slots,
-        max_plan_len=max(len(p) for t in domain.tasks.values() for p in t.aog.parse_plans()),
-    )
-
-
-def encode_features(
-    domain: Any, scene_encoder: Any, tasks: Sequence[str], scenes: Sequence[Any]
-) -> dict[str, torch.Tensor]:
-    """What every sequence model reads for a batch of (task, scene): image f^I (B, dim_I),
-    task f^T (B, n_tasks), and for "ours" one token per object slot and the agent (B, K, d)
-    with its mask (B, K) and the centre distances (B, K, K)."""
-    from ml.features import task_one_hot
-
-    scene = scene_encoder.encode(scenes)
-    try:
-        numbers = torch.tensor([domain.tasks[t].index for t in tasks], dtype=torch.long)
-    except KeyError as exc:
-        raise ValueError(
-            f"unknown task {exc.args[0]!r}; tasks: {', '.join(domain.tasks)}"
-        ) from None
-    batch, n = scene.present.shape
-    # Token k = object token k (a fixed slot per class), token n = the agent; each carries its
-    # row of distances to every other token and a one-hot of which token it is.
-    rows = torch.cat([scene.objects, scene.objects.new_zeros(batch, 1, scene.objects.shape[-1])], 1)
-    identity = torch.eye(n + 1).expand(batch, n + 1, n + 1)
-    mask = torch.cat([scene.present, scene.present.new_ones(batch, 1)], dim=1)
-    return {
-        "image": scene.image,
-        "task": task_one_hot(numbers, domain.n_tasks),
-        "objects": torch.cat([rows, scene.distances, identity], dim=-1),
-        "object_mask": mask,
-        "distances": scene.distances,
-    }
-
-
-def encode_plans(spec: ModelSpec, plans: Sequence[Sequence[Any]]) -> dict[str, torch.Tensor]:
-    """Teacher-forcing tensors (N, L + 1), L = the longest plan: prev_action/prev_object (the
-    start token, then the plan), targets action/object/atomic (the plan, then stop; IGNORE
-    after), and lengths (N,) = plan length + 1 (the stop step)."""
-    n_obj = spec.n_objects
-    atomic_pos = {a: i for i, a in enumerate(spec.atomic_actions)}
-    width = max((len(p) for p in plans), default=0) + 1
-    shape = (len(plans), width)
-    prev_a = torch.full(shape, spec.n_actions, dtype=torch.long)  # start token = n_actions
-    prev_o = torch.full(shape, n_obj, dtype=torch.long)
-    tgt_a = torch.full(shape, IGNORE, dtype=torch.long)
-    tgt_o = torch.full(shape, IGNORE, dtype=torch.long)
-    tgt_j = torch.full(shape, IGNORE, dtype=torch.long)
-    lengths = torch.zeros(len(plans), dtype=torch.long)
-    for i, plan in enumerate(plans):
-        a_ids, o_ids, j_ids = [], [], []
-        for step in plan:
-            try:
-                a_ids.append(spec.action_tokens.index(step.action))
-                o_ids.append(spec.object_tokens.index(step.object))
-            except ValueError:
-                raise ValueError(f"plan step {step} is outside the model's vocabulary") from None
-            # An atomic action no AOG has (possible in a hand-made plan) only the joint head
-            # cannot learn: it is ignored there.
-            j_ids.append(atomic_pos.get(str(step), IGNORE))
-        k = len(plan)
-        prev_a[i, 1 : k + 1] = torch.tensor(a_ids, dtype=torch.long)
-        prev_o[i, 1 : k + 1] = torch.tensor(o_ids, dtype=torch.long)
-        tgt_a[i, :k], tgt_o[i, :k], tgt_j[i, :k] = (
-            torch.tensor(a_ids, dtype=torch.long),
-            torch.tensor(o_ids, dtype=torch.long),
-            torch.tensor(j_ids, dtype=torch.long),
-        )
-        tgt_a[i, k], tgt_o[i, k], tgt_j[i, k] = spec.n_actions, n_obj, len(spec.atomic_actions)
-        lengths[i] = k + 1
-    return {
-        "prev_action": prev_a,
-        "prev_object": prev_o,
-        "action": tgt_a,
-        "object": tgt_o,
-        "atomic": tgt_j,
-        "lengths": lengths,
-    }
-
-
 def factored_scores(action_logits: torch.Tensor, object_logits: torch.Tensor) -> torch.Tensor:
     """(batch, A*O + 1) log-scores of the decoders: log p(a) + log p(o) for every pair (eq. 4's
     independence), the stop column log p(stop) + log p(stop)."""
@@ -242,14 +124,32 @@ def factored_scores(action_logits: torch.Tensor, object_logits: torch.Tensor) ->
     return torch.cat([pairs.flatten(1), stop[:, None]], dim=1)
 
 
+def candidate_ids(spec: ModelSpec) -> tuple[list[int], list[int], list[int]]:
+    """Action, object and decoder-table ids of the candidates: the AOGs' atomic actions in
+    spec order, then stop (action n_actions, object n_objects, the table's stop column)."""
+    from ml.domain.aog import AtomicAction
+
+    actions, objects, table = [], [], []
+    for text in spec.atomic_actions:
+        atomic = AtomicAction.parse(text)
+        a, o = spec.action_tokens.index(atomic.action), spec.object_tokens.index(atomic.object)
+        actions.append(a)
+        objects.append(o)
+        table.append(a * spec.n_objects + o)
+    actions.append(spec.n_actions)
+    objects.append(spec.n_objects)
+    table.append(spec.n_actions * spec.n_objects)
+    return actions, objects, table
+
+
 class SceneTaskEncoder(nn.Module):
     """Eq. 5's first two lines: f^I and f^T to h0 (plus, for "ours", pooled object tokens)."""
 
-    def __init__(self, config: ActionLSTMConfig, spec: ModelSpec, object_dim: int = 0) -> None:
+    def __init__(self, config: ActionLSTMConfig, spec: ModelSpec, pooled_dim: int = 0) -> None:
         super().__init__()
         self.image = nn.Linear(spec.image_dim, config.feature_hidden)
         self.task = nn.Linear(spec.task_dim, config.feature_hidden)
-        self.h0 = nn.Linear(2 * config.feature_hidden + 2 * object_dim, config.hidden)
+        self.h0 = nn.Linear(2 * config.feature_hidden + pooled_dim, config.hidden)
 
     def forward(
         self, features: dict[str, torch.Tensor], pooled: torch.Tensor | None = None
@@ -271,13 +171,95 @@ class ObjectTokens(nn.Module):
         )
 
     def forward(self, features: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        mask = features["object_mask"]  # (batch, slots) bool
-        tokens = self.encode(features["objects"]) * mask[..., None]  # (batch, slots, d)
-        count = mask.sum(dim=1, keepdim=True).clamp(min=1)
-        mean = tokens.sum(dim=1) / count
-        peak = tokens.masked_fill(~mask[..., None], -1e4).amax(dim=1)
-        peak = torch.where(mask.any(dim=1, keepdim=True), peak, torch.zeros_like(peak))
-        return tokens, torch.cat([mean, peak], dim=-1)  # (batch, slots, d), (batch, 2d)
+        mask = features["object_mask"]  # (batch, K) bool; the agent token is always there
+        tokens = self.encode(features["objects"]) * mask[..., None]  # (batch, K, d)
+        mean = tokens.sum(dim=1) / mask.sum(dim=1, keepdim=True).clamp(min=1)
+        peak = tokens.masked_fill(~mask[..., None], NEG).amax(dim=1)
+        return tokens, torch.cat([mean, peak], dim=-1)  # (batch, K, d), (batch, 2d)
+
+
+class CandidateScorer(nn.Module):
+    """ "ours": a score for every candidate atomic action at every step (see the module doc).
+
+    The first layer is split by what its inputs vary over — per candidate and sample
+    (`prepare`), per step, per candidate and step (the relations) — so that the (batch,
+    steps, candidates) grid only ever sees a small sum and the second layer.
+    """
+
+    def __init__(self, config: ActionLSTMConfig, spec: ModelSpec) -> None:
+        super().__init__()
+        actions, objects, table = candidate_ids(spec)
+        self.register_buffer("cand_action", torch.tensor(actions), persistent=False)
+        self.register_buffer("cand_object", torch.tensor(objects), persistent=False)
+        self.register_buffer("cand_table", torch.tensor(table), persistent=False)
+        self.n_actions = spec.n_actions
+        e, d, att = config.embed_dim, config.scorer_hidden, config.object_hidden
+        self.action_emb = nn.Embedding(spec.n_actions + 1, e)
+        self.object_emb = nn.Embedding(spec.n_objects + 1, e)
+        self.query = nn.Linear(2 * e, att)
+        self.key = nn.Linear(att, att)
+        self.value = nn.Linear(att, att)
+        # candidate: embeddings, its object's scene row, its distance to the agent's start,
+        # the attention read-out
+        self.static = nn.Linear(2 * e + spec.row_dim + 1 + att, d)
+        # step: h_t, which primitive actions occurred, the previous step's object's row
+        self.dynamic = nn.Linear(config.hidden + spec.n_actions + spec.row_dim, d)
+        # candidate x step: distances to the object of each action's most recent step
+        self.relation = nn.Linear(spec.n_actions, d, bias=False)
+        self.out = nn.Sequential(nn.ReLU(), nn.Linear(d, d), nn.ReLU(), nn.Linear(d, 1))
+
+    def prepare(self, tokens: torch.Tensor, features: dict[str, torch.Tensor]) -> Any:
+        batch = tokens.shape[0]
+        emb = torch.cat([self.action_emb(self.cand_action), self.object_emb(self.cand_object)], -1)
+        q = self.query(emb)  # (J, att)
+        k, v = self.key(tokens), self.value(tokens)  # (batch, K, att)
+        weights = torch.einsum("ja,bka->bjk", q, k) / math.sqrt(q.shape[-1])
+        weights = weights.masked_fill(~features["object_mask"][:, None, :], NEG).softmax(-1)
+        read = torch.einsum("bjk,bka->bja", weights, v)  # (batch, J, att)
+        rows = features["rows"][:, self.cand_object]  # (batch, J, row_dim)
+        dist = features["distances"][:, self.cand_object]  # (batch, J, K); column K-1 = agent
+        static = self.static(
+            torch.cat([emb.expand(batch, *emb.shape), rows, dist[..., -1:], read], dim=-1)
+        )  # (batch, J, d)
+        return static, dist
+
+    def forward(
+        self,
+        prepared: Any,
+        h: torch.Tensor,
+        last_object: torch.Tensor,
+        has_action: torch.Tensor,
+        prev_rows: torch.Tensor,
+    ) -> torch.Tensor:
+        """h (batch, T, hidden), last_object/has_action (batch, T, n_actions), prev_rows
+        (batch, T, row_dim) -> scores (batch, T, J)."""
+        static, dist = prepared
+        batch, steps = h.shape[:2]
+        n_cand, n_cols = dist.shape[1], dist.shape[2]
+        dynamic = self.dynamic(torch.cat([h, has_action, prev_rows], dim=-1))  # (batch, T, d)
+        index = last_object[:, :, None, :].expand(batch, steps, n_cand, self.n_actions)
+        rel = dist[:, None].expand(batch, steps, n_cand, n_cols).gather(3, index)
+        z = static[:, None] + dynamic[:, :, None] + self.relation(rel)  # (batch, T, J, d)
+        return self.out(z).squeeze(-1)
+
+
+def track_plan(
+    prev_action: torch.Tensor, prev_object: torch.Tensor, n_actions: int, agent: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per step, from the inputs so far: the object of each primitive action's most recent
+    step (`agent` where it has not occurred) and whether it occurred; (batch, T, n_actions)."""
+    batch, steps = prev_action.shape
+    # One scratch column takes the start token's writes.
+    last = prev_action.new_full((batch, n_actions + 1), agent)
+    has = torch.zeros(batch, n_actions + 1)
+    lasts, hases = [], []
+    for t in range(steps):
+        a = prev_action[:, t : t + 1]
+        last = last.scatter(1, a, prev_object[:, t : t + 1])
+        has = has.scatter(1, a, 1.0)
+        lasts.append(last[:, :n_actions])
+        hases.append(has[:, :n_actions])
+    return torch.stack(lasts, 1), torch.stack(hases, 1)
 
 
 class ActionLSTM(nn.Module):
@@ -293,26 +275,15 @@ class ActionLSTM(nn.Module):
         self.ours = config.variant == "ours"
         if self.ours and spec.object_dim <= 0:
             raise ValueError("variant 'ours' needs object tokens: spec.object_dim is 0")
-        object_dim = config.object_hidden if self.ours else 0
         self.objects = ObjectTokens(config, spec) if self.ours else None
-        self.encoder = SceneTaskEncoder(config, spec, object_dim)
+        self.encoder = SceneTaskEncoder(config, spec, 2 * config.object_hidden if self.ours else 0)
         # "ours" also feeds each step the previous object's distances to every token (the start
         # token's row is the agent's): where the plan just was, relative to everything else.
         n_in = self.n_in_actions + self.n_in_objects + (spec.n_slots if self.ours else 0)
         self.rnn = self._make_rnn(n_in, config.hidden)
         self.drop = nn.Dropout(config.dropout)
-        head_in = config.hidden
-        if self.ours:
-            self.query = nn.Linear(config.hidden, object_dim)
-            self.attention = nn.MultiheadAttention(
-                object_dim, config.attention_heads, batch_first=True
-            )
-            head_in = config.hidden + object_dim
-            self.trunk: nn.Module = nn.Sequential(nn.Linear(head_in, config.hidden), nn.ReLU())
-            head_in = config.hidden
-        else:
-            self.trunk = nn.Identity()
-        self._make_heads(head_in)
+        self._make_heads(config.hidden)
+        self.candidates = CandidateScorer(config, spec) if self.ours else None
 
     # -- the parts subclasses (baselines) replace ------------------------------------------
 
@@ -332,7 +303,7 @@ class ActionLSTM(nn.Module):
     def _loss(
         self, logits: tuple[torch.Tensor, ...], targets: dict[str, torch.Tensor]
     ) -> torch.Tensor:
-        action_logits, object_logits = logits
+        action_logits, object_logits = logits[:2]
         loss_a = F.cross_entropy(
             action_logits.flatten(0, 1), targets["action"].flatten(), ignore_index=IGNORE
         )
@@ -346,66 +317,106 @@ class ActionLSTM(nn.Module):
 
     # -- shared ---------------------------------------------------------------------------
 
+    def _context(self, features: dict[str, torch.Tensor]) -> dict[str, Any]:
+        """h0 and, for "ours", what the inputs and the candidate scorer read per sample."""
+        if not self.ours:
+            return {"h0": self.encoder(features)}
+        tokens, pooled = self.objects(features)
+        return {
+            "h0": self.encoder(features, pooled),
+            "distances": features["distances"],
+            "rows": features["rows"],
+            "prepared": self.candidates.prepare(tokens, features),
+        }
+
     def _inputs(
-        self, prev_action: torch.Tensor, prev_object: torch.Tensor, context: Any
+        self, prev_action: torch.Tensor, prev_object: torch.Tensor, context: dict[str, Any]
     ) -> torch.Tensor:
         parts = [
             F.one_hot(prev_action, self.n_in_actions).float(),
             F.one_hot(prev_object, self.n_in_objects).float(),
         ]
         if self.ours:
-            distances = context[2]  # (batch, K, K); row n_objects (the start token) = agent
-            rows = prev_object.clamp(max=distances.shape[1] - 1)
-            parts.append(
-                distances.gather(1, rows[..., None].expand(*rows.shape, distances.shape[2]))
-            )
+            distances = context["distances"]  # (batch, K, K); row n_objects = the agent
+            index = prev_object[..., None].expand(*prev_object.shape, distances.shape[2])
+            parts.append(distances.gather(1, index))
         return torch.cat(parts, dim=-1)  # (batch, steps, n_in)
 
-    def _context(self, features: dict[str, torch.Tensor]) -> tuple[torch.Tensor, Any]:
-        """h0 and what the heads attend to (object tokens and their padding mask)."""
-        if self.ours:
-            tokens, pooled = self.objects(features)
-            h0 = self.encoder(features, pooled)
-            # An empty scene still needs one key to attend to: let it see the padding slot 0.
-            pad = ~features["object_mask"]
-            pad = pad & pad.sum(dim=1, keepdim=True).lt(pad.shape[1])
-            return h0, (tokens, pad, features["distances"])
-        return self.encoder(features), None
-
-    def _head_input(self, out: torch.Tensor, context: Any) -> torch.Tensor:
-        out = self.drop(out)
-        if not self.ours:
-            return out
-        tokens, pad, _ = context
-        attended, _ = self.attention(
-            self.query(out), tokens, tokens, key_padding_mask=pad, need_weights=False
-        )  # (batch, steps, object_hidden)
-        return self.drop(self.trunk(torch.cat([out, attended], dim=-1)))
+    def _candidate_logits(
+        self,
+        context: dict[str, Any],
+        out: torch.Tensor,
+        logits: tuple[torch.Tensor, ...],
+        last: torch.Tensor,
+        has: torch.Tensor,
+        prev_object: torch.Tensor,
+    ) -> torch.Tensor:
+        """(batch, T, J): the candidate scores plus the two heads' logits of its parts."""
+        rows = context["rows"]
+        prev_rows = rows.gather(1, prev_object[..., None].expand(*prev_object.shape, rows.shape[2]))
+        scores = self.candidates(context["prepared"], out, last, has, prev_rows)
+        return (
+            scores
+            + logits[0][..., self.candidates.cand_action]
+            + logits[1][..., self.candidates.cand_object]
+        )
 
     def forward(
         self, batch: dict[str, torch.Tensor], targets: dict[str, torch.Tensor] | None = None
     ) -> tuple[tuple[torch.Tensor, ...], torch.Tensor | None]:
-        """Teacher forcing: `batch` holds the features and prev_action/prev_object (batch, steps)
-        (start token first); `targets` action/object (batch, steps), IGNORE where padded."""
-        h0, context = self._context(batch)
-        h0 = self.drop(h0)
-        x = self._inputs(batch["prev_action"], batch["prev_object"], context)
-        out, _ = self.rnn(x, self._initial_state(h0))  # (batch, steps, hidden)
-        logits = self._logits(self._head_input(out, context))
-        loss = self._loss(logits, targets) if targets is not None else None
+        """Teacher forcing: `batch` holds the features and prev_action/prev_object (batch, T)
+        (start token first), for "ours" also `allowed` (batch, T, J) from the automaton;
+        `targets` action/object/atomic (batch, T), IGNORE where padded."""
+        context = self._context(batch)
+        h0 = self.drop(context["h0"])
+        prev_a, prev_o = batch["prev_action"], batch["prev_object"]
+        x = self._inputs(prev_a, prev_o, context)  # (batch, T, n_in)
+        out, _ = self.rnn(x, self._initial_state(h0))  # (batch, T, hidden)
+        out = self.drop(out)
+        logits = self._logits(out)
+        if self.ours:
+            last, has = track_plan(prev_a, prev_o, self.spec.n_actions, self.spec.n_objects)
+            joint = self._candidate_logits(context, out, logits, last, has, prev_o)
+            logits = (*logits, joint)
+        if targets is None:
+            return logits, None
+        loss = self._loss(logits, targets)
+        if self.ours:
+            allowed = batch.get("allowed")
+            joint = logits[-1] if allowed is None else logits[-1].masked_fill(~allowed, NEG)
+            loss = loss + F.cross_entropy(
+                joint.flatten(0, 1), targets["atomic"].flatten(), ignore_index=IGNORE
+            )
         return logits, loss
 
     # -- the decoders' step interface (ml.decode) ------------------------------------------
 
     def begin(self, features: dict[str, torch.Tensor]) -> Any:
-        h0, context = self._context(features)
-        return (self._initial_state(h0), context)
+        context = self._context(features)
+        batch = context["h0"].shape[0]
+        tracked = None
+        if self.ours:
+            n_a = self.spec.n_actions
+            last = torch.full((batch, n_a + 1), self.spec.n_objects, dtype=torch.long)
+            tracked = (last, torch.zeros(batch, n_a + 1))
+        return (self._initial_state(context["h0"]), context, tracked)
 
     def step(
         self, state: Any, prev_action: torch.Tensor, prev_object: torch.Tensor
     ) -> tuple[torch.Tensor, Any]:
-        rnn_state, context = state
+        rnn_state, context, tracked = state
         x = self._inputs(prev_action[:, None], prev_object[:, None], context)  # (batch, 1, n_in)
         out, rnn_state = self.rnn(x, rnn_state)  # (batch, 1, hidden)
-        logits = self._logits(self._head_input(out, context))
-        return self._scores(tuple(t[:, 0] for t in logits)), (rnn_state, context)
+        logits = self._logits(out)
+        if not self.ours:
+            return self._scores(tuple(t[:, 0] for t in logits)), (rnn_state, context, None)
+        last, has = tracked
+        last = last.scatter(1, prev_action[:, None], prev_object[:, None])
+        has = has.scatter(1, prev_action[:, None], 1.0)
+        n_a = self.spec.n_actions
+        joint = self._candidate_logits(
+            context, out, logits, last[:, None, :n_a], has[:, None, :n_a], prev_object[:, None]
+        )[:, 0]  # (batch, J)
+        table = joint.new_full((joint.shape[0], self.spec.n_actions * self.spec.n_objects + 1), NEG)
+        table = table.index_copy(1, self.candidates.cand_table, F.log_softmax(joint, dim=-1))
+        return table, (rnn_state, context, (last, has))

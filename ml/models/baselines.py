@@ -5,9 +5,12 @@
   has none, as for the unseen tasks).
 - MLP: [f^I, f^T, the previous t-1 atomic actions (one-hots in fixed slots)] -> FC 512 + ReLU
   -> the two heads (action, object); repeated until stop.
-- RNN: the Action-LSTM with a plain tanh recurrent unit of 512 instead of the LSTM cell.
+- RNN: the Action-LSTM with a plain tanh recurrent unit of 512 instead of the LSTM cell
+  (either variant).
 - joint: the Action-LSTM with one softmax over the atomic actions (every AOG leaf, the
   paper's 35-way softmax; 38 leaves in the household domain) + stop instead of two heads.
+
+MLP, NN and joint are built in the paper's variant only (they are the paper's comparisons).
 
 The sequence baselines speak the decoders' begin/step interface (ml.decode); NN answers whole
 plans (`predict`).
@@ -23,13 +26,16 @@ import torch.nn.functional as F
 from torch import nn
 
 from ml.domain.aog import AtomicAction
-from ml.models.action_lstm import (
-    IGNORE,
-    ActionLSTM,
-    ActionLSTMConfig,
-    ModelSpec,
-    factored_scores,
-)
+from ml.models.action_lstm import ActionLSTM, ActionLSTMConfig, factored_scores
+from ml.plan_encoding import IGNORE, ModelSpec
+
+
+def _paper_only(kind: str, config: ActionLSTMConfig) -> None:
+    if config.variant != "paper":
+        raise ValueError(
+            f"the {kind} baseline exists in the paper's variant only, got variant "
+            f"{config.variant!r}; use variant='paper'"
+        )
 
 
 class RNNBaseline(ActionLSTM):
@@ -48,6 +54,10 @@ class JointActionLSTM(ActionLSTM):
     """One softmax over the atomic actions the AOGs contain (+ stop), not two heads."""
 
     kind = "joint"
+
+    def __init__(self, config: ActionLSTMConfig, spec: ModelSpec) -> None:
+        _paper_only(self.kind, config)
+        super().__init__(config, spec)
 
     def _make_heads(self, head_in: int) -> None:
         spec = self.spec
@@ -84,6 +94,7 @@ class MLPBaseline(nn.Module):
 
     def __init__(self, config: ActionLSTMConfig, spec: ModelSpec) -> None:
         super().__init__()
+        _paper_only(self.kind, config)
         self.config, self.spec = config, spec
         self.slots = max(spec.max_plan_len, 1)
         self.token_dim = (spec.n_actions + 1) + (spec.n_objects + 1)
@@ -151,6 +162,7 @@ class NearestNeighbour(nn.Module):
 
     def __init__(self, config: ActionLSTMConfig, spec: ModelSpec) -> None:
         super().__init__()
+        _paper_only(self.kind, config)
         self.config, self.spec = config, spec
         self.register_buffer("train_images", torch.zeros(0, spec.image_dim))
         self.register_buffer("train_tasks", torch.zeros(0, dtype=torch.long))

@@ -1,0 +1,159 @@
+"""Self-describing checkpoints: a model rebuilds from its file alone.
+
+    sha256 = save_checkpoint("model.pt", model, domain=domain, step=epoch, metrics=metrics)
+    model = load_checkpoint("model.pt", domain)   # refuses a domain whose hash differs
+
+A file holds: format version, kind (action_lstm, rnn, mlp, joint, nn, aog_lstm), the config,
+the model spec (tokens and feature sizes; sequence models), the vocabulary, the domain's hash
+and the domain itself, the state dict, the training step and the metrics. It is a torch file
+read with `weights_only=True`: plain containers and tensors, no pickled code. Writes are
+atomic (a temporary name in the same folder, fsync, rename), so a reader never sees half a
+file, and `save_checkpoint` returns the file's sha256.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+
+FORMAT = 1
+SEQUENCE_KINDS = ("action_lstm", "rnn", "mlp", "joint", "nn")
+KINDS = (*SEQUENCE_KINDS, "aog_lstm")
+
+
+class CheckpointError(ValueError):
+    """A file that is not a checkpoint of ours, or one made for another domain."""
+
+
+def model_kind(model: Any) -> str:
+    from ml.models.aog_lstm import AOGLSTM, AOGLSTMEnsemble
+
+    if isinstance(model, AOGLSTM | AOGLSTMEnsemble):
+        return "aog_lstm"
+    kind = getattr(model, "kind", None)
+    if kind not in SEQUENCE_KINDS:
+        raise ValueError(f"cannot checkpoint a {type(model).__name__}; kinds: {', '.join(KINDS)}")
+    return kind
+
+
+def _plain(value: Any) -> Any:
+    """Metrics as JSON-able plain values (numpy scalars, tuples and the like flattened)."""
+    return json.loads(
+        json.dumps(value, default=lambda v: v.item() if hasattr(v, "item") else str(v))
+    )
+
+
+def save_checkpoint(
+    path: str | os.PathLike, model: Any, *, domain: Any, step: int = 0, metrics: dict | None = None
+) -> str:
+    """Write `model` atomically to `path`; returns the file's sha256 (hex)."""
+    kind = model_kind(model)
+    payload: dict[str, Any] = {
+        "format": FORMAT,
+        "kind": kind,
+        "config": model.config.to_dict(),
+        "spec": model.spec.to_dict() if kind != "aog_lstm" else None,
+        "vocabulary": domain.vocabulary.to_dict(),
+        "domain_hash": domain.hash(),
+        "domain": domain.to_dict(),
+        "state_dict": {
+            k: v.detach().cpu() if torch.is_tensor(v) else v for k, v in model.state_dict().items()
+        },  # fmt: skip
+        "step": int(step),
+        "metrics": _plain(metrics or {}),
+    }
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    data = buffer.getvalue()
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    # The rename itself must reach the disk for the write to survive a crash.
+    with contextlib.suppress(OSError):
+        dir_fd = os.open(target.parent, os.O_RDONLY)
+        try:
+            os.fsync(dir_fd)
+        finally:
+            os.close(dir_fd)
+    return hashlib.sha256(data).hexdigest()
+
+
+def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """The checkpoint's contents (state dict included), checked to be one of ours."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many kinds for a file that is not its format
+        raise CheckpointError(
+            f"{path}: not a readable checkpoint ({exc.__class__.__name__})"
+        ) from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise CheckpointError(
+            f"{path}: not an aogplan checkpoint of format {FORMAT} "
+            f"(found format {payload.get('format') if isinstance(payload, dict) else None!r})"
+        )
+    if payload.get("kind") not in KINDS:
+        raise CheckpointError(
+            f"{path}: unknown model kind {payload.get('kind')!r}; kinds: {', '.join(KINDS)}"
+        )
+    return payload
+
+
+def load_checkpoint(path: str | os.PathLike, domain: Any = None) -> Any:
+    """Rebuild the model in `path` (eval mode). With `domain`, refuse one whose hash differs
+    from the one the model was trained for; without, use the domain stored in the file."""
+    from ml.domain.domain import Domain
+
+    payload = read_checkpoint(path)
+    if domain is None:
+        domain = Domain.from_dict(payload["domain"], file=str(path))
+    elif domain.hash() != payload["domain_hash"]:
+        raise CheckpointError(
+            f"{path}: the model was trained for domain {payload['domain_hash'][:12]}, but the "
+            f"domain given is {domain.hash()[:12]}: its vocabulary or AOGs differ; retrain the "
+            "model for this domain"
+        )
+    kind = payload["kind"]
+    state = payload["state_dict"]
+    if kind == "aog_lstm":
+        from ml.models.aog_lstm import AOGLSTMConfig, build_aog_lstm
+
+        model = build_aog_lstm(AOGLSTMConfig.from_dict(payload["config"]), domain)
+    else:
+        from ml.models.action_lstm import ActionLSTMConfig
+        from ml.plan_encoding import ModelSpec
+        from ml.train import build_model
+
+        spec = ModelSpec.from_dict(payload["spec"])
+        model = build_model(kind, ActionLSTMConfig.from_dict(payload["config"]), spec)
+        if kind == "nn":  # its buffers are sized by its training set
+            model.train_images = torch.empty_like(state["train_images"])
+            model.train_tasks = torch.empty_like(state["train_tasks"])
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as exc:
+        raise CheckpointError(f"{path}: the weights do not fit the {kind} model: {exc}") from None
+    model.eval()
+    model.checkpoint_step = payload["step"]
+    model.checkpoint_metrics = payload["metrics"]
+    return model

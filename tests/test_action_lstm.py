@@ -1,0 +1,124 @@
+"""The Action-LSTM (eq. 5): config validation, shapes, masking, teacher forcing = stepping."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from action_helpers import domain, splits, tiny_config
+
+from ml.features import SceneEncoder
+from ml.models.action_lstm import ActionLSTM, ActionLSTMConfig
+from ml.plan_encoding import IGNORE, encode_features, encode_plans, model_spec
+from ml.train import EncodedSet
+
+
+def _batch(n: int = 6):  # type: ignore[no-untyped-def]
+    d = domain()
+    samples = splits()["train"][:n]
+    spec = model_spec(d)
+    data = EncodedSet(d, spec, samples)
+    return d, spec, data, data.batch(torch.arange(n))
+
+
+def test_config_rejects_bad_values_by_name() -> None:
+    with pytest.raises(ValueError, match="variant 'big'.*paper, ours"):
+        ActionLSTMConfig(variant="big")
+    with pytest.raises(ValueError, match="hidden 0"):
+        ActionLSTMConfig(hidden=0)
+    with pytest.raises(ValueError, match="unknown fields colour"):
+        ActionLSTMConfig.from_dict({"colour": "red"})
+    config = ActionLSTMConfig(variant="ours", hidden=64)
+    assert ActionLSTMConfig.from_dict(config.to_dict()) == config
+
+
+def test_paper_defaults() -> None:
+    config = ActionLSTMConfig()
+    assert (config.hidden, config.feature_hidden, config.batch_size) == (512, 256, 40)
+    assert (config.optimizer, config.lr, config.momentum, config.weight_decay) == (
+        "sgd",
+        0.1,
+        0.9,
+        5e-4,
+    )
+    assert (config.tau_start, config.tau_step, config.curriculum_k) == (0.2, 0.2, 100)
+
+
+@pytest.mark.parametrize("variant", ["paper", "ours"])
+def test_shapes(variant: str) -> None:
+    d, spec, data, (inputs, targets) = _batch()
+    model = ActionLSTM(tiny_config(variant), spec)
+    logits, loss = model(inputs, targets)
+    batch, steps = inputs["prev_action"].shape
+    assert logits[0].shape == (batch, steps, spec.n_actions + 1)  # + stop
+    assert logits[1].shape == (batch, steps, spec.n_objects + 1)
+    if variant == "ours":  # one score per AOG atomic action, + stop
+        assert logits[2].shape == (batch, steps, len(spec.atomic_actions) + 1)
+    assert loss.ndim == 0 and torch.isfinite(loss)
+    state = model.begin({k: v for k, v in inputs.items() if k in data.features})
+    scores, _ = model.step(state, inputs["prev_action"][:, 0], inputs["prev_object"][:, 0])
+    assert scores.shape == (batch, spec.n_actions * spec.n_objects + 1)
+
+
+@pytest.mark.parametrize("variant", ["paper", "ours"])
+def test_teacher_forcing_equals_stepping(variant: str) -> None:
+    """forward() over a whole plan and step() one token at a time compute the same model."""
+    d, spec, data, (inputs, targets) = _batch()
+    torch.manual_seed(0)
+    model = ActionLSTM(tiny_config(variant), spec).eval()
+    logits, _ = model(inputs, targets)
+    features = {k: v for k, v in inputs.items() if k in data.features}
+    state = model.begin(features)
+    for t in range(inputs["prev_action"].shape[1]):
+        scores, state = model.step(state, inputs["prev_action"][:, t], inputs["prev_object"][:, t])
+        if variant == "paper":
+            from ml.models.action_lstm import factored_scores
+
+            expected = factored_scores(logits[0][:, t], logits[1][:, t])
+            assert torch.allclose(scores, expected, atol=1e-5)
+        else:
+            cols = model.candidates.cand_table
+            expected = torch.log_softmax(logits[2][:, t], dim=-1)
+            assert torch.allclose(scores[:, cols], expected, atol=1e-5)
+
+
+def test_padding_does_not_change_the_loss() -> None:
+    d, spec, data, (inputs, targets) = _batch()
+    model = ActionLSTM(tiny_config("ours"), spec).eval()
+    _, loss = model(inputs, targets)
+    # Scribble over the inputs after each plan's end: the masked loss must not move.
+    scribbled = dict(inputs)
+    pad = targets["action"] == IGNORE
+    scribbled["prev_action"] = torch.where(pad, 3, inputs["prev_action"])
+    scribbled["prev_object"] = torch.where(pad, 2, inputs["prev_object"])
+    _, again = model(scribbled, targets)
+    assert torch.allclose(loss, again)
+
+
+def test_encode_plans_layout() -> None:
+    d = domain()
+    spec = model_spec(d)
+    plan = splits()["train"][0].plan
+    seq = encode_plans(spec, [plan, plan[:2]])
+    k = len(plan)
+    assert seq["prev_action"][0, 0] == spec.n_actions  # the start token
+    assert seq["action"][0, k] == spec.n_actions  # stop after the last step
+    assert seq["lengths"].tolist() == [k + 1, 3]
+    assert (seq["action"][1, 3:] == IGNORE).all()
+
+
+def test_ours_features_carry_the_relations() -> None:
+    d = domain()
+    sample = splits()["train"][0]
+    features = encode_features(d, SceneEncoder(d.vocabulary), [sample.task], [sample.scene])
+    spec = model_spec(d)
+    assert features["objects"].shape == (1, spec.n_slots, spec.object_dim)
+    assert features["object_mask"][0, -1]  # the agent token is always there
+    cup = d.vocabulary.object_tokens.index("cup")
+    obj = sample.scene.get("cup")
+    if obj is not None:
+        ax, ay = sample.scene.agent
+        cx, cy = obj.center
+        expected = ((ax - cx) ** 2 + (ay - cy) ** 2) ** 0.5
+        assert features["distances"][0, cup, -1].item() == pytest.approx(expected, abs=1e-5)
+    with pytest.raises(ValueError, match="unknown task 'nope'"):
+        encode_features(d, SceneEncoder(d.vocabulary), ["nope"], [sample.scene])
