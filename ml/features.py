@@ -160,9 +160,8 @@ class GraphTables:
         self.leaf_object = np.full(shape, self.n_objects, dtype=np.int64)
         self.leaf_node = np.zeros(shape, dtype=np.int64)
         self.leaf_mask = np.zeros(shape, dtype=bool)
-        # What the plan does before a leaf in every parse that reaches it: the leaves of the
-        # earlier children of its and-node ancestors (alternatives of an or-node excluded).
-        # As atomic actions (action * n_objects + object) and as the objects they involve.
+        # What the plan surely does before a leaf (see _plan_predecessors), as atomic actions
+        # (action * n_objects + object) and as the objects they involve.
         self.leaf_preceding = np.zeros(
             (self.n_rows, self.max_leaves, self.n_actions * self.n_objects), dtype=np.float32
         )
@@ -239,8 +238,11 @@ class GraphTables:
 
 
 def _plan_predecessors(aog: AOG, index: int) -> list:
-    """Atomic actions that may precede node `index` in a plan: the leaves under the earlier
-    children of each and-node on the path from the root."""
+    """The atomic actions that surely come before node `index` in any plan reaching it: the
+    leaves under the earlier children of each and-node on the path from the root, except
+    those under a choice between alternatives (an or-node with two non-empty branches: which
+    one is taken is not known here). Optional steps (an or-node of one step or nothing)
+    count: whether or not the step is taken, the plan involves its object."""
     parent = {c: n.index for n in aog.nodes for c in n.children}
     out = []
     child = index
@@ -248,9 +250,21 @@ def _plan_predecessors(aog: AOG, index: int) -> list:
         up = aog.nodes[parent[child]]
         if up.type == AND:
             for sibling in up.children[: up.children.index(child)]:
-                out.extend(aog.leaves_under(sibling))
+                out.extend(_certain_leaves(aog, sibling))
         child = up.index
     return out
+
+
+def _certain_leaves(aog: AOG, index: int) -> list:
+    node = aog.nodes[index]
+    if node.type == LEAF:
+        return [node.atomic]
+    if node.type == OR:
+        non_empty = [c for c in node.children if aog.leaves_under(c)]
+        if len(non_empty) > 1:
+            return []
+        return [a for c in non_empty for a in _certain_leaves(aog, c)]
+    return [a for c in node.children for a in _certain_leaves(aog, c)]
 
 
 def _log1mexp(x: torch.Tensor) -> torch.Tensor:

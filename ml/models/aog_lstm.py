@@ -240,16 +240,19 @@ class LeafFeasibility(nn.Module):
         n_pairs = self.n_a * self.n_o
         self.pair = nn.Embedding(n_pairs, state_dim)
         self.action = nn.Embedding(self.n_a, state_dim)
-        self.object = nn.Embedding(self.n_o, state_dim)
         # Shared by every leaf (e.g. "an absent object cannot be acted on"): one vector that
         # pays the L1 penalty once, where per-pair weights would pay it per pair.
         self.shared = nn.Parameter(torch.zeros(state_dim))
         self.preceding = nn.Embedding(n_pairs, n_pairs)
-        # The state of each object that the plan involves before the leaf, per atomic action:
-        # pouring into the cup may depend on the source poured from.
+        # The state of each object that the plan involves before the leaf, per atomic action
+        # (pouring into the cup may depend on the source poured from) ...
         self.context = nn.Embedding(n_pairs * self.n_o, state_dim)
+        # ... and per object, whatever the leaf ("a source poured from must hold water"):
+        # applied to the leaf's own object too, so what one leaf teaches about an object
+        # holds for every leaf that involves it.
+        self.involved = nn.Embedding(self.n_o, state_dim)
         self.bias = nn.Embedding(n_pairs, 1)
-        for emb in (self.pair, self.action, self.object, self.preceding, self.context):
+        for emb in (self.pair, self.action, self.preceding, self.context, self.involved):
             nn.init.normal_(emb.weight, std=0.01)
         # Start optimistic: a plan of ~15 leaves is then feasible with probability ~0.8.
         nn.init.constant_(self.bias.weight, 4.0)
@@ -269,17 +272,20 @@ class LeafFeasibility(nn.Module):
         o = leaf_object.clamp(max=self.n_o - 1)
         pair = a * self.n_o + o
         own = object_state.gather(1, leaf_object.unsqueeze(-1).expand(-1, -1, s))  # (B, L, s)
-        weights = self.pair(pair) + self.action(a) + self.object(o) + self.shared  # (B, L, s)
+        weights = self.pair(pair) + self.action(a) + self.shared  # (B, L, s)
         logit = (weights * own).sum(-1) + self.bias(pair).squeeze(-1)  # (B, L)
         logit = logit + (self.preceding(pair) * preceding).sum(-1)
-        relation = self.context.weight.view(-1, self.n_o, s)[pair]  # (B, L, n_o, s)
         states = object_state[:, None, : self.n_o]  # (B, 1, n_o, s)
-        return logit + ((relation * states).sum(-1) * context).sum(-1)
+        relation = self.context.weight.view(-1, self.n_o, s)[pair]  # (B, L, n_o, s)
+        logit = logit + ((relation * states).sum(-1) * context).sum(-1)
+        involved = (context + F.one_hot(o, self.n_o)).clamp(max=1)  # (B, L, n_o)
+        need = (self.involved.weight * object_state[:, : self.n_o]).sum(-1)  # (B, n_o)
+        return logit + (involved * need.unsqueeze(1)).sum(-1)
 
     def l1(self) -> torch.Tensor:
         return sum(
             e.weight.abs().sum()
-            for e in (self.pair, self.action, self.object, self.preceding, self.context)
+            for e in (self.pair, self.action, self.preceding, self.context, self.involved)
         )
 
 
@@ -290,16 +296,17 @@ class BranchScorer(nn.Module):
     alike, whichever object it is about), an empty branch, a subtree among subtrees, a
     subtree beside a leaf or an empty branch (e.g. "the plan, or fail"). Per kind, the score is
 
-        softplus(a_k) * feasibility + b_k * distance + w_k . subject's state + c_k
+        softplus(a_k) . feasibility + b_k * distance + w_k . subject's state + c_k
 
-    - feasibility: the branch subtree's log-odds of being carried out; its weight is kept
-      positive, since a branch that cannot be carried out is never the better choice;
+    - feasibility: the log-odds and the log-probability that the branch subtree can be
+      carried out; their weights are kept positive, since a branch that cannot be carried
+      out is never the better choice;
     - distance: from the branch's first-leaf object to where the agent is now, a learnt
       convex mix (shared by all kinds) over "the object of the most recent leaf with
       action a" for every primitive action a, and the agent's start;
-    - the subject: the branch's first-leaf object, or where that is no scene object (as
-      `water` in pour_away(water)) the object of the previous leaf; its state is its
-      present flag and attribute one-hots;
+    - the subject (single-leaf branches only): the branch's first-leaf object, or where
+      that is no scene object (as `water` in pour_away(water)) the object of the previous
+      leaf; its state is its present flag and attribute one-hots;
     - an empty branch ("do nothing") is the baseline: its score is its bias alone, so that
       what it means is never mixed across or-nodes.
 
@@ -314,7 +321,7 @@ class BranchScorer(nn.Module):
         self.n_kinds = n_a + 4  # leaf kinds per action, empty, 2 subtree kinds, padding
         self.dim = state_dim
         self.weights = nn.Embedding(self.n_kinds, self.dim)
-        self.feasible = nn.Embedding(self.n_kinds, 1)
+        self.feasible = nn.Embedding(self.n_kinds, 2)
         self.distance = nn.Embedding(self.n_kinds, 1)
         self.bias = nn.Embedding(self.n_kinds, 1)
         self.where = nn.Parameter(torch.zeros(n_a + 1))  # logits over the position slots
@@ -329,7 +336,7 @@ class BranchScorer(nn.Module):
         self.mlp = None
         if config.scorer_hidden > 0:
             self.mlp = nn.Sequential(
-                nn.Linear(self.dim + 2 + self.n_kinds, config.scorer_hidden),
+                nn.Linear(self.dim + 3 + self.n_kinds, config.scorer_hidden),
                 nn.ReLU(),
                 nn.Dropout(config.dropout),
                 nn.Linear(config.scorer_hidden, 1),
@@ -351,11 +358,15 @@ class BranchScorer(nn.Module):
         kind: torch.Tensor,
         h: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        # feasible: (..., 1); distances: (..., n_a + 1); x: (..., dim); kind: (...) -> (...)
+        # feasible: (..., 2); distances: (..., n_a + 1); x: (..., dim); kind: (...) -> (...)
         inputs = kind != self.n_a  # empty branches read nothing
         now = (distances * self.where.softmax(0)).sum(-1) * inputs  # (...)
-        x = x * inputs.unsqueeze(-1)
-        score = F.softplus(self.feasible(kind)).squeeze(-1) * feasible.squeeze(-1) * inputs
+        # A subtree is weighed by whether it can be carried out and how far away it starts,
+        # not by its first object's state directly: that way what source choices teach
+        # about an object's state has to go through feasibility, which the root's
+        # "plan or fail" of every task (unseen ones too) reads.
+        x = x * (kind < self.n_a).unsqueeze(-1)
+        score = (F.softplus(self.feasible(kind)) * feasible).sum(-1) * inputs
         score = score + self.distance(kind).squeeze(-1) * now
         score = score + (self.weights(kind) * x).sum(-1) + self.bias(kind).squeeze(-1)
         if self.lstm is not None and h is not None:
@@ -439,7 +450,11 @@ class AOGLSTM(nn.Module):
         n_b, s = self.max_branches, self.state_dim
         nodes = table["branch_node"][states].view(batch, -1)  # (B, T * n_b)
         feasible = ctx["feasibility"].gather(1, nodes).view(batch, steps, n_b, 1)
-        feasible = feasible.clamp(-15, 15) / 5  # log-odds, to the scale of the other inputs
+        # As log-odds and as a log-probability: the latter saturates at 0 for what can surely
+        # be done, so that two feasible alternatives can be compared on the rest (distance)
+        # rather than on how sure the model is of each.
+        feasible = torch.cat([feasible.clamp(-15, 15), F.logsigmoid(feasible).clamp(min=-15)], -1)
+        feasible = feasible / 5  # to the scale of the other inputs
         scenes: SceneTensors = ctx["scenes"]
         first_object = table["first_object"][states]  # (B, T, n_b)
         last_object = table["last_object"][states]  # (B, T, n_a)
