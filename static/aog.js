@@ -141,7 +141,7 @@ export function layout(aog, { colWidth = 150, rowHeight = 22, pad = 24 } = {}) {
       const h = isEpsilon(n) ? Math.round(rowHeight * 0.64) : rowHeight;
       pos[i] = { x: pad + depth * colWidth, y: y + h / 2, depth };
       y += h;
-      right = Math.max(right, pos[i].x + 12 + leafText(n).length * 6.9);
+      right = Math.max(right, pos[i].x + 36 + leafText(n).length * 6.9); // box + step no.
       return;
     }
     for (const c of n.children) place(c, depth + 1);
@@ -274,9 +274,8 @@ export function drawAog(svgEl, aog, opts = {}) {
         );
         g.append(svg("text", { class: "leaf-text", x: 0, y: 4 }, text));
         if (stepOf.has(n.index)) {
-          g.append(
-            svg("text", { class: "step-num", x: -10, y: 4, "text-anchor": "end" }, stepOf.get(n.index)),
-          );
+          // Right of the box: the left side holds the or-node's branch number.
+          g.append(svg("text", { class: "step-num", x: width + 2, y: 4 }, `#${stepOf.get(n.index)}`));
         }
       }
     }

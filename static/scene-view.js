@@ -213,28 +213,36 @@ export class SceneView {
         pos = { x: target.x, y: target.y };
       }
       if (target) {
-        const list = badges.get(s.object) || [];
+        // pour_away(water) happens at the cup: one badge per box.
+        const at = this.center(s.object) ? s.object : "cup";
+        const list = badges.get(at) || [];
         list.push(n);
-        badges.set(s.object, list);
+        badges.set(at, list);
       }
     });
     for (const [obj, nums] of badges) {
       const t = this.center(obj) || this.center("cup");
       if (!t) continue;
       const text = nums.length > 4 ? `${nums[0]}…${nums[nums.length - 1]}` : nums.join(",");
-      const w = 10 + text.length * 7;
       const hasCurrent = current !== null && nums.includes(current);
-      this.planLayer.append(
-        svg(
-          "g",
-          {
-            class: `plan-badge${hasCurrent ? " current" : ""}`,
-            transform: `translate(${t.box.x + t.box.w - w / 2},${t.box.y + t.box.h - 10})`,
-          },
-          svg("rect", { x: -w / 2, y: -10, width: w, height: 20, rx: 10 }),
-          svg("text", { x: 0, y: 5, "text-anchor": "middle" }, text),
-        ),
+      const label = svg("text", { x: 0, y: 5, "text-anchor": "middle" }, text);
+      const pill = svg("rect", { x: -12, y: -10, width: 24, height: 20, rx: 10 });
+      const badge = svg(
+        "g",
+        {
+          class: `plan-badge${hasCurrent ? " current" : ""}`,
+          transform: `translate(${t.box.x + t.box.w},${t.box.y + t.box.h - 10})`,
+        },
+        pill,
+        label,
       );
+      this.planLayer.append(badge);
+      // The pill fits its text as set, and stays inside the image.
+      const w = Math.max(20, (label.getComputedTextLength?.() || text.length * 7) + 12);
+      pill.setAttribute("x", -w / 2);
+      pill.setAttribute("width", w);
+      const cx = Math.min(Math.max(t.box.x + t.box.w - w / 2, w / 2), this.W - w / 2);
+      badge.setAttribute("transform", `translate(${cx},${t.box.y + t.box.h - 10})`);
     }
     if (!this.root.querySelector("defs")) {
       this.root.prepend(
