@@ -49,6 +49,7 @@ OPTIMIZERS = ("sgd", "adam")
 IGNORE = -100  # padding in target tensors
 NEG_INF = -1e9  # logit of a branch the or-node does not have
 DISTANCE_SCALE = 10.0
+ABSENT_DISTANCE = 2.0  # farther than any two points of the image
 
 
 @dataclass(frozen=True)
@@ -366,6 +367,10 @@ class BranchScorer(nn.Module):
         # about an object's state has to go through feasibility, which the root's
         # "plan or fail" of every task (unseen ones too) reads.
         x = x * (kind < self.n_a).unsqueeze(-1)
+        # Alternatives that can all be carried out are compared on the rest: among subtrees,
+        # feasibility enters only as the log-probability, which saturates at 0.
+        among = kind == self.n_a + 1
+        feasible = torch.stack([feasible[..., 0] * ~among, feasible[..., 1]], dim=-1)
         score = (F.softplus(self.feasible(kind)) * feasible).sum(-1) * inputs
         score = score + self.distance(kind).squeeze(-1) * now
         score = score + (self.weights(kind) * x).sum(-1) + self.bias(kind).squeeze(-1)
@@ -463,6 +468,11 @@ class AOGLSTM(nn.Module):
         ).view(batch, steps, n_b, -1)  # (B, T, n_b, n_a + 1)
         # Decisions turn on differences of a few hundredths of the image: scale distances up
         # so that a linear score reaches a confident margin with weights of moderate size.
+        # An absent object is far away, not at distance 0 (the scene tensors' convention).
+        present = scenes.present.gather(
+            1, first_object.flatten(1).clamp(max=scenes.present.shape[1] - 1)
+        )
+        dist = torch.where(present.view(batch, steps, n_b, 1), dist, ABSENT_DISTANCE)
         dist = dist * DISTANCE_SCALE
         # The state of what the branch is about: its first leaf's object, or, where that is
         # no scene object (pour_away(water)), the object the plan touched last.
