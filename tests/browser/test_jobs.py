@@ -13,7 +13,9 @@ from ui_helpers import screenshot
 pytestmark = pytest.mark.browser
 
 # A small AOG-LSTM on the seeded annotations: long enough (a few seconds) to be watched.
-TINY = {"config": {"epochs": 60, "hidden": 16, "feature_hidden": 16, "val_every": 5, "ensemble": 1}}
+TINY = {
+    "config": {"epochs": 100, "hidden": 16, "feature_hidden": 16, "val_every": 5, "ensemble": 1}
+}
 
 
 def test_start_a_job_and_see_its_progress_bar_move_and_finish(page, server) -> None:  # type: ignore[no-untyped-def]
