@@ -35,9 +35,15 @@ ModelKind = Literal["aog_lstm", "action_lstm"]
 
 
 class Strict(BaseModel):
-    """Base of request bodies: unknown fields are refused, NaN and infinity too."""
+    """Base of request bodies: unknown fields are refused, NaN and infinity too.
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, populate_by_name=True)
+    Strict types: `true` is not a number and `"1"` not an int (schemathesis found `"y": false`
+    accepted as 0.0); JSON integers still count as floats.
+    """
+
+    model_config = ConfigDict(
+        extra="forbid", allow_inf_nan=False, populate_by_name=True, strict=True
+    )
 
 
 # --- POST /plan --------------------------------------------------------------------------------

@@ -121,7 +121,12 @@ def list_users(session: ReadSessionDep) -> dict[str, Any]:
     return {"data": data, "count": len(data)}
 
 
-@router.post("/api/users", status_code=201, response_model=UserPublic, responses=INVALID)
+@router.post(
+    "/api/users",
+    status_code=201,
+    response_model=UserPublic,
+    responses={**INVALID, 409: {"model": ErrorResponse, "description": "The name is taken."}},
+)
 def create_user(body: UserCreate, session: SessionDep) -> dict[str, Any]:
     """A new account (the password: at least 10 characters)."""
     try:
