@@ -23,6 +23,7 @@ const redoStack = [];
 let saveState = "saved";
 let inFlight = null;
 let pendingSave = false;
+let retryTimer = null;
 
 function clone(objects) {
   return objects.map((o) => ({
@@ -188,6 +189,7 @@ async function save() {
     pendingSave = true;
     return;
   }
+  clearTimeout(retryTimer);
   setSaveState("saving");
   const sent = JSON.stringify(state);
   inFlight = scenes.saveObjects(scene.id, version, state.objects, state.agent);
@@ -202,6 +204,13 @@ async function save() {
     } else {
       setSaveState("error", err.message);
       toast(`Not saved: ${err.message}`, "error", 8000);
+      // The service unreachable or briefly failing: try again; a refusal (4xx) waits for
+      // the next edit instead.
+      if (!(err instanceof ApiError) || err.status === 0 || err.status >= 500) {
+        retryTimer = setTimeout(() => {
+          if (saveState === "error") save();
+        }, 3000);
+      }
     }
   } finally {
     inFlight = null;
@@ -255,7 +264,7 @@ $("#conflict-copy").addEventListener("click", async () => {
 });
 
 window.addEventListener("beforeunload", (e) => {
-  if (saveState === "dirty" || saveState === "saving") {
+  if (saveState === "dirty" || saveState === "saving" || saveState === "error") {
     scheduleSave.flush();
     e.preventDefault();
   }

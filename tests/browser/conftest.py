@@ -47,10 +47,11 @@ def chromium_present() -> None:
         pytest.skip(reason)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser(server: Server) -> Iterator[object]:
-    # After the server: Playwright's sync API keeps an event loop running in this thread, and
-    # preparing the database runs one of its own.
+    # Playwright's sync API keeps an event loop running in this thread while it is open, and
+    # every asyncio.run() (preparing a database, other test files) fails meanwhile: so it is
+    # started after the server, and closed at the end of each module, not of the session.
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as playwright:
