@@ -100,6 +100,35 @@ def score_plans(
     return out
 
 
+def decision_errors(
+    domain: Any, samples: Sequence[PlanSample], predicted: Sequence[Sequence[AtomicAction]]
+) -> dict[str, dict[str, Any]]:
+    """Where plans go wrong, by or-node: for each or-node label (e.g. `Reach(bowl)`, `Task`
+    = the root's feasible/infeasible choice) how often a prediction reached it with every
+    earlier decision right, and how often it then chose another branch. A prediction that is
+    not a parse counts under `(not a parse)`."""
+    table: dict[str, list[int]] = defaultdict(lambda: [0, 0])  # label -> [reached, wrong]
+    for sample, plan in zip(samples, predicted, strict=True):
+        aog = domain.tasks[sample.task].aog
+        truth = aog.choices_for_plan(sample.plan)
+        try:
+            guess = aog.choices_for_plan(plan)
+        except ValueError:
+            table["(not a parse)"][0] += 1
+            table["(not a parse)"][1] += 1
+            continue
+        for k, choice in enumerate(truth):
+            label = aog.or_node_label(aog.walk(truth[:k]).next_or_node)
+            table[label][0] += 1
+            if k >= len(guess) or guess[k] != choice:
+                table[label][1] += 1
+                break
+    return {
+        label: {"reached": r, "wrong": w, "accuracy": 1 - w / r}
+        for label, (r, w) in sorted(table.items(), key=lambda kv: -kv[1][1])
+    }
+
+
 def simulate(
     domain: Any, samples: Sequence[PlanSample], plans: Sequence[Sequence[AtomicAction]]
 ) -> list[bool] | None:

@@ -9,10 +9,12 @@ masked where padded. No per-sample Python runs inside an epoch. Model selection:
 `eval_every` epochs the validation split is decoded (config.select_decoder) and the model with
 the best sequence accuracy is kept (ties: the lower teacher-forced validation loss).
 
-Threads: training runs with `torch.set_num_threads(threads)`, by default every core the
-process may use (at most 8): the 512-wide LSTM's matrix products are what a batch spends its
-time on, and they scale to a few cores; inter-op threads are left alone because a training
-step is one chain of dependent ops. `ml.train_aog.train_aog_lstm` is re-exported here.
+Threads: training runs with `torch.set_num_threads(threads)`, by default 1. A batch here is
+40 plans of ~10 steps: its matrix products are a few MFLOP each, too small for intra-op
+parallelism to pay for its synchronisation, and a training job shares the machine with the
+web service (and, on a 2-core box, with everything else): measured on our 2-core machine
+under load, one thread trained 1.3-5x faster than two. Pass `threads` for a big idle machine.
+`ml.train_aog.train_aog_lstm` is re-exported here.
 """
 
 from __future__ import annotations
@@ -20,7 +22,6 @@ from __future__ import annotations
 import contextlib
 import copy
 import math
-import os
 import time
 from collections.abc import Iterator, Sequence
 from typing import Any
@@ -58,11 +59,8 @@ def build_model(kind: str, config: ActionLSTMConfig, spec: ModelSpec) -> torch.n
 
 
 def default_threads() -> int:
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(cores, 8))
+    """One thread (see the module docstring for why)."""
+    return 1
 
 
 @contextlib.contextmanager
