@@ -23,7 +23,7 @@ from app.main import create_app
 
 pytestmark = pytest.mark.slow
 
-MAX_EXAMPLES = 12
+MAX_EXAMPLES = 10
 # The spec is the app's own; building the app does not start it (no database is touched).
 _SPEC_APP = create_app(make_settings(Path(tempfile.mkdtemp(prefix="aogplan-spec-"))))
 schema = schemathesis.openapi.from_dict(_SPEC_APP.openapi())

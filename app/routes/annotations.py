@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Depends, Query, Request
 
 from app.deps import DomainDep, ReadSessionDep, SessionDep, require
 from app.errors import invalid
@@ -24,6 +24,7 @@ from app.schemas import (
     Split,
     VersionQuery,
 )
+from app.security.enforce import recorded_as
 from app.storage import annotations as stored
 
 router = APIRouter(prefix="/api/annotations", tags=["annotations"])
@@ -51,7 +52,9 @@ def _check_task(domain: Any, task: str, loc: list[str | int]) -> None:
     dependencies=[Depends(require("annotate"))],
     responses={404: {"model": ErrorResponse}, **WRITE_ERRORS},
 )
-def save_annotation(body: AnnotationCreate, session: SessionDep, domain: DomainDep) -> Any:
+def save_annotation(
+    body: AnnotationCreate, session: SessionDep, domain: DomainDep, request: Request
+) -> Any:
     """Create the annotation of (scene, task), or update it when `version` is given."""
     _check_task(domain, body.task, ["body", "task"])
     annotation = stored.save_annotation(
@@ -60,7 +63,7 @@ def save_annotation(body: AnnotationCreate, session: SessionDep, domain: DomainD
         task=body.task,
         choices=body.choices,
         plan=body.plan,
-        annotator=body.annotator,
+        annotator=recorded_as(request, body.annotator) or "",
         comment=body.comment,
         source="human",
         expected_version=body.version,
@@ -74,7 +77,9 @@ def save_annotation(body: AnnotationCreate, session: SessionDep, domain: DomainD
     dependencies=[Depends(require("annotate"))],
     responses={**NOT_FOUND, **WRITE_ERRORS},
 )
-def update_annotation(annotation_id: IdPath, body: AnnotationUpdate, session: SessionDep) -> Any:
+def update_annotation(
+    annotation_id: IdPath, body: AnnotationUpdate, session: SessionDep, request: Request
+) -> Any:
     """Change an annotation's choices (or plan) and comment; `version` must be the one read."""
     current = stored.get_annotation(session, annotation_id)
     choices = body.choices
@@ -86,7 +91,7 @@ def update_annotation(annotation_id: IdPath, body: AnnotationUpdate, session: Se
         task=current.task.name,
         choices=choices,
         plan=body.plan,
-        annotator=body.annotator if body.annotator is not None else current.annotator,
+        annotator=recorded_as(request, body.annotator) or current.annotator,
         comment=body.comment if body.comment is not None else current.comment,
         source=current.source,
         expected_version=body.version,

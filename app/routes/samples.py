@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Depends, Query, Request
 
 from app import registry
 from app.deps import DomainDep, ReadSessionDep, SessionDep, require
@@ -23,6 +23,7 @@ from app.schemas import (
     SampleReviewed,
     SamplesPublic,
 )
+from app.security.enforce import recorded_as
 from app.storage import annotations as stored_annotations
 from app.storage import samples as stored
 
@@ -82,13 +83,15 @@ def get_sample(sample_id: IdPath, session: ReadSessionDep) -> dict[str, Any]:
         422: {"model": ErrorResponse, "description": "Choices that are not a parse."},
     },
 )
-def review_sample(sample_id: IdPath, body: SampleReview, session: SessionDep) -> dict[str, Any]:
+def review_sample(
+    sample_id: IdPath, body: SampleReview, session: SessionDep, request: Request
+) -> dict[str, Any]:
     """Accept, correct (`choices`: they become an annotation) or reject a sample."""
     sample = stored.review_sample(
         session,
         sample_id,
         body.action,
-        reviewer=body.reviewer,
+        reviewer=recorded_as(request, body.reviewer) or "",
         choices=body.choices,
         comment=body.comment,
         expected_version=body.version,

@@ -218,3 +218,18 @@ def safe_next(value: Any) -> str:
     if "\\" in value or any(ord(c) < 32 for c in value):
         return "/"
     return value
+
+
+def recorded_as(request: Request, claimed: str | None) -> str | None:
+    """The name an annotation or review is recorded under.
+
+    A signed-in person is always recorded as themselves, whatever the body claims (nobody can
+    file work under a colleague's name). A program with an API key may name the person it acts
+    for (an import, say); without one it is recorded by its key's prefix.
+    """
+    caller = getattr(request.state, "principal", None)
+    if isinstance(caller, Caller) and caller.kind == "user":
+        return caller.name
+    if isinstance(caller, Caller) and caller.kind == "key" and not claimed:
+        return f"key {caller.name}"
+    return claimed
