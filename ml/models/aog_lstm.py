@@ -67,11 +67,11 @@ class AOGLSTMConfig:
     epochs: int = 150
     batch_size: int = 40
     optimizer: str = "adam"
-    lr: float = 3e-3
+    lr: float = 0.05  # "ours" is mostly linear scores that need large weights
     momentum: float = 0.9  # sgd only
     weight_decay: float = 1e-4
     grad_clip: float = 5.0
-    l1: float = 1e-4  # "ours": weight of the L1 penalty on the linear scores
+    l1: float = 3e-4  # "ours": weight of the L1 penalty on the linear scores
     val_every: int = 5  # epochs between model-selection checks on val
     threads: int = 1
 

@@ -1,0 +1,126 @@
+"""Sample generation: entropy, ranking by uncertainty, batched greedy decoding that agrees with
+teacher forcing, and every pool item (unseen tasks too) labelled with a valid parse."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from aog_helpers import household_split, tiny_domain
+
+from ml.generate import entropy, generate_samples, predict_parses
+from ml.household import load_household
+from ml.models.aog_lstm import AOGLSTMConfig, build_aog_lstm, encode_batch
+from ml.samples import PoolItem
+from ml.train_aog import train_aog_lstm
+
+SMALL = dict(hidden=32, feature_hidden=32)
+
+
+def test_entropy_of_a_uniform_two_way_choice_is_ln_2():
+    probs = torch.tensor([[0.5, 0.5, 0.0], [1.0, 0.0, 0.0], [1 / 3, 1 / 3, 1 / 3]])
+    got = entropy(probs)
+    assert math.isclose(float(got[0]), math.log(2), rel_tol=1e-6)
+    assert float(got[1]) == 0.0  # a padded branch (p = 0) adds nothing, not NaN
+    assert math.isclose(float(got[2]), math.log(3), rel_tol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def trained():
+    domain = load_household()
+    config = AOGLSTMConfig(epochs=10, **SMALL)
+    return domain, train_aog_lstm(domain, household_split(3, 0), (), config, seed=0).model
+
+
+def _pool(n_seen: int = 2, n_unseen: int = 2) -> list[PoolItem]:
+    samples = household_split(n_seen, 5) + household_split(n_unseen, 6, seen=False)
+    return [PoolItem(s.task, s.scene, sample_id=f"p{i}") for i, s in enumerate(samples)]
+
+
+def test_generation_labels_every_item_with_a_parse_ranked_by_uncertainty(trained):
+    domain, model = trained
+    pool = _pool()
+    generated = generate_samples(model, domain, pool, batch_size=7)
+    assert sorted(g.sample_id for g in generated) == sorted(p.sample_id for p in pool)
+    assert {g.task for g in generated} >= {"make_tea_pot", "pour_water_dispenser"}  # unseen
+    uncertainties = [g.uncertainty for g in generated]
+    assert uncertainties == sorted(uncertainties, reverse=True)
+    assert uncertainties[0] > uncertainties[-1]
+    for g in generated:
+        aog = domain.task(g.task).aog
+        aog.validate_choices(list(g.choices))
+        assert list(g.plan) == aog.plan(list(g.choices))
+        widths = [aog.n_branches(n) for n in aog.walk(list(g.choices)).or_nodes]
+        assert [len(d) for d in g.distributions] == widths
+        for dist, choice in zip(g.distributions, g.choices, strict=True):
+            assert math.isclose(sum(dist), 1.0, rel_tol=1e-5)
+            assert max(range(len(dist)), key=dist.__getitem__) == choice  # greedy
+        mean_entropy = sum(-sum(p * math.log(p) for p in d if p > 0) for d in g.distributions)
+        assert math.isclose(g.uncertainty, mean_entropy / len(g.choices), rel_tol=1e-4)
+
+
+def test_the_batch_size_does_not_change_the_samples(trained):
+    domain, model = trained
+    pool = _pool()
+    one = generate_samples(model, domain, pool, batch_size=1)
+    many = generate_samples(model, domain, pool, batch_size=512)
+    assert [(g.sample_id, g.choices) for g in one] == [(g.sample_id, g.choices) for g in many]
+    for a, b in zip(one, many, strict=True):
+        assert math.isclose(a.uncertainty, b.uncertainty, rel_tol=1e-4, abs_tol=1e-6)
+
+
+@pytest.mark.parametrize("variant", ["paper", "ours"])
+def test_step_by_step_decoding_matches_teacher_forcing_on_its_own_choices(variant, tmp_path):
+    """The incremental decoder (one or-node a step, states looked up) and the teacher-forced
+    forward pass must be the same function: fed the decoder's choices, forward reproduces
+    its distributions. Checked on a domain with a 3-way or-node too."""
+    for domain in (load_household(), tiny_domain(tmp_path / "tiny")):
+        config = AOGLSTMConfig(variant=variant, **SMALL)
+        model = build_aog_lstm(config, domain, seed=3).eval()
+        scene_source = household_split(1, 7)
+        tasks = [domain.task_names[i % len(domain.task_names)] for i in range(len(scene_source))]
+        scenes = [s.scene for s in scene_source]
+        if domain.name == "tiny":
+            scenes = [_tiny_scene(domain, i) for i in range(len(tasks))]
+        parses = predict_parses(model, tasks, scenes)
+        choices = [parses.choices[i, : parses.lengths[i]].tolist() for i in range(len(tasks))]
+        batch, targets = encode_batch(model.codec, tasks, scenes, choices)
+        with torch.no_grad():
+            probs = model(batch, targets)[0].softmax(-1)
+        width = probs.shape[1]
+        assert torch.allclose(
+            probs[batch.mask], parses.distributions[:, :width][batch.mask], atol=1e-5
+        )
+
+
+def _tiny_scene(domain, i):
+    from ml.domain.scene import Scene
+
+    content = ["empty", "water"]
+    return Scene.from_dict(
+        {
+            "objects": [
+                {"class": "cup", "bbox": [0.05 * (i % 5), 0.5, 0.1, 0.1]},
+                {
+                    "class": "pot",
+                    "bbox": [0.6, 0.1, 0.1, 0.1],
+                    "attributes": {"content": content[i % 2]},
+                },
+                {"class": "kettle", "bbox": [0.3, 0.7, 0.1, 0.1]},
+                {"class": "tap", "bbox": [0.8, 0.8, 0.1, 0.1]},
+            ]
+        },
+        domain.vocabulary,
+    )
+
+
+def test_bad_arguments_are_refused(trained, tmp_path):
+    domain, model = trained
+    with pytest.raises(ValueError, match="batch_size=0"):
+        generate_samples(model, domain, _pool(1, 0), batch_size=0)
+    with pytest.raises(ValueError, match="another domain"):
+        generate_samples(model, tiny_domain(tmp_path / "tiny"), _pool(1, 0))
+    with pytest.raises(ValueError, match="unknown task 'fly'"):
+        generate_samples(model, domain, [PoolItem("fly", _pool(1, 0)[0].scene)])
+    assert generate_samples(model, domain, []) == []
