@@ -143,11 +143,14 @@ def _verify(source: Path) -> dict[str, Any]:
     if manifest.get("format") != FORMAT:
         raise ValueError(f"backup format {manifest.get('format')!r}; this version reads {FORMAT}")
     root = source.resolve()
-    for relative, checksum in files.items():
+    for relative in files:
+        # A manifest naming ../ paths could make restore write anywhere; refuse it first.
         path = (source / relative).resolve()
-        # A manifest naming ../ paths could make restore write anywhere; refuse it.
-        if root not in path.parents or (relative != DB_NAME and not relative.startswith("data/")):
+        inside = root in path.parents and ".." not in Path(relative).parts
+        if not inside or (relative != DB_NAME and not relative.startswith("data/")):
             raise ValueError(f"backup manifest names a file outside the backup: {relative!r}")
+    for relative, checksum in files.items():
+        path = source / relative
         if not path.is_file():
             raise FileNotFoundError(f"backup is incomplete: {relative} is missing")
         if _sha256(path) != checksum:
