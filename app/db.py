@@ -94,10 +94,10 @@ class Database:
         session = self.session(readonly=readonly)
         try:
             yield session
-            if readonly:
-                session.rollback()
-            else:
+            if not readonly:
                 session.commit()
+            # A read-only transaction ends in close(), which rolls back without expiring the
+            # objects read, so they stay usable (detached) after the block.
         except BaseException:
             session.rollback()
             raise
