@@ -176,3 +176,25 @@ def test_the_templates_never_mark_data_safe() -> None:
         if re.search(r"\|\s*safe\b|autoescape\s+false|Markup\(", line)
     ]
     assert offenders == []
+
+
+def test_hostile_query_parameters_on_every_page(stored) -> None:
+    """Filters a page does not know, or values it does not allow: a 4xx or the page, never a
+    500, and whatever is reflected comes back escaped."""
+    app, client, ids, _ = stored
+    hostile = {
+        "split": IMG_ONERROR,
+        "task": CLOSE_SCRIPT,
+        "state": "pending' OR 1=1 --",
+        "page": "-1",
+        "sort": "password_hash",
+        "min_uncertainty": "nan",
+        "next": "//evil.example/",
+    }
+    for path in page_paths(app, ids[0]):
+        response = client.get(path, params=hostile)
+        assert response.status_code < 500, (path, response.status_code, response.text[:200])
+        for payload in PAYLOADS:
+            assert payload not in response.text, path
+    login_page = client.get("/login", params={"next": CLOSE_SCRIPT})
+    assert CLOSE_SCRIPT not in login_page.text
