@@ -281,7 +281,7 @@ function render() {
   renderAgent();
   $("#undo").disabled = !undoStack.length;
   $("#redo").disabled = !redoStack.length;
-  for (const b of document.querySelectorAll("[data-mode]")) {
+  for (const b of document.querySelectorAll("button[data-mode]")) {
     b.setAttribute("aria-pressed", String(b.dataset.mode === mode));
   }
   $("#stage").dataset.mode = mode;
@@ -439,7 +439,7 @@ $("#class-search").addEventListener("keydown", (e) => {
 
 $("#undo").addEventListener("click", undo);
 $("#redo").addEventListener("click", redo);
-for (const b of document.querySelectorAll("[data-mode]")) {
+for (const b of document.querySelectorAll("button[data-mode]")) {
   b.addEventListener("click", () => {
     mode = b.dataset.mode;
     render();

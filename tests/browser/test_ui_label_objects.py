@@ -47,7 +47,42 @@ def test_draw_a_box_label_it_and_reload(page, server) -> None:  # type: ignore[n
     assert "temperature: hot" in page.locator("#object-list").inner_text()
     # Undo after the reload has nothing to undo; the box stays.
     assert page.locator("#undo").is_disabled()
+    stored = page.request.get(f"/api/scenes/{scene_id}").json()
+    # Stored with the class's defaults filled in (content: empty).
+    assert [(o["class"], o["attributes"]) for o in stored["objects"]] == [
+        ("pot", {"content": "empty", "temperature": "hot"})
+    ]
+    x, y, w, h = stored["objects"][0]["bbox"]
+    assert abs(x - 0.20) < 0.01 and abs(y - 0.30) < 0.01
+    assert abs(w - 0.25) < 0.01 and abs(h - 0.30) < 0.01
     screenshot(page, "label-objects-reloaded")
+
+
+def test_class_search_and_agent_placement(page, server) -> None:  # type: ignore[no-untyped-def]
+    scene_id = add_scene(server.settings, seed=14, with_objects=False)
+    page.goto(f"/scenes/{scene_id}")
+    drag(page, (0.60, 0.20), (0.80, 0.50))
+    page.keyboard.press("/")
+    expect(page.locator("#class-search")).to_be_focused()
+    page.keyboard.type("wash")
+    expect(page.locator("#class-list button")).to_have_count(1)
+    page.keyboard.press("Enter")
+    assert page.locator("#stage g.box").get_attribute("data-class") == "washing_machine"
+    # Keys 1-9 stay shortcuts after the search box hands focus back.
+    page.keyboard.press("g")
+    expect(page.locator('button[data-mode="agent"]')).to_have_attribute("aria-pressed", "true")
+    image = page.locator("#stage svg.scene-svg image").bounding_box()
+    page.mouse.click(image["x"] + 0.25 * image["width"], image["y"] + 0.75 * image["height"])
+    expect(page.locator("#agent-x")).to_have_value("0.250", timeout=2000)
+    expect(page.locator("#save-status")).to_have_attribute("data-state", "saved")
+    stored = page.request.get(f"/api/scenes/{scene_id}").json()
+    assert stored["objects"][0]["class"] == "washing_machine"
+    assert abs(stored["agent"]["x"] - 0.25) < 0.01 and abs(stored["agent"]["y"] - 0.75) < 0.01
+    # Typing a value out of range is refused with a message, nothing saved.
+    page.fill("#agent-y", "1.7")
+    page.keyboard.press("Tab")
+    expect(page.locator(".toast-error")).to_contain_text("between 0 and 1")
+    expect(page.locator("#agent-y")).to_have_value("0.750")
 
 
 def test_undo_redo_and_keyboard_only_box(page, server) -> None:  # type: ignore[no-untyped-def]
