@@ -540,3 +540,33 @@ class ModelVersionDetail(ModelVersionPublic):
 class ModelVersionsPublic(BaseModel):
     data: list[ModelVersionPublic]
     count: int
+
+
+# --- import / export ---------------------------------------------------------------------------
+
+
+class RejectedRow(BaseModel):
+    row: int | str = Field(description="The JSONL line number, or the COCO element.")
+    reason: str
+
+
+class ImportReportPublic(BaseModel):
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "created": 214,
+                    "updated": 0,
+                    "unchanged": 0,
+                    "annotations": 214,
+                    "rejected": [{"row": 17, "reason": "scene.objects[1].class: unknown class"}],
+                }
+            ]
+        }
+    )
+
+    created: int
+    updated: int
+    unchanged: int
+    annotations: int
+    rejected: list[RejectedRow] = Field(description="Every row that was skipped, and why.")

@@ -193,3 +193,113 @@ def test_delete_with_a_stale_version_is_refused(client) -> None:
 def test_numbers_beyond_a_database_integer_are_422(client, method, url) -> None:
     response = getattr(client, method)(url)
     assert response.status_code == 422, response.text
+
+
+# --- import / export -------------------------------------------------------------------------
+
+
+def test_export_then_import_round_trips_scenes_and_annotations(tmp_path) -> None:
+    with api_client(make_settings(tmp_path / "a")) as source:
+        scene = create(source, name="kitchen", split="train", objects=[CUP, POT])
+        saved = source.post(
+            "/api/annotations", json={"scene_id": scene["id"], "task": "pour_water", "choices": [1]}
+        )
+        assert saved.status_code == 201
+        create(source, split="pool")
+        exported = source.get("/api/export.jsonl")
+        assert exported.status_code == 200
+        assert exported.headers["content-type"].startswith("application/x-ndjson")
+        rows = [json.loads(line) for line in exported.text.splitlines()]
+        train_only = source.get("/api/export.jsonl", params={"split": "train"}).text
+    assert len(rows) == 2
+    annotated = next(r for r in rows if r["split"] == "train")
+    assert annotated["task"] == "pour_water" and annotated["choices"] == [1]
+    assert annotated["plan"] == ["task_fail(task_fail)"]
+    assert len(train_only.splitlines()) == 1
+    bad = {**rows[1], "id": "bad-1", "scene": {"objects": [{"class": "mug", "bbox": [0, 0, 1, 1]}]}}
+    upload = "\n".join(json.dumps(r) for r in [*rows, bad]) + "\n"
+    with api_client(make_settings(tmp_path / "b")) as target:
+        response = target.post(
+            "/api/import/jsonl", files={"file": ("export.jsonl", upload, "application/x-ndjson")}
+        )
+        assert response.status_code == 200, response.text
+        report = response.json()
+        assert (report["created"], report["annotations"]) == (2, 1)
+        assert report["rejected"][0]["row"] == 3 and "mug" in report["rejected"][0]["reason"]
+        imported = target.get("/api/scenes", params={"split": "train"}).json()["data"][0]
+        assert imported["name"] == "kitchen" and len(imported["objects"]) == 2
+        again = target.post("/api/import/jsonl", files={"file": ("e.jsonl", upload)}).json()
+        assert again["created"] == 0 and again["unchanged"] == 2  # re-running changes nothing
+
+
+def test_import_jsonl_with_its_images(client) -> None:
+    row = {
+        "id": "photo-1",
+        "split": "pool",
+        "task": None,
+        "scene": {"objects": [CUP]},
+        "image": "images/photo-1.png",
+        "choices": None,
+        "plan": None,
+        "feasible": None,
+    }
+    response = client.post(
+        "/api/import/jsonl",
+        files=[
+            ("file", ("rows.jsonl", json.dumps(row) + "\n", "application/x-ndjson")),
+            ("images", ("photo-1.png", png_bytes(), "image/png")),
+        ],
+    )
+    assert response.status_code == 200, response.text
+    assert response.json()["created"] == 1 and response.json()["rejected"] == []
+    scene = client.get("/api/scenes").json()["data"][0]
+    assert (scene["width"], scene["height"]) == (64, 48)
+    assert client.get(scene["image_url"]).headers["content-type"] == "image/png"
+
+
+def test_import_coco_boxes(client) -> None:
+    coco = {
+        "images": [{"id": 1, "file_name": "k.png", "width": 64, "height": 48}],
+        "categories": [{"id": 3, "name": "cup"}, {"id": 4, "name": "spoon"}],
+        "annotations": [
+            {"image_id": 1, "category_id": 3, "bbox": [16, 12, 32, 24]},
+            {"image_id": 1, "category_id": 4, "bbox": [0, 0, 8, 8]},
+        ],
+    }
+    response = client.post(
+        "/api/import/coco",
+        files=[
+            ("file", ("coco.json", json.dumps(coco), "application/json")),
+            ("images", ("k.png", png_bytes(), "image/png")),
+        ],
+        data={"split": "pool"},
+    )
+    assert response.status_code == 200, response.text
+    report = response.json()
+    assert report["created"] == 1
+    assert any("spoon" in r["reason"] for r in report["rejected"])
+    scene = client.get("/api/scenes").json()["data"][0]
+    assert scene["objects"][0]["bbox"] == pytest.approx([0.25, 0.25, 0.5, 0.5])
+
+
+def test_import_refuses_what_is_not_its_format(client) -> None:
+    not_json = client.post("/api/import/coco", files={"file": ("c.json", b"{nope")})
+    assert not_json.status_code == 422 and "not JSON" in not_json.json()["error"]["message"]
+    binary = client.post("/api/import/jsonl", files={"file": ("r.jsonl", b"\xff\xfe\x00")})
+    assert binary.status_code == 422
+    odd = client.post(
+        "/api/import/jsonl",
+        files=[("file", ("r.jsonl", b"")), ("images", ("a b?.png", png_bytes()))],
+    )
+    assert odd.status_code == 422
+    assert odd.json()["error"]["fields"][0]["loc"] == ["body", "images", 0]
+    # A path in the upload's name is dropped: the image lands as its bare name, where rows look.
+    row = {"id": "p", "split": "pool", "scene": {"objects": []}, "image": "images/x.png"}
+    climbing = client.post(
+        "/api/import/jsonl",
+        files=[
+            ("file", ("r.jsonl", json.dumps(row) + "\n")),
+            ("images", ("../../x.png", png_bytes())),
+        ],
+    )
+    assert climbing.status_code == 200 and climbing.json()["created"] == 1, climbing.text

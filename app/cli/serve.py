@@ -8,7 +8,6 @@ comes from the `AOGPLAN_*` environment (app/config.py).
 from __future__ import annotations
 
 import argparse
-import importlib
 import logging
 from typing import Any
 
@@ -67,5 +66,6 @@ def run(args: argparse.Namespace) -> int:
 
 def _seed_demo(settings: Any) -> None:
     """Seed the demo data unless it is there already (app.seed does the work, idempotently)."""
-    seed = importlib.import_module("app.seed")
-    seed.seed_demo(settings)
+    from app.seed import seed_demo
+
+    seed_demo(settings)
