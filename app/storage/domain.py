@@ -30,6 +30,12 @@ _aogs: dict[tuple[str, str], AOG] = {}
 _cache_lock = threading.Lock()
 
 
+def _memo(session: Session) -> dict[Any, Any]:
+    """Rows looked up in this session (tasks, versions, the domain row): an import of thousands
+    of rows asks for the same dozen many times. Cleared whenever this module changes them."""
+    return session.info.setdefault("aogplan_domain_memo", {})
+
+
 def _hash(data: Any) -> str:
     return hashlib.sha256(
         json.dumps(data, sort_keys=True, separators=(",", ":")).encode()
@@ -38,6 +44,7 @@ def _hash(data: Any) -> str:
 
 def install_domain(session: Session, domain: Domain) -> DomainRow:
     """Store `domain` (idempotent): new tasks are added, a changed AOG becomes a new version."""
+    _memo(session).clear()
     row = session.scalars(select(DomainRow).where(DomainRow.name == domain.name)).first()
     vocabulary = domain.vocabulary.to_dict()
     if row is None:
@@ -93,6 +100,7 @@ def _add_version(session: Session, task: Task, task_dict: dict, *, note: str) ->
 
 def _refresh_definition(session: Session, row: DomainRow) -> None:
     """Rebuild the stored domain (vocabulary + every task's current AOG) and its hash."""
+    _memo(session).clear()
     tasks = [
         _current_version_row(session, task).definition
         for task in session.scalars(
@@ -107,6 +115,9 @@ def _refresh_definition(session: Session, row: DomainRow) -> None:
 
 
 def _current_version_row(session: Session, task: Task) -> TaskVersion:
+    key = ("version", task.id, task.current_version)
+    if key in _memo(session):
+        return _memo(session)[key]
     version = session.scalars(
         select(TaskVersion).where(
             TaskVersion.task_id == task.id, TaskVersion.version == task.current_version
@@ -114,14 +125,19 @@ def _current_version_row(session: Session, task: Task) -> TaskVersion:
     ).first()
     if version is None:
         raise NotFound("task version", f"{task.name} v{task.current_version}")
+    _memo(session)[key] = version
     return version
 
 
 def domain_row(session: Session) -> DomainRow:
     """The service's domain row; NotFound until `aogplan seed-demo` (or an install) ran."""
+    memo = _memo(session)
+    if "domain" in memo:
+        return memo["domain"]
     row = session.scalars(select(DomainRow).order_by(DomainRow.id).limit(1)).first()
     if row is None:
         raise NotFound("domain", "installed; run `aogplan seed-demo` first")
+    memo["domain"] = row
     return row
 
 
@@ -139,7 +155,12 @@ def current_domain(session: Session) -> Domain:
 
 def get_task(session: Session, name: str) -> Task:
     """A task by name; InvalidInput naming the known tasks otherwise."""
+    memo = _memo(session)
+    if ("task", name) in memo:
+        return memo[("task", name)]
     task = session.scalars(select(Task).where(Task.name == name)).first()
+    if task is not None:
+        memo[("task", name)] = task
     if task is None:
         names = list(session.scalars(select(Task.name).order_by(Task.index)))
         raise InvalidInput("task", f"unknown task {name!r}; allowed: {', '.join(names)}", names)

@@ -1,0 +1,406 @@
+"""Import and export of scenes + annotations as JSONL, the format `aogplan data build` writes:
+
+    {"id": "train-00001", "split": "train", "task": "make_tea",
+     "scene": {"objects": [...], "agent": {"x": 0.5, "y": 1.0}},
+     "image": "images/train-00001.png", "image_size": [640, 480],
+     "choices": [0, 1, 0], "plan": ["move_to(cup)", ...], "feasible": true,
+     "source": "synthetic"}
+
+`id` names the scene: importing a row whose id is known updates that scene (or leaves it
+alone when nothing changed), so an import can be re-run. Rows with `choices` (or only a
+`plan`) carry an annotation of (scene, task); pool rows have `choices: null`. `image` is a
+path relative to the JSONL file (or to the data directory); it may not leave those folders.
+Export writes the same rows (plus `name`, `annotator`, `comment`), one per annotation, and
+one per scene without any; a scene collected for no particular task exports `task: null`.
+
+Every bad row is skipped and reported with its line number and the reason; the good rows are
+imported, in chunks of one transaction each so an import never holds the write lock long.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import secrets
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from PIL import Image, UnidentifiedImageError
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.config import Settings
+from app.db import Database
+from app.models import SPLITS, Annotation, Scene
+from app.storage.annotations import find_annotation, plan_of, save_annotation
+from app.storage.domain import aog_for_version, current_domain, current_version, get_task
+from app.storage.errors import InvalidInput
+from app.storage.scenes import create_scene, scene_payload, update_scene, validate_scene
+from ml.domain.domain import Domain
+from ml.domain.errors import ChoiceError, PlanError, SceneError
+
+CHUNK_ROWS = 200
+ANNOTATION_SOURCE = {"synthetic": "oracle"}  # a benchmark row's label comes from the oracle
+
+
+@dataclass(frozen=True)
+class Rejected:
+    row: int | str  # the line number (JSONL) or the element (COCO: "images[3]")
+    reason: str
+
+
+@dataclass
+class ImportReport:
+    created: int = 0
+    updated: int = 0
+    unchanged: int = 0
+    annotations: int = 0
+    rejected: list[Rejected] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "created": self.created,
+            "updated": self.updated,
+            "unchanged": self.unchanged,
+            "annotations": self.annotations,
+            "rejected": [{"row": r.row, "reason": r.reason} for r in self.rejected],
+        }
+
+    def summary(self) -> str:
+        text = (
+            f"{self.created} scenes created, {self.updated} updated, {self.unchanged} unchanged, "
+            f"{self.annotations} annotations saved, {len(self.rejected)} rows rejected"
+        )
+        shown = [f"  row {r.row}: {r.reason}" for r in self.rejected[:50]]
+        if len(self.rejected) > 50:
+            shown.append(f"  ... and {len(self.rejected) - 50} more")
+        return "\n".join([text, *shown])
+
+
+# Images ----------------------------------------------------------------------------------
+
+
+def resolve_inside(relative: str, roots: list[Path]) -> Path:
+    """`relative` under one of `roots`; a path that leaves them (`..`, absolute) is refused."""
+    if not isinstance(relative, str) or not relative or "\x00" in relative:
+        raise InvalidInput("image", f"must be a relative file path, got {relative!r}")
+    if os.path.isabs(relative) or ".." in Path(relative).parts:
+        raise InvalidInput("image", f"{relative!r} must be a path inside the import folder")
+    for root in roots:
+        candidate = (root / relative).resolve()
+        if candidate.is_relative_to(root.resolve()) and candidate.is_file():
+            return candidate
+    raise InvalidInput("image", f"{relative!r} not found next to the imported file")
+
+
+def store_image_file(settings: Settings, source: Path, *, trusted: bool) -> tuple[str, int, int]:
+    """Copy an image into the data directory under its content hash; (path, width, height).
+
+    Untrusted files go through app.uploads (type from the bytes, size limits, re-encoded).
+    Trusted ones (the benchmark this service generated) are only checked and copied: re-encoding
+    thousands of our own PNGs would add minutes to the first start for nothing.
+    """
+    data = source.read_bytes()
+    if not trusted:
+        from app.uploads import store_image
+
+        path, image = store_image(data, settings.images_dir)
+        return str(path.relative_to(settings.data_dir)), image.width, image.height
+    try:
+        with Image.open(source) as image:
+            kind, (width, height) = image.format, image.size
+    except (UnidentifiedImageError, OSError) as exc:
+        raise InvalidInput("image", f"{source.name}: not a readable image ({exc})") from None
+    extension = {"PNG": "png", "JPEG": "jpg", "WEBP": "webp"}.get(kind or "")
+    if extension is None:
+        raise InvalidInput(
+            "image", f"{source.name}: {kind} images are not accepted; use PNG/JPEG/WebP"
+        )
+    settings.images_dir.mkdir(parents=True, exist_ok=True)
+    target = settings.images_dir / f"{hashlib.sha256(data).hexdigest()}.{extension}"
+    if not target.exists():
+        temp = settings.images_dir / f".import-{secrets.token_hex(8)}.tmp"
+        temp.write_bytes(data)
+        temp.replace(target)
+    return str(target.relative_to(settings.data_dir)), width, height
+
+
+# JSONL import ----------------------------------------------------------------------------
+
+
+@dataclass
+class SceneRow:
+    line: int
+    external_id: str | None
+    split: str
+    task: str | None
+    scene: dict[str, Any]
+    choices: list[int] | None
+    plan: list[str] | None
+    source: str
+    name: str
+    annotator: str
+    comment: str
+    image: tuple[str, int, int] | None
+
+
+def _parse_row(
+    line_no: int,
+    text: str,
+    domain: Domain,
+    session: Session,
+    settings: Settings,
+    base: list[Path],
+    trusted: bool,
+) -> SceneRow:
+    try:
+        row = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InvalidInput("", f"not valid JSON ({exc.msg} at column {exc.colno})") from None
+    if not isinstance(row, dict):
+        raise InvalidInput("", "a row is a JSON object")
+    split = row.get("split") or "pool"
+    if split not in SPLITS:
+        raise InvalidInput("split", f"unknown split {split!r}; allowed: {', '.join(SPLITS)}")
+    if "scene" not in row:
+        raise InvalidInput("scene", "missing; every row needs its scene")
+    scene = row["scene"]
+    if not isinstance(scene, dict):
+        raise InvalidInput("scene", "must be an object with 'objects' (and 'agent')")
+    try:
+        validated = validate_scene(domain, scene.get("objects", []), scene.get("agent"))
+    except SceneError as exc:
+        raise InvalidInput(f"scene.{exc.path}", exc.problem) from None
+    task = row.get("task")
+    choices, plan = row.get("choices"), row.get("plan")
+    if task is not None:
+        task_row = get_task(session, str(task))
+        aog = aog_for_version(session, current_version(session, task_row))
+        if choices is not None:
+            try:
+                computed, feasible = plan_of(aog, choices)
+            except ChoiceError as exc:
+                raise InvalidInput("choices", str(exc)) from None
+            if plan is not None and list(plan) != computed:
+                raise InvalidInput(
+                    "plan", f"{plan} is not the plan of choices {choices}: {computed}"
+                )
+            if row.get("feasible") is not None and row["feasible"] != feasible:
+                raise InvalidInput("feasible", f"is {row['feasible']} but the plan says {feasible}")
+        elif plan is not None:
+            try:
+                choices = aog.choices_for_plan(plan)
+            except (PlanError, ValueError) as exc:
+                raise InvalidInput("plan", str(exc)) from None
+    elif choices is not None or plan is not None:
+        raise InvalidInput("task", "a row with choices or a plan needs its task")
+    elif split != "pool":
+        raise InvalidInput("task", f"a {split} row needs its task (only pool rows may omit it)")
+    image = None
+    if row.get("image"):
+        image = store_image_file(settings, resolve_inside(row["image"], base), trusted=trusted)
+    external_id = row.get("id")
+    return SceneRow(
+        line=line_no,
+        external_id=str(external_id) if external_id is not None else None,
+        split=split,
+        task=str(task) if task is not None else None,
+        scene=validated.to_dict(),
+        choices=[int(c) for c in choices] if choices is not None else None,
+        plan=plan,
+        source=str(row.get("source") or "import"),
+        name=str(row.get("name") or external_id or ""),
+        annotator=str(row.get("annotator") or ""),
+        comment=str(row.get("comment") or ""),
+        image=image,
+    )
+
+
+def apply_row(session: Session, domain: Domain, row: SceneRow, report: ImportReport) -> None:
+    scene = None
+    if row.external_id is not None:
+        scene = session.scalars(select(Scene).where(Scene.external_id == row.external_id)).first()
+    image, width, height = row.image if row.image else (None, None, None)
+    if scene is None:
+        scene = create_scene(
+            session,
+            domain,
+            objects=row.scene["objects"],
+            agent=row.scene["agent"],
+            name=row.name,
+            split=row.split,
+            source=row.source,
+            task=row.task,
+            image=image,
+            width=width,
+            height=height,
+            external_id=row.external_id,
+        )
+        report.created += 1
+    else:
+        # A row without a task says nothing about the scene's task: keep it.
+        task = row.task or (scene.task.name if scene.task else None)
+        same = (
+            scene_payload(scene) == row.scene
+            and scene.split == row.split
+            and (scene.task.name if scene.task else None) == task
+        )
+        if not same:
+            update_scene(
+                session,
+                domain,
+                scene.id,
+                expected_version=scene.version,
+                objects=row.scene["objects"],
+                agent=row.scene["agent"],
+                split=row.split,
+                task=task,
+            )
+        if image is not None and scene.image != image:
+            scene.image, scene.width, scene.height = image, width, height
+            same = False
+        if same:
+            report.unchanged += 1
+        else:
+            report.updated += 1
+    if row.choices is None:
+        return
+    task_row = get_task(session, row.task)  # type: ignore[arg-type]
+    existing = find_annotation(session, scene.id, task_row.id)
+    if existing is not None and list(existing.choices) == row.choices:
+        return
+    save_annotation(
+        session,
+        scene_id=scene.id,
+        task=row.task,  # type: ignore[arg-type]
+        choices=row.choices,
+        annotator=row.annotator or ("oracle" if row.source == "synthetic" else ""),
+        comment=row.comment,
+        source=ANNOTATION_SOURCE.get(row.source, "import"),
+        expected_version=existing.version if existing else None,
+    )
+    report.annotations += 1
+
+
+def import_jsonl(
+    database: Database,
+    settings: Settings,
+    lines: Iterable[str],
+    *,
+    base_dir: Path | None = None,
+    trusted_images: bool = False,
+) -> ImportReport:
+    """Import rows (see the module docstring); `base_dir` is where relative image paths start."""
+    report = ImportReport()
+    roots = [p for p in (base_dir, settings.data_dir) if p is not None]
+    chunk: list[tuple[int, str]] = []
+
+    def flush() -> None:
+        with database.transaction() as session:
+            domain = current_domain(session)
+            for line_no, text in chunk:
+                savepoint = session.begin_nested()
+                try:
+                    row = _parse_row(
+                        line_no, text, domain, session, settings, roots, trusted_images
+                    )
+                    apply_row(session, domain, row, report)
+                    savepoint.commit()
+                except ValueError as exc:
+                    savepoint.rollback()
+                    report.rejected.append(Rejected(line_no, _reason(exc)))
+        chunk.clear()
+
+    for line_no, text in enumerate(lines, 1):
+        if text.strip():
+            chunk.append((line_no, text))
+        if len(chunk) >= CHUNK_ROWS:
+            flush()
+    if chunk:
+        flush()
+    return report
+
+
+def _reason(exc: ValueError) -> str:
+    if isinstance(exc, InvalidInput) and exc.path:
+        return f"{exc.path}: {exc.problem}"
+    return str(exc)
+
+
+def import_jsonl_file(
+    database: Database, settings: Settings, path: Path, **options: Any
+) -> ImportReport:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no such file: {path}")
+    with path.open(encoding="utf-8") as f:
+        return import_jsonl(database, settings, f, base_dir=path.parent, **options)
+
+
+# JSONL export ----------------------------------------------------------------------------
+
+
+def export_rows(session: Session, *, splits: list[str] | None = None) -> Iterator[dict[str, Any]]:
+    """Every scene as rows of the import format, one per annotation (or one if none)."""
+    query = select(Scene).order_by(Scene.id)
+    if splits:
+        query = query.where(Scene.split.in_(splits))
+    for scene in session.scalars(query.execution_options(yield_per=500)):
+        annotations = list(
+            session.scalars(
+                select(Annotation).where(Annotation.scene_id == scene.id).order_by(Annotation.id)
+            )
+        )
+        base = {
+            "id": scene.external_id or f"scene-{scene.id}",
+            "split": scene.split,
+            "scene": scene_payload(scene),
+            "image": scene.image,
+            "image_size": [scene.width, scene.height] if scene.width else None,
+            "source": scene.source,
+            "name": scene.name,
+        }
+        if not annotations:
+            yield {
+                **base,
+                "task": scene.task.name if scene.task else None,
+                "choices": None,
+                "plan": None,
+                "feasible": None,
+            }
+        for annotation in annotations:
+            yield {
+                **base,
+                "task": annotation.task.name,
+                "choices": list(annotation.choices),
+                "plan": list(annotation.plan),
+                "feasible": annotation.feasible,
+                "annotator": annotation.annotator,
+                "comment": annotation.comment,
+            }
+
+
+def export_jsonl(
+    session: Session,
+    out: IO[str],
+    *,
+    splits: list[str] | None = None,
+    settings: Settings | None = None,
+    images_to: Path | None = None,
+) -> int:
+    """Write the rows to `out`; with `images_to`, copy the images there (paths relative to it)."""
+    count = 0
+    for row in export_rows(session, splits=splits):
+        if images_to is not None and settings is not None and row["image"]:
+            source = settings.data_dir / row["image"]
+            target = images_to / "images" / source.name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            if source.is_file() and not target.exists():
+                target.write_bytes(source.read_bytes())
+            row["image"] = f"images/{source.name}"
+        out.write(json.dumps(row, separators=(", ", ": ")) + "\n")
+        count += 1
+    return count
