@@ -17,6 +17,8 @@ COMMAND_MODULES = [
     "app.cli.jobs",
     "app.cli.models",
     "app.cli.worker",
+    "app.cli.seed",
+    "app.cli.transfer",
     "app.cli.users",
     "app.cli.keys",
     "app.cli.backup",

@@ -1,0 +1,35 @@
+"""`aogplan seed-demo`: load the household domain and the benchmark splits (images included).
+
+Builds the benchmark first (seed 0, into <data_dir>/benchmark) when it is not there; safe to
+run again (what is loaded already is skipped). `make run` does it on first start.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "seed-demo", help="load the demo domain and benchmark data", description=__doc__
+    )
+    parser.add_argument(
+        "--benchmark-dir",
+        type=Path,
+        help="an existing `aogplan data build` folder to load (default <data_dir>/benchmark)",
+    )
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.config import get_settings
+    from app.seed import seed_demo
+
+    if args.benchmark_dir is not None and not (args.benchmark_dir / "train.jsonl").is_file():
+        raise FileNotFoundError(f"--benchmark-dir {args.benchmark_dir}: no train.jsonl there")
+    settings = get_settings()
+    seed_demo(settings, benchmark_dir=args.benchmark_dir)
+    print(f"demo data ready in {settings.data_dir}")
+    return 0
