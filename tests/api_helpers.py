@@ -72,16 +72,15 @@ def tiny_aog_config() -> dict[str, Any]:
 def tiny_action_config() -> dict[str, Any]:
     from ml.models.action_lstm import ActionLSTMConfig
 
-    return tiny_config(ActionLSTMConfig, hidden=16, feature_hidden=16, epochs=2, eval_every=1)
+    # The paper's variant: its two heads are what `infeasible=True` biases.
+    return tiny_config(
+        ActionLSTMConfig, variant="paper", hidden=16, feature_hidden=16, epochs=2, eval_every=1
+    )
 
 
 def tiny_action_lstm(domain: Any, *, seed: int = 0, infeasible: bool = False) -> Any:
     from ml.models.action_lstm import ActionLSTM, ActionLSTMConfig
-
-    try:  # the spec's home while ml/ is being reorganized
-        from ml.plan_encoding import model_spec
-    except ImportError:
-        from ml.models.action_lstm import model_spec  # type: ignore[no-redef]
+    from ml.plan_encoding import model_spec
 
     torch.manual_seed(seed)
     model = ActionLSTM(ActionLSTMConfig(**tiny_action_config()), model_spec(domain))
