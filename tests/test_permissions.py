@@ -128,6 +128,8 @@ def test_every_route_answers_per_the_matrix(walk, caller) -> None:
                 ok = status == 303 and response.headers["location"].startswith("/login?next=")
             else:
                 ok = status == 401
+        elif page and method == "GET":
+            ok = status == 403 and "Not allowed" in response.text  # an HTML page, not JSON
         else:
             ok = status == 403 and response.json()["error"]["code"] == "forbidden"
         if not ok:

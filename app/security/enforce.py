@@ -72,6 +72,14 @@ class Caller(Principal):
 ANONYMOUS = Caller()
 
 
+class PageForbidden(Exception):
+    """A signed-in person asked for a page their role may not see: answered with a 403 page."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.message = message
+
+
 class LoginRequired(Exception):
     """An anonymous browser asked for a page: answered with a redirect to the login form."""
 
@@ -173,6 +181,8 @@ async def authorize(request: Request, permission: str) -> Caller:
             raise LoginRequired(_next_url(request))
         raise _unauthorized(f"sign in or send an API key: this needs the {permission!r} permission")
     if permission not in caller.permissions:
+        if _is_page(request):
+            raise PageForbidden(f"This page needs the {permission!r} permission; {caller.who()}.")
         raise ApiError(
             403,
             f"{caller.who()} lacks the {permission!r} permission",

@@ -11,11 +11,11 @@ from contextlib import asynccontextmanager
 from typing import Any
 
 from fastapi import FastAPI, Request
-from fastapi.responses import RedirectResponse
+from fastapi.responses import RedirectResponse, Response
 from starlette.concurrency import run_in_threadpool
 
 from app.config import Settings
-from app.security.enforce import LoginRequired
+from app.security.enforce import LoginRequired, PageForbidden
 from app.security.headers import SecurityHeaders
 
 
@@ -26,6 +26,12 @@ def install_security(app: FastAPI, settings: Settings) -> None:
     @app.exception_handler(LoginRequired)
     async def _login_required(_request: Request, exc: LoginRequired) -> RedirectResponse:
         return RedirectResponse(exc.next_url, status_code=303)
+
+    @app.exception_handler(PageForbidden)
+    async def _page_forbidden(request: Request, exc: PageForbidden) -> Response:
+        from app.templating import render
+
+        return render(request, "forbidden.html", {"message": exc.message}, status_code=403)
 
     # Runs inside the app's own lifespan, after it migrated the database.
     inner = app.router.lifespan_context
