@@ -4,14 +4,15 @@ The contract is issue 4's (docs/api.md): the request names a task and a scene (s
 response the plan with each step's probability, whether it is a valid parse of the task's AOG,
 the decoder and the model version that answered. Concurrent requests share forward passes
 (app.batching); /plan/batch runs its items in full batches and reports per-item errors.
+POST /plan/validate checks a /plan body without planning (and without a model).
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 from fastapi import APIRouter, Depends
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from app.deps import PlannerDep, SettingsDep, require_scope
 from app.errors import ApiError, invalid, summarize, validation_fields
@@ -42,6 +43,25 @@ async def plan(body: PlanRequest, planner: PlannerDep) -> dict[str, Any]:
     item = planner.validate(body)
     planner.require_model(body.decoder)  # 503 naming the job to run
     return await planner.plan(body.decoder, item)
+
+
+class PlanValidResponse(BaseModel):
+    valid: Literal[True] = True
+
+
+@router.post(
+    "/plan/validate",
+    response_model=PlanValidResponse,
+    responses={422: ERRORS[422]},
+)
+async def plan_validate(body: PlanRequest, planner: PlannerDep) -> dict[str, bool]:
+    """Check a POST /plan body (task, scene, decoder) without planning: `{"valid": true}` or
+    the 422 /plan would give. Needs no active model."""
+    # A robot can check what its detector produced before it asks for a plan; the benchmark
+    # of issue 7 uses it as the HTTP floor: the same body, the same auth and validation, no
+    # model.
+    planner.validate(body)
+    return {"valid": True}
 
 
 @router.post("/plan/batch", response_model=PlanBatchResponse, responses=ERRORS)
