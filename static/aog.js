@@ -333,6 +333,8 @@ export function branchText(aog, orNode, b) {
     else for (const ch of n.children) collect(ch);
   };
   collect(c.index);
-  const head = leaves.slice(0, 3).join(", ");
-  return leaves.length > 3 ? `${head}, …` : head || title(c.id);
+  const head = leaves.slice(0, 3).join(", ") + (leaves.length > 3 ? ", …" : "");
+  // A named piece (Plan, FromPotHot) reads best by its name, then how it starts.
+  if (c.label && c.label !== "ε") return head ? `${c.label}: ${head}` : c.label;
+  return head || title(c.id);
 }
