@@ -85,3 +85,50 @@ def make_dataset(
         for _ in range(pool_per_task):
             make_scene(session, domain, task=task, seed=seed, split="pool")
             seed += 1
+
+
+def write_benchmark(
+    folder, domain: Domain, *, per_split: dict[str, int] | None = None, images: bool = True
+) -> dict[str, list[dict]]:  # type: ignore[no-untyped-def]
+    """A miniature `aogplan data build` folder: <split>.jsonl (+ images/), seeded."""
+    import json
+    from pathlib import Path
+
+    from ml.household.render import render_png
+
+    folder = Path(folder)
+    per_split = per_split or {"train": 4, "val": 2, "test": 2, "test_unseen": 1, "pool": 3}
+    tasks = {"test_unseen": ("pour_water_dispenser",)}
+    (folder / "images").mkdir(parents=True, exist_ok=True)
+    written: dict[str, list[dict]] = {}
+    seed = 5000
+    for split, n in per_split.items():
+        rows = []
+        for i in range(n):
+            names = tasks.get(split, SEEN_TASKS)
+            task = names[i % len(names)]
+            scene, label = oracle_scene(domain, task, seed)
+            row_id = f"{split}-{i + 1:05d}"
+            labeled = split != "pool"
+            row = {
+                "id": row_id,
+                "split": split,
+                "task": task,
+                "scene": scene.to_dict(),
+                "image": None,
+                "image_size": [640, 480],
+                "choices": list(label.choices) if labeled else None,
+                "plan": [str(a) for a in label.plan] if labeled else None,
+                "feasible": label.feasible if labeled else None,
+                "source": "synthetic",
+            }
+            if images:
+                row["image"] = f"images/{row_id}.png"
+                render_png(scene, folder / row["image"])
+            rows.append(row)
+            seed += 1
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / f"{split}.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+        written[split] = rows
+    (folder / "stats.json").write_text("{}\n")
+    return written

@@ -25,10 +25,12 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from app.config import get_settings
-    from app.seed import seed_demo
+    from app.seed import SPLIT_FILES, seed_demo
 
-    if args.benchmark_dir is not None and not (args.benchmark_dir / "train.jsonl").is_file():
-        raise FileNotFoundError(f"--benchmark-dir {args.benchmark_dir}: no train.jsonl there")
+    folder = args.benchmark_dir
+    if folder is not None and not any((folder / f"{s}.jsonl").is_file() for s in SPLIT_FILES):
+        names = ", ".join(f"{s}.jsonl" for s in SPLIT_FILES)
+        raise FileNotFoundError(f"--benchmark-dir {folder}: none of {names} there")
     settings = get_settings()
     seed_demo(settings, benchmark_dir=args.benchmark_dir)
     print(f"demo data ready in {settings.data_dir}")
