@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 from ml.domain.errors import DomainError
@@ -22,6 +23,9 @@ class AttributeSpec:
         return self.values[0]
 
 
+# The derived tuples are cached_property: scene encoding reads them per object, and rebuilding
+# them each time was most of the cost of encoding a scene (issue 7). A frozen dataclass still
+# has a __dict__, which is where cached_property stores them; eq and hash use the fields only.
 @dataclass(frozen=True)
 class Vocabulary:
     actions: tuple[str, ...]
@@ -29,7 +33,7 @@ class Vocabulary:
     # Scene classes in canonical order (the order of image features) -> their attributes.
     classes: tuple[tuple[str, tuple[AttributeSpec, ...]], ...]
 
-    @property
+    @cached_property
     def class_names(self) -> tuple[str, ...]:
         return tuple(name for name, _ in self.classes)
 
@@ -39,7 +43,7 @@ class Vocabulary:
                 return attrs
         raise KeyError(class_name)
 
-    @property
+    @cached_property
     def feature_groups(self) -> tuple[tuple[str, tuple[str, ...]], ...]:
         """Attribute key -> every value it takes in any class, in first-seen order.
 
@@ -52,12 +56,12 @@ class Vocabulary:
                 values.extend(v for v in spec.values if v not in values)
         return tuple((k, tuple(v)) for k, v in groups.items())
 
-    @property
+    @cached_property
     def action_tokens(self) -> tuple[str, ...]:
         """What a model predicts as the primitive action: the actions plus task_fail."""
         return self.actions + (TASK_FAIL,)
 
-    @property
+    @cached_property
     def object_tokens(self) -> tuple[str, ...]:
         return self.objects + (TASK_FAIL,)
 
