@@ -379,3 +379,55 @@ def test_heartbeats_keep_a_long_job_alive_past_its_lease(settings, dataset):
     with dataset.transaction() as session:
         queue.cancel(session, job_id)
     thread.join(timeout=30)
+
+
+# The CLI ---------------------------------------------------------------------------------
+
+
+def test_parse_params_nests_dotted_keys_and_reads_json_values():
+    from app.cli.jobs import parse_params
+
+    assert parse_params(["seed=3", "config.epochs=5", "config.lr=0.1", 'tasks=["a"]', "x=hi"]) == {
+        "seed": 3,
+        "config": {"epochs": 5, "lr": 0.1},
+        "tasks": ["a"],
+        "x": "hi",
+    }
+    with pytest.raises(ValueError, match="expected KEY=VALUE"):
+        parse_params(["seed"])
+
+
+@pytest.fixture
+def cli_settings(settings, dataset, monkeypatch):  # type: ignore[no-untyped-def]
+    from app.config import get_settings
+
+    monkeypatch.setenv("AOGPLAN_DATA_DIR", str(settings.data_dir))
+    monkeypatch.setenv("AOGPLAN_DATABASE_URL", settings.database_url)
+    get_settings.cache_clear()
+    yield settings
+    get_settings.cache_clear()
+
+
+def test_cli_runs_a_job_with_a_progress_bar_and_lists_jobs_and_models(cli_settings, capsys):
+    from app.cli import main
+
+    config = [f"--param=config.{k}={v}" for k, v in {**TINY_AOG, "epochs": 4}.items()]
+    assert main(["jobs", "run", "train_aog_lstm", "--local", *config]) == 0
+    out = capsys.readouterr().out
+    assert "job 1 (train_aog_lstm) queued" in out
+    assert "[" + "#" * 30 + "] 4/4  train_aog_lstm  loss" in out  # the finished bar
+    assert "job 1: succeeded" in out and "model: aog_lstm v1" in out
+
+    assert main(["jobs", "list"]) == 0
+    listing = capsys.readouterr().out
+    assert "train_aog_lstm  succeeded  4/4" in listing and "1 of 1 job(s)" in listing
+    assert main(["models", "list"]) == 0
+    assert "aog_lstm  1        *" in capsys.readouterr().out
+    assert main(["models", "activate", "aog_lstm", "7"]) == 1
+    assert "no aog_lstm version 7" in capsys.readouterr().err
+    assert main(["jobs", "run", "evaluate", "--param", "split=nope"]) == 1
+    assert "split: Input should be" in capsys.readouterr().err
+    assert main(["jobs", "show", "1"]) == 0
+    assert "registered aog_lstm v1 (active)" in capsys.readouterr().out
+    assert main(["jobs", "cancel", "1"]) == 1
+    assert "already ended" in capsys.readouterr().err
