@@ -87,8 +87,11 @@ def test_unsupported_backend_is_a_clear_error():
 def test_settings_defaults_and_validation(tmp_path):
     s = Settings(data_dir=tmp_path, _env_file=None)
     assert s.database_url == f"sqlite:///{tmp_path.resolve() / 'aogplan.db'}"
-    assert s.plan_requires_key is False  # development: the demo needs no key
-    assert Settings(data_dir=tmp_path, environment="production").plan_requires_key is True
+    # POST /plan needs a key unless the demo (`aogplan serve --demo`) turns it off.
+    assert s.plan_requires_key is True
+    assert Settings(data_dir=tmp_path, plan_requires_key=False).plan_requires_key is False
+    production = Settings(data_dir=tmp_path, environment="production", secret_key="k9" * 24)
+    assert production.plan_requires_key is True
     with pytest.raises(ValueError, match="job_heartbeat_seconds"):
         Settings(job_lease_seconds=5, job_heartbeat_seconds=5)
 
@@ -99,3 +102,14 @@ def test_settings_come_from_the_environment(monkeypatch, tmp_path):
     monkeypatch.setenv("AOGPLAN_WORKER_IN_PROCESS", "false")
     s = Settings()
     assert (s.data_dir, s.plan_batch_max_size, s.worker_in_process) == (tmp_path, 16, False)
+
+
+def test_every_setting_and_job_kind_is_documented():
+    from pathlib import Path
+
+    from app.jobs import JOB_KINDS
+
+    text = (Path(__file__).resolve().parent.parent / "docs" / "service.md").read_text()
+    missing = [name for name in Settings.model_fields if f"`{name}`" not in text]
+    missing += [kind for kind in JOB_KINDS if f"`{kind}`" not in text]
+    assert missing == [], f"document these in docs/service.md: {missing}"
