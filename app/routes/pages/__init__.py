@@ -1,0 +1,22 @@
+"""The browser pages: server-rendered HTML on the same data as the JSON API.
+
+Each page renders what it can on the server (counts, tables, lists) so it reads without
+waiting for scripts; interactive pages embed their initial data as JSON (`page_data`, through
+`|tojson`, which cannot close the `<script>` tag) for the modules in `static/`, which then talk
+to `/api/...` and `POST /plan`. Pages only read: every change goes through the JSON API.
+GET /plan is the "Try it" page; POST /plan is the API's (app/routes/plan.py).
+"""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+from fastapi.staticfiles import StaticFiles
+
+from app.routes.pages import labeling, overview, review
+from app.templating import STATIC_DIR
+
+router = APIRouter(tags=["pages"], include_in_schema=False)
+# The static files ride on this router so that including it is all an app needs.
+router.mount("/static", StaticFiles(directory=str(STATIC_DIR)), name="static")
+for module in (overview, labeling, review):
+    router.include_router(module.router, include_in_schema=False)
