@@ -38,6 +38,7 @@ MAX_CLIENTS = 64
 MAX_SECONDS = 300
 MAX_REQUESTS = 200_000
 LOCKED = "database is locked"
+LOAD_BEFORE = 0.0
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -158,7 +159,9 @@ def wait_job(http: httpx.Client, job_id: int, timeout: float) -> dict[str, Any]:
     while time.monotonic() < deadline:
         response = http.get(f"/api/jobs/{job_id}")
         if response.status_code != 200:
-            raise SystemExit(f"GET /api/jobs/{job_id}: {response.status_code} {response.text[:300]}")
+            raise SystemExit(
+                f"GET /api/jobs/{job_id}: {response.status_code} {response.text[:300]}"
+            )
         job = response.json()
         if job["state"] in ("succeeded", "failed", "cancelled"):
             return job
@@ -255,6 +258,8 @@ def percentile(values: list[float], q: float) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    global LOAD_BEFORE
+    LOAD_BEFORE = os.getloadavg()[0]
     print(f"load_plan: seed {args.seed}, {args.clients} clients, {args.seconds:.0f} s", flush=True)
     data_dir = Path(tempfile.mkdtemp(prefix="aogplan-load-"))
     log_path = data_dir / "server.log"
@@ -372,7 +377,8 @@ def render(args: argparse.Namespace, rec: Recorder, elapsed: float, job: dict[st
         f"--seed {args.seed}` on {os.cpu_count()} CPUs ({platform.machine()}), SQLite, one "
         f"`aogplan serve` process with its in-process worker training an Action-LSTM "
         f"(job {job['state']}, epoch {progress.get('step', '?')}/{progress.get('total', '?')} "
-        "when the load ended).",
+        f"when the load ended). Machine load average before the run: {LOAD_BEFORE:.1f} "
+        "(other work on the machine inflates the latencies).",
         "",
         "| request | count | p50 ms | p99 ms | req/s |",
         "|---|---|---|---|---|",
