@@ -66,7 +66,7 @@ def save_checkpoint(
         "domain": domain.to_dict(),
         "state_dict": {
             k: v.detach().cpu() if torch.is_tensor(v) else v for k, v in model.state_dict().items()
-        },  # fmt: skip
+        },
         "step": int(step),
         "metrics": _plain(metrics or {}),
     }
@@ -145,7 +145,7 @@ def load_checkpoint(path: str | os.PathLike, domain: Any = None) -> Any:
         from ml.train import build_model
 
         spec = ModelSpec.from_dict(payload["spec"])
-        model = build_model(kind, ActionLSTMConfig.from_dict(payload["config"]), spec)
+        model = build_model(kind, ActionLSTMConfig.from_dict(payload["config"]), spec, domain)
         if kind == "nn":  # its buffers are sized by its training set
             model.train_images = torch.empty_like(state["train_images"])
             model.train_tasks = torch.empty_like(state["train_tasks"])

@@ -153,8 +153,10 @@ def evaluate(
     *,
     batch_size: int = 1024,
     with_success: bool = True,
+    with_decisions: bool = False,
 ) -> dict[str, Any]:
-    """Plan every sample with `model` (any kind: sequence models, NN, the AOG-LSTM) and score."""
+    """Plan every sample with `model` (any kind: sequence models, NN, the AOG-LSTM) and score;
+    `with_decisions` adds where the plans go wrong, by or-node (`decision_errors`)."""
     from ml.planner import Planner
 
     planner = Planner.for_model(domain, model)
@@ -168,4 +170,6 @@ def evaluate(
         domain, samples, plans, valid=[r.valid_parse for r in results], success=success
     )
     metrics["decoder"] = planner.resolve_decoder(decoder)
+    if with_decisions:
+        metrics["decision_errors"] = decision_errors(domain, samples, plans)
     return metrics

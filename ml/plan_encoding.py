@@ -95,7 +95,10 @@ def encode_features(
     rows = torch.cat([scene.objects, scene.objects.new_zeros(batch, 1, scene.objects.shape[-1])], 1)
     identity = torch.eye(n + 1).expand(batch, n + 1, n + 1)
     mask = torch.cat([scene.present, scene.present.new_ones(batch, 1)], dim=1)
+    # The task's row in the domain's task order: what the graph tables are indexed by.
+    rows_of = {name: r for r, name in enumerate(domain.task_names)}
     return {
+        "task_row": torch.tensor([rows_of[t] for t in tasks], dtype=torch.long),
         "image": scene.image,
         "task": task_one_hot(numbers, domain.n_tasks),
         "objects": torch.cat([rows, scene.distances, identity], dim=-1),

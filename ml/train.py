@@ -48,13 +48,18 @@ SEQUENCE_MODELS: dict[str, type] = {
 __all__ = ["SEQUENCE_MODELS", "build_model", "train_action_lstm", "train_aog_lstm"]
 
 
-def build_model(kind: str, config: ActionLSTMConfig, spec: ModelSpec) -> torch.nn.Module:
+def build_model(
+    kind: str, config: ActionLSTMConfig, spec: ModelSpec, domain: Any = None
+) -> torch.nn.Module:
+    """A fresh sequence model; "ours" variants read the domain's task graphs."""
     try:
         cls = SEQUENCE_MODELS[kind]
     except KeyError:
         raise ValueError(
             f"unknown model kind {kind!r}; kinds: {', '.join(SEQUENCE_MODELS)}"
         ) from None
+    if config.variant == "ours" and issubclass(cls, ActionLSTM):
+        return cls(config, spec, domain)
     return cls(config, spec)
 
 
@@ -195,11 +200,14 @@ def train_action_lstm(
     spec = model_spec(domain)
     with torch_threads(threads) as n_threads:
         torch.manual_seed(seed)
-        model = build_model(kind, config, spec)
+        model = build_model(kind, config, spec, domain)
         train_set = EncodedSet(domain, spec, samples)
         if kind == "nn":
-            model.fit(train_set.features["image"], train_set.features["task"].argmax(1),
-                      [s.plan for s in samples])  # fmt: skip
+            model.fit(
+                train_set.features["image"],
+                train_set.features["task"].argmax(1),
+                [s.plan for s in samples],
+            )
             model.eval()
             return TrainResult(model, {"threads": n_threads}, [])
         uncertainties = [None] * len(annotated) + [

@@ -46,7 +46,7 @@ def test_paper_defaults() -> None:
 @pytest.mark.parametrize("variant", ["paper", "ours"])
 def test_shapes(variant: str) -> None:
     d, spec, data, (inputs, targets) = _batch()
-    model = ActionLSTM(tiny_config(variant), spec)
+    model = ActionLSTM(tiny_config(variant), spec, d)
     logits, loss = model(inputs, targets)
     batch, steps = inputs["prev_action"].shape
     assert logits[0].shape == (batch, steps, spec.n_actions + 1)  # + stop
@@ -64,7 +64,7 @@ def test_teacher_forcing_equals_stepping(variant: str) -> None:
     """forward() over a whole plan and step() one token at a time compute the same model."""
     d, spec, data, (inputs, targets) = _batch()
     torch.manual_seed(0)
-    model = ActionLSTM(tiny_config(variant), spec).eval()
+    model = ActionLSTM(tiny_config(variant), spec, d).eval()
     logits, _ = model(inputs, targets)
     features = {k: v for k, v in inputs.items() if k in data.features}
     state = model.begin(features)
@@ -83,7 +83,7 @@ def test_teacher_forcing_equals_stepping(variant: str) -> None:
 
 def test_padding_does_not_change_the_loss() -> None:
     d, spec, data, (inputs, targets) = _batch()
-    model = ActionLSTM(tiny_config("ours"), spec).eval()
+    model = ActionLSTM(tiny_config("ours"), spec, d).eval()
     _, loss = model(inputs, targets)
     # Scribble over the inputs after each plan's end: the masked loss must not move.
     scribbled = dict(inputs)

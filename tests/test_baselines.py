@@ -17,7 +17,7 @@ from ml.train import EncodedSet, build_model, train_action_lstm
 
 @pytest.mark.parametrize(("kind", "variant"), MODEL_CASES)
 def test_every_model_builds_with_defaults(kind: str, variant: str) -> None:
-    model = build_model(kind, ActionLSTMConfig(variant=variant), model_spec(domain()))
+    model = build_model(kind, ActionLSTMConfig(variant=variant), model_spec(domain()), domain())
     assert model.kind == kind
     if kind != "nn":
         assert sum(p.numel() for p in model.parameters()) > 0
@@ -76,8 +76,11 @@ def test_teacher_forcing_equals_stepping(cls: type) -> None:
         if t == 0:
             assert torch.allclose(scores, expected, atol=1e-5)
         step_logits = tuple(x[:, t] for x in logits)
-        assert torch.allclose(scores, model._scores(step_logits) if cls is not MLPBaseline
-                              else _factored(step_logits), atol=1e-5)  # fmt: skip
+        assert torch.allclose(
+            scores,
+            model._scores(step_logits) if cls is not MLPBaseline else _factored(step_logits),
+            atol=1e-5,
+        )
 
 
 def _factored(logits):  # type: ignore[no-untyped-def]

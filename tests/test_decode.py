@@ -107,9 +107,13 @@ def test_constrained_follows_a_preferred_allowed_action() -> None:
     d = domain()
     index, automaton = compile_domain(d)
     fail = index.id_of(TASK_FAIL_ACTION)
-    decoded = decode(ScriptedModel(index.stop + 1, prefer=fail), _features(3),
-                     ["pour_water", "make_tea", "wash_clothes_in_machine"], index,
-                     automaton=automaton)  # fmt: skip
+    decoded = decode(
+        ScriptedModel(index.stop + 1, prefer=fail),
+        _features(3),
+        ["pour_water", "make_tea", "wash_clothes_in_machine"],
+        index,
+        automaton=automaton,
+    )
     assert [[a for a, _ in plan] for plan in decoded.plans()] == [[TASK_FAIL_ACTION]] * 3
 
 
@@ -117,8 +121,14 @@ def test_greedy_can_leave_the_grammar_and_is_capped() -> None:
     d = domain()
     index, automaton = compile_domain(d)
     off = index.id_of(AtomicAction("clean", "board"))
-    decoded = decode(ScriptedModel(index.stop + 1, prefer=off), _features(1), ["make_tea"], index,
-                     decoder="greedy", max_steps=6)  # fmt: skip
+    decoded = decode(
+        ScriptedModel(index.stop + 1, prefer=off),
+        _features(1),
+        ["make_tea"],
+        index,
+        decoder="greedy",
+        max_steps=6,
+    )
     plan = [a for a, _ in decoded.plans()[0]]
     assert plan == [AtomicAction("clean", "board")] * 6
     assert automaton.is_valid(["make_tea"], [plan]) == [False]

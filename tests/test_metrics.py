@@ -53,8 +53,16 @@ def test_task_fail_is_a_class_and_exact_plans_score_one() -> None:
 
 
 def test_decision_errors_name_the_or_node() -> None:
-    truth = _sample("clean_board", ["move_to(eraser)", "grasp(eraser)", "move_to(board)",
-                                     "clean(board)", "place_back(eraser)"])  # fmt: skip
+    truth = _sample(
+        "clean_board",
+        [
+            "move_to(eraser)",
+            "grasp(eraser)",
+            "move_to(board)",
+            "clean(board)",
+            "place_back(eraser)",
+        ],
+    )
     # skips move_to(board): the Reach(board) decision went the other way
     guess = [A("move_to(eraser)"), A("grasp(eraser)"), A("clean(board)"), A("place_back(eraser)")]
     errors = decision_errors(domain(), [truth, truth], [guess, [A("clean(board)")]])

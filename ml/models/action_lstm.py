@@ -20,6 +20,10 @@ features leave for the LSTM to find alone, all of it generic:
   has done, and the distances from the candidate's object to the object of the most recent
   step of each primitive action ("where the plan has been"). Its score joins the two heads'
   logits into one distribution over atomic actions;
+- feasibility from the AOG's own logic: every leaf of the task's graph gets a "can be done"
+  logit from its action, its object's scene row and the previous leaf's object's row; and-nodes
+  need all children, or-nodes any (ml.features.aggregate_feasibility); the best non-fail
+  branch of the root then argues against task_fail;
 - grammar-aware training: that distribution is normalised over the atomic actions the task's
   AOG allows at each step of the annotated plan (the prefix automaton of ml.decode), exactly
   the choice constrained decoding makes; eq. 7's loss on the two heads is kept beside it.
@@ -262,12 +266,81 @@ def track_plan(
     return torch.stack(lasts, 1), torch.stack(hases, 1)
 
 
+class Feasibility(nn.Module):
+    """ "ours": soft-logic feasibility of each sample's task graph, from its leaves up.
+
+    Returns (batch,) the log-odds that some branch of the root other than task_fail can be
+    carried out. Built from the domain's graphs (their leaves and structure), nothing else.
+    """
+
+    def __init__(self, config: ActionLSTMConfig, spec: ModelSpec, domain: Any) -> None:
+        super().__init__()
+        from ml.domain.vocabulary import TASK_FAIL
+        from ml.features import GraphTables
+
+        self.tables = GraphTables(domain)
+        for name, value in self.tables.tensors().items():
+            self.register_buffer(f"g_{name}", value, persistent=False)
+        # Per task row: the root's branches that are not the task_fail leaf (pad: FALSE).
+        false_col = self.tables.n_nodes + 1
+        branches = []
+        for name in self.tables.task_names:
+            aog = domain.tasks[name].aog
+            kids = [
+                c
+                for c in aog.nodes[0].children
+                if not (aog.nodes[c].atomic is not None and aog.nodes[c].atomic.action == TASK_FAIL)
+            ] or [false_col]
+            branches.append(kids)
+        width = max(len(b) for b in branches)
+        table = [b + [false_col] * (width - len(b)) for b in branches]
+        self.register_buffer("plan_branches", torch.tensor(table), persistent=False)
+        e, d = config.embed_dim, config.scorer_hidden
+        self.action_emb = nn.Embedding(spec.n_actions + 1, e)
+        self.object_emb = nn.Embedding(spec.n_objects + 1, e)
+        self.leaf = nn.Sequential(
+            nn.Linear(3 * e + 2 * spec.row_dim, d),
+            nn.ReLU(),
+            nn.Linear(d, d),
+            nn.ReLU(),
+            nn.Linear(d, 1),
+        )
+
+    def forward(self, features: dict[str, torch.Tensor]) -> torch.Tensor:
+        from ml.features import aggregate_feasibility
+
+        rows = features["task_row"]  # (batch,)
+        actions = self.g_leaf_action[rows]  # (batch, L); padding = n_actions
+        objects = self.g_leaf_object[rows]  # padding = n_objects = the agent's (zero) row
+        # The previous leaf in the graph's order: where the leaf's inputs usually come from.
+        previous = torch.cat(
+            [torch.full_like(objects[:, :1], self.object_emb.num_embeddings - 1), objects[:, :-1]],
+            dim=1,
+        )
+        scene = features["rows"]  # (batch, K, row_dim)
+        gather = lambda idx: scene.gather(1, idx[..., None].expand(*idx.shape, scene.shape[2]))  # noqa: E731
+        x = torch.cat(
+            [
+                self.action_emb(actions),
+                self.object_emb(objects),
+                self.object_emb(previous),
+                gather(objects),
+                gather(previous),
+            ],
+            dim=-1,
+        )  # (batch, L, in)
+        logit = self.leaf(x).squeeze(-1)  # (batch, L)
+        buffers = {name: getattr(self, f"g_{name}") for name in self.tables.tensors()}
+        odds = aggregate_feasibility(self.tables, buffers, rows, logit)  # (batch, nodes + 2)
+        return odds.gather(1, self.plan_branches[rows]).amax(dim=1)
+
+
 class ActionLSTM(nn.Module):
     """Two heads (primitive action, object), each with a stop class, over an LSTM of `hidden`."""
 
     kind = "action_lstm"
 
-    def __init__(self, config: ActionLSTMConfig, spec: ModelSpec) -> None:
+    def __init__(self, config: ActionLSTMConfig, spec: ModelSpec, domain: Any = None) -> None:
         super().__init__()
         self.config, self.spec = config, spec
         self.n_in_actions = spec.n_actions + 1  # + start
@@ -284,6 +357,14 @@ class ActionLSTM(nn.Module):
         self.drop = nn.Dropout(config.dropout)
         self._make_heads(config.hidden)
         self.candidates = CandidateScorer(config, spec) if self.ours else None
+        if self.ours:
+            if domain is None:
+                raise ValueError("variant 'ours' needs the domain (its task graphs)")
+            self.feasibility = Feasibility(config, spec, domain)
+            # How strongly the root's feasibility argues against task_fail (learned).
+            self.fail_weight = nn.Parameter(torch.tensor([1.0, 0.0]))
+            is_fail = [a == spec.action_tokens.index("task_fail") for a in candidate_ids(spec)[0]]
+            self.register_buffer("fail_candidate", torch.tensor(is_fail), persistent=False)
 
     # -- the parts subclasses (baselines) replace ------------------------------------------
 
@@ -327,6 +408,7 @@ class ActionLSTM(nn.Module):
             "distances": features["distances"],
             "rows": features["rows"],
             "prepared": self.candidates.prepare(tokens, features),
+            "feasible": self.feasibility(features),  # (batch,) log-odds
         }
 
     def _inputs(

@@ -55,7 +55,7 @@ class JointActionLSTM(ActionLSTM):
 
     kind = "joint"
 
-    def __init__(self, config: ActionLSTMConfig, spec: ModelSpec) -> None:
+    def __init__(self, config: ActionLSTMConfig, spec: ModelSpec, domain: Any = None) -> None:
         _paper_only(self.kind, config)
         super().__init__(config, spec)
 

@@ -1,0 +1,56 @@
+"""`aogplan bench [--quick] [--seed S] [--out DIR] [--data DIR]`: the paper's experiments.
+
+Builds the benchmark splits for the seed (or reads them from --data, as `aogplan data build`
+wrote them), trains the AOG-LSTM, generates the pool's samples, trains the Action-LSTM with
+the curriculum, every ablation and baseline, in the paper's configuration and in ours, and a
+learning curve; prints the report and writes DIR/bench.json, DIR/report.md and the figures.
+The full run takes about an hour on 2 cores; --quick runs the same code on a small schedule
+in minutes (a smoke test: its numbers mean little).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"the seed is an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"the seed is an integer >= 0, got {value}")
+    return value
+
+
+def register(subparsers: Any) -> None:
+    bench = subparsers.add_parser(
+        "bench",
+        help="train every model and print the paper's tables with our numbers",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    bench.add_argument("--quick", action="store_true", help="a small schedule (minutes)")
+    bench.add_argument("--seed", type=_seed, default=0, help="the seed (default 0)")
+    bench.add_argument("--out", default="bench-out", help="output folder (default bench-out)")
+    bench.add_argument(
+        "--data", default=None, help="read the splits from this folder instead of building them"
+    )
+    bench.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from ml.bench import run_bench
+
+    def log(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    results = run_bench(seed=args.seed, quick=args.quick, out=args.out, data_dir=args.data, log=log)
+    print((__import__("pathlib").Path(args.out) / "report.md").read_text(encoding="utf-8"))
+    log(
+        f"wrote {args.out}/bench.json, report.md, training_curves.png, learning_curve.png "
+        f"({results['wall_seconds'] / 60:.1f} min)"
+    )
+    return 0

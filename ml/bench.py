@@ -1,0 +1,449 @@
+"""`aogplan bench`: the paper's experiments on the household benchmark, paper config and ours.
+
+    aogplan bench [--quick] [--seed S] [--out DIR] [--data DIR]
+
+For each configuration ("paper": the paper's models, SGD schedule and greedy decoding;
+"ours": our AOG-LSTM and Action-LSTM variants, Adam, constrained decoding) it trains the
+AOG-LSTM on the 215 annotations, generates the pool's samples, trains the Action-LSTM with the
+curriculum (w/ AOG), and the ablations: w/o AOG (annotations only), w/o CL, w/ self aug, the
+AOG-LSTM with and without the augmented set, the joint softmax (paper config), and the
+baselines NN, MLP, RNN (annotations only, as the paper's commented-out setup says). Then a
+learning curve: the main pipeline for 50, 100, 215, 430 and 860 annotations. Model selection
+is on val only; test and test_unseen are scored once, at the end.
+
+Writes DIR/bench.json, DIR/report.md, DIR/training_curves.png, DIR/learning_curve.png and the
+main models' checkpoints under DIR/models/. `--quick` runs the same code paths on a smaller
+schedule (a fifth of the pool, a few epochs): minutes, for a smoke test, not for numbers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import platform
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from ml.checkpoint import save_checkpoint
+from ml.generate import generate_samples
+from ml.metrics import evaluate
+from ml.models.action_lstm import ActionLSTMConfig
+from ml.models.aog_lstm import AOGLSTMConfig
+from ml.planner import Planner
+from ml.samples import AnnotatedSample, PlanSample
+from ml.train import train_action_lstm, train_aog_lstm
+
+CONFIGS = ("paper", "ours")
+LEARNING_CURVE = (50, 100, 215, 430, 860)
+
+
+@dataclass(frozen=True)
+class Schedule:
+    aog_epochs: int
+    aog_aug_epochs: int  # the AOG-LSTM on annotations + generated samples (13x the data)
+    action_epochs: int  # Action-LSTM on annotations + generated samples
+    small_epochs: int  # sequence models on the annotations alone (13x fewer samples)
+    curriculum_k: int  # tau += 0.2 every K epochs
+    pool: int | None  # pool items used (None: all)
+    curve_sizes: tuple[int, ...]
+    curve_action_epochs: int
+
+
+FULL = Schedule(
+    aog_epochs=150,
+    aog_aug_epochs=30,
+    action_epochs=30,
+    small_epochs=120,
+    curriculum_k=5,
+    pool=None,
+    curve_sizes=LEARNING_CURVE,
+    curve_action_epochs=20,
+)
+QUICK = Schedule(
+    aog_epochs=15,
+    aog_aug_epochs=3,
+    action_epochs=3,
+    small_epochs=8,
+    curriculum_k=1,
+    pool=520,
+    curve_sizes=(50, 215),
+    curve_action_epochs=2,
+)
+
+
+def action_config(name: str, schedule: Schedule, **overrides: Any) -> ActionLSTMConfig:
+    """The Action-LSTM of a configuration: the paper's (eq. 5 at 512, SGD 0.1, momentum 0.9,
+    weight decay 5e-4, batch 40, greedy selection) or ours (the "ours" variant, small and
+    regularised: on 215 annotations bigger models overfit on val, and Adam at 3e-3)."""
+    base: dict[str, Any] = dict(epochs=schedule.action_epochs, curriculum_k=schedule.curriculum_k)
+    if name == "ours":
+        base.update(
+            variant="ours",
+            hidden=64,
+            feature_hidden=32,
+            object_hidden=32,
+            scorer_hidden=32,
+            optimizer="adam",
+            lr=3e-3,
+            weight_decay=1e-4,
+            batch_size=32,
+            select_decoder="constrained",
+        )
+    return ActionLSTMConfig(**{**base, **overrides})
+
+
+def aog_config(name: str, epochs: int) -> AOGLSTMConfig:
+    return AOGLSTMConfig.paper(epochs=epochs) if name == "paper" else AOGLSTMConfig(epochs=epochs)
+
+
+def decoder_of(name: str) -> str:
+    return "greedy" if name == "paper" else "constrained"
+
+
+def _subset(samples: Sequence[Any], n: int) -> list[Any]:
+    """The first n samples, taken round-robin over tasks (every task keeps its share)."""
+    by_task: dict[str, list[Any]] = {}
+    for s in samples:
+        by_task.setdefault(s.task, []).append(s)
+    out: list[Any] = []
+    queues = list(by_task.values())
+    while len(out) < n and any(queues):
+        for q in queues:
+            if q and len(out) < n:
+                out.append(q.pop(0))
+    return out
+
+
+def to_annotated(domain: Any, samples: Sequence[PlanSample]) -> list[AnnotatedSample]:
+    return [
+        AnnotatedSample(s.task, s.scene, tuple(domain.tasks[s.task].aog.choices_for_plan(s.plan)))
+        for s in samples
+    ]
+
+
+class Bench:
+    def __init__(
+        self,
+        domain: Any,
+        seed: int,
+        schedule: Schedule,
+        out: Path,
+        log: Callable[[str], None] = print,
+    ) -> None:
+        self.domain, self.seed, self.schedule, self.out, self.log = (
+            domain,
+            seed,
+            schedule,
+            out,
+            log,
+        )
+        self.stages: dict[str, float] = {}
+        self.results: dict[str, Any] = {"models": {}, "training": {}, "curve": {}}
+        self.started = time.perf_counter()
+
+    @contextlib.contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        self.log(f"[{time.perf_counter() - self.started:7.1f}s] {name} ...")
+        t0 = time.perf_counter()
+        yield
+        self.stages[name] = time.perf_counter() - t0
+        self.log(f"[{time.perf_counter() - self.started:7.1f}s] {name}: {self.stages[name]:.1f}s")
+
+    # -- data ---------------------------------------------------------------------------
+
+    def load_data(self, data_dir: Path | None) -> dict[str, list[Any]]:
+        from ml.household.dataset import build_samples, read_split
+
+        with self.stage("data"):
+            if data_dir is not None:
+                rows = {
+                    name: read_split(data_dir / f"{name}.jsonl", self.domain)
+                    for name in ("train", "val", "pool", "test", "test_unseen")
+                }
+            else:
+                rows = build_samples(self.seed, domain=self.domain)
+        data = {
+            n: [r.plan_sample() for r in rows[n]] for n in ("train", "val", "test", "test_unseen")
+        }
+        pool = [r.pool_item() for r in rows["pool"]]
+        if self.schedule.pool is not None:
+            pool = _subset(pool, self.schedule.pool)
+        data["pool"] = pool
+        self.results["data"] = {k: len(v) for k, v in data.items()}
+        return data
+
+    # -- scoring ------------------------------------------------------------------------
+
+    def score(
+        self, key: str, model: Any, data: dict[str, list[Any]], decoders: Sequence[str]
+    ) -> None:
+        """Test and test_unseen metrics of one model, per decoder."""
+        entry: dict[str, Any] = {}
+        for decoder in decoders:
+            for split in ("test", "test_unseen"):
+                t0 = time.perf_counter()
+                metrics = evaluate(
+                    model, self.domain, data[split], decoder=decoder, with_decisions=True
+                )
+                metrics["plans_per_second"] = len(data[split]) / (time.perf_counter() - t0)
+                entry[f"{split}/{decoder}"] = metrics
+        self.results["models"][key] = entry
+
+    def train_seq(
+        self,
+        key: str,
+        data: dict[str, list[Any]],
+        annotated: Sequence[PlanSample],
+        generated: Sequence[PlanSample],
+        config: ActionLSTMConfig,
+        kind: str = "action_lstm",
+    ) -> Any:
+        with self.stage(f"train {key}"):
+            result = train_action_lstm(
+                self.domain, annotated, generated, data["val"], config, seed=self.seed, kind=kind
+            )
+        passes = sum(h["n_samples"] for h in result.history)
+        seconds = result.metrics.get("train_seconds") or self.stages[f"train {key}"]
+        self.results["training"][key] = {
+            "kind": kind,
+            "config": config.to_dict(),
+            "selected": {k: v for k, v in result.metrics.items() if not isinstance(v, dict)},
+            "history": result.history,
+            "samples_per_second": passes / seconds if passes else None,
+        }
+        return result.model
+
+    # -- the pipelines ------------------------------------------------------------------
+
+    def pipeline(self, name: str, data: dict[str, list[Any]]) -> None:
+        s = self.schedule
+        decoders = ("greedy", "constrained")
+        train, val = data["train"], data["val"]
+        with self.stage(f"{name}: AOG-LSTM"):
+            aog = train_aog_lstm(
+                self.domain,
+                to_annotated(self.domain, train),
+                to_annotated(self.domain, val),
+                aog_config(name, s.aog_epochs),
+                seed=self.seed,
+            ).model
+        self.score(f"{name}/aog_lstm", aog, data, ("aog",))
+        with self.stage(f"{name}: generation"):
+            generated = generate_samples(aog, self.domain, data["pool"])
+        self.results.setdefault("generation", {})[name] = {
+            "samples": len(generated),
+            "samples_per_second": len(generated) / self.stages[f"{name}: generation"],
+            "label_accuracy": _label_accuracy(self.domain, generated),
+            "uncertainty_quantiles": _quantiles([g.uncertainty for g in generated]),
+        }
+        gen_plans = [PlanSample(g.task, g.scene, g.plan, g.uncertainty) for g in generated]
+        with self.stage(f"{name}: AOG-LSTM w/ aug"):
+            aug = to_annotated(self.domain, train) + [
+                AnnotatedSample(g.task, g.scene, g.choices) for g in generated
+            ]
+            aog_aug = train_aog_lstm(
+                self.domain,
+                aug,
+                to_annotated(self.domain, val),
+                aog_config(name, s.aog_aug_epochs),
+                seed=self.seed,
+            ).model
+        self.score(f"{name}/aog_lstm_aug", aog_aug, data, ("aog",))
+
+        config = action_config(name, s)
+        main = self.train_seq(f"{name}/w_aog", data, train, gen_plans, config)
+        self.score(f"{name}/w_aog", main, data, decoders)
+        models = self.out / "models"
+        save_checkpoint(
+            models / f"{name}-action_lstm.pt",
+            main,
+            domain=self.domain,
+            step=config.epochs,
+            metrics=self.results["models"][f"{name}/w_aog"],
+        )
+        save_checkpoint(
+            models / f"{name}-aog_lstm.pt",
+            aog,
+            domain=self.domain,
+            step=s.aog_epochs,
+            metrics=self.results["models"][f"{name}/aog_lstm"],
+        )
+
+        no_cl = replace(config, curriculum=False)
+        self.score(
+            f"{name}/no_cl",
+            self.train_seq(f"{name}/no_cl", data, train, gen_plans, no_cl),
+            data,
+            decoders,
+        )
+        small = replace(config, epochs=s.small_epochs, curriculum_k=max(1, s.small_epochs))
+        wo_aog = self.train_seq(f"{name}/wo_aog", data, train, [], small)
+        self.score(f"{name}/wo_aog", wo_aog, data, decoders)
+        with self.stage(f"{name}: self labels"):
+            results = Planner(self.domain, action_model=wo_aog).plan_batch(
+                [(p.task, p.scene) for p in data["pool"]], decoder=decoder_of(name)
+            )
+            self_labeled = [
+                PlanSample(p.task, p.scene, tuple(r.plan), 0.0)
+                for p, r in zip(data["pool"], results, strict=True)
+            ]
+        self.score(
+            f"{name}/self_aug",
+            self.train_seq(f"{name}/self_aug", data, train, self_labeled, config),
+            data,
+            decoders,
+        )
+        self.score(
+            f"{name}/rnn",
+            self.train_seq(f"{name}/rnn", data, train, [], small, "rnn"),
+            data,
+            decoders,
+        )
+        if name == "paper":
+            self.score(
+                "paper/joint",
+                self.train_seq("paper/joint", data, train, gen_plans, config, "joint"),
+                data,
+                decoders,
+            )
+
+    def baselines(self, data: dict[str, list[Any]]) -> None:
+        """NN and MLP exist in the paper's variant only: trained once, scored by both decoders."""
+        decoders = ("greedy", "constrained")
+        small = action_config(
+            "paper",
+            self.schedule,
+            epochs=self.schedule.small_epochs,
+            curriculum_k=max(1, self.schedule.small_epochs),
+        )
+        self.score("nn", self.train_seq("nn", data, data["train"], [], small, "nn"), data, decoders)
+        self.score(
+            "mlp", self.train_seq("mlp", data, data["train"], [], small, "mlp"), data, decoders
+        )
+
+    def learning_curve(self, data: dict[str, list[Any]]) -> None:
+        from ml.household.dataset import extra_train
+
+        s = self.schedule
+        most = max(s.curve_sizes)
+        extra = [
+            x.plan_sample()
+            for x in extra_train(max(0, most - len(data["train"])), self.seed, domain=self.domain)
+        ]
+        for name in CONFIGS:
+            curve = self.results["curve"].setdefault(name, {})
+            for n in s.curve_sizes:
+                if n <= len(data["train"]):
+                    train = _subset(data["train"], n)
+                else:
+                    train = list(data["train"]) + extra[: n - len(data["train"])]
+                with self.stage(f"curve {name} n={n}"):
+                    aog = train_aog_lstm(
+                        self.domain,
+                        to_annotated(self.domain, train),
+                        to_annotated(self.domain, data["val"]),
+                        aog_config(name, s.aog_epochs),
+                        seed=self.seed,
+                    ).model
+                    generated = [
+                        PlanSample(g.task, g.scene, g.plan, g.uncertainty)
+                        for g in generate_samples(aog, self.domain, data["pool"])
+                    ]
+                    config = action_config(name, s, epochs=s.curve_action_epochs)
+                    model = train_action_lstm(
+                        self.domain, train, generated, data["val"], config, seed=self.seed
+                    ).model
+                curve[str(n)] = {
+                    split: {
+                        "action_lstm": evaluate(model, self.domain, data[split], decoder_of(name))[
+                            "sequence_accuracy"
+                        ],
+                        "aog_lstm": evaluate(aog, self.domain, data[split], "aog")[
+                            "sequence_accuracy"
+                        ],
+                    }
+                    for split in ("test", "test_unseen")
+                }
+
+    def run(self, data_dir: Path | None = None) -> dict[str, Any]:
+        data = self.load_data(data_dir)
+        for name in CONFIGS:
+            self.pipeline(name, data)
+        self.baselines(data)
+        self.learning_curve(data)
+        self.results["stages"] = self.stages
+        self.results["wall_seconds"] = time.perf_counter() - self.started
+        self.results["meta"] = {
+            "seed": self.seed,
+            "schedule": asdict(self.schedule),
+            "torch": torch.__version__,
+            "torch_threads": torch.get_num_threads(),
+            "train_threads": 1,
+            "cores": os.cpu_count(),
+            "machine": platform.machine(),
+            "python": platform.python_version(),
+            "domain_hash": self.domain.hash(),
+        }
+        return self.results
+
+
+def _label_accuracy(domain: Any, generated: Sequence[Any]) -> float | None:
+    """How many generated plans equal the oracle's (household only; a diagnostic the method
+    never sees)."""
+    from ml.household import load_household
+
+    if domain.hash() != load_household().hash() or not generated:
+        return None
+    from ml.household.oracle import annotate
+
+    right = sum(
+        tuple(annotate(domain.tasks[g.task], g.scene).plan) == tuple(g.plan) for g in generated
+    )
+    return right / len(generated)
+
+
+def _quantiles(values: Sequence[float]) -> dict[str, float]:
+    ordered = sorted(values)
+    if not ordered:
+        return {}
+    return {
+        f"q{q}": ordered[min(len(ordered) - 1, int(q / 100 * len(ordered)))]
+        for q in (10, 25, 50, 75, 90)
+    }
+
+
+def run_bench(
+    seed: int = 0,
+    quick: bool = False,
+    out: str | Path = "bench-out",
+    data_dir: str | Path | None = None,
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Run the benchmark and write its JSON, markdown report and figures into `out`."""
+    from ml.bench_report import write_report
+    from ml.household import load_household
+
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} exists and is not a folder")
+    data_path = Path(data_dir) if data_dir is not None else None
+    if data_path is not None and not (data_path / "train.jsonl").is_file():
+        raise ValueError(f"--data {data_path} holds no train.jsonl (aogplan data build --out ...)")
+    out.mkdir(parents=True, exist_ok=True)
+    bench = Bench(load_household(), seed, QUICK if quick else FULL, out, log)
+    results = bench.run(data_path)
+    results["meta"]["command"] = (
+        f"aogplan bench{' --quick' if quick else ''} --seed {seed} --out {out}"
+        + (f" --data {data_path}" if data_path is not None else "")
+    )
+    (out / "bench.json").write_text(json.dumps(results, indent=1, default=float) + "\n")
+    write_report(results, out)
+    return results
