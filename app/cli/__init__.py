@@ -22,6 +22,7 @@ COMMAND_MODULES = [
     "app.cli.users",
     "app.cli.keys",
     "app.cli.backup",
+    "app.cli.bench",
 ]
 
 
