@@ -235,15 +235,12 @@ class LeafFeasibility(nn.Module):
     pairs and tasks seen rarely or never.
     """
 
-    def __init__(self, tables: GraphTables, state_dim: int) -> None:
+    def __init__(self, tables: GraphTables, state_dim: int, is_class: torch.Tensor) -> None:
         super().__init__()
         self.n_a, self.n_o = tables.n_actions, tables.n_objects
         n_pairs = self.n_a * self.n_o
         self.pair = nn.Embedding(n_pairs, state_dim)
         self.action = nn.Embedding(self.n_a, state_dim)
-        # Shared by every leaf (e.g. "an absent object cannot be acted on"): one vector that
-        # pays the L1 penalty once, where per-pair weights would pay it per pair.
-        self.shared = nn.Parameter(torch.zeros(state_dim))
         self.preceding = nn.Embedding(n_pairs, n_pairs)
         # The state of each object that the plan involves before the leaf, per atomic action
         # (pouring into the cup may depend on the source poured from) ...
@@ -253,6 +250,13 @@ class LeafFeasibility(nn.Module):
         # holds for every leaf that involves it.
         self.involved = nn.Embedding(self.n_o, state_dim)
         self.bias = nn.Embedding(n_pairs, 1)
+        # What acting on (or with) an object the scene lacks does to a leaf: learnt, but
+        # starting from "it blocks the step", the prior every grounded plan shares; the
+        # annotations alone have too few infeasible scenes to find it for every object.
+        self.absent = nn.Parameter(
+            torch.tensor(float(__import__("os").environ.get("ABSENT", "-10")))
+        )
+        self.register_buffer("is_class", is_class, persistent=False)
         for emb in (self.pair, self.action, self.preceding, self.context, self.involved):
             nn.init.normal_(emb.weight, std=0.01)
         # Start optimistic: a plan of ~15 leaves is then feasible with probability ~0.8.
@@ -273,7 +277,7 @@ class LeafFeasibility(nn.Module):
         o = leaf_object.clamp(max=self.n_o - 1)
         pair = a * self.n_o + o
         own = object_state.gather(1, leaf_object.unsqueeze(-1).expand(-1, -1, s))  # (B, L, s)
-        weights = self.pair(pair) + self.action(a) + self.shared  # (B, L, s)
+        weights = self.pair(pair) + self.action(a)  # (B, L, s)
         logit = (weights * own).sum(-1) + self.bias(pair).squeeze(-1)  # (B, L)
         logit = logit + (self.preceding(pair) * preceding).sum(-1)
         states = object_state[:, None, : self.n_o]  # (B, 1, n_o, s)
@@ -281,7 +285,10 @@ class LeafFeasibility(nn.Module):
         logit = logit + ((relation * states).sum(-1) * context).sum(-1)
         involved = (context + F.one_hot(o, self.n_o)).clamp(max=1)  # (B, L, n_o)
         need = (self.involved.weight * object_state[:, : self.n_o]).sum(-1)  # (B, n_o)
-        return logit + (involved * need.unsqueeze(1)).sum(-1)
+        logit = logit + (involved * need.unsqueeze(1)).sum(-1)
+        # Scene objects the leaf involves that the scene lacks (never `water`: no class).
+        absent = (1 - object_state[:, : self.n_o, 0]) * self.is_class  # (B, n_o)
+        return logit + self.absent * (involved * absent.unsqueeze(1)).sum(-1)
 
     def l1(self) -> torch.Tensor:
         return sum(
@@ -371,7 +378,11 @@ class BranchScorer(nn.Module):
         # feasibility enters only as the log-probability, which saturates at 0.
         among = kind == self.n_a + 1
         feasible = torch.stack([feasible[..., 0] * ~among, feasible[..., 1]], dim=-1)
-        score = (F.softplus(self.feasible(kind)) * feasible).sum(-1) * inputs
+        # Whether to take an optional single step is not a question of whether it can be
+        # taken: single-leaf branches read no feasibility, so that the leaf model learns
+        # "can be carried out" from plan-or-fail and source choices only.
+        subtree = kind > self.n_a
+        score = (F.softplus(self.feasible(kind)) * feasible).sum(-1) * subtree
         score = score + self.distance(kind).squeeze(-1) * now
         score = score + (self.weights(kind) * x).sum(-1) + self.bias(kind).squeeze(-1)
         if self.lstm is not None and h is not None:
@@ -405,7 +416,11 @@ class AOGLSTM(nn.Module):
         if config.variant == "paper":
             self.head = nn.Linear(config.hidden, self.max_branches)  # W_hp, b_p
         else:
-            self.feasibility = LeafFeasibility(tables, self.state_dim)
+            classes = set(domain.vocabulary.class_names)
+            is_class = torch.tensor(
+                [o in classes for o in domain.vocabulary.object_tokens], dtype=torch.float32
+            )
+            self.feasibility = LeafFeasibility(tables, self.state_dim, is_class)
             self.scorer = BranchScorer(tables, self.state_dim, config)
 
     @property
