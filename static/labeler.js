@@ -2,11 +2,11 @@
 // with undo/redo and autosave against the scene's optimistic version. A stale save (409)
 // stops autosave and says so; nothing is ever overwritten silently.
 
-import { ApiError } from "./api.js";
+import { Autosave } from "./autosave.js";
 import { BoxEditor, clampBox } from "./box-editor.js";
 import { scenes } from "./endpoints.js";
 import { SceneView, classColor, stateText } from "./scene-view.js";
-import { $, debounce, el, pageData, replace, title, toast, typingIn } from "./ui.js";
+import { $, el, pageData, replace, title, toast, typingIn } from "./ui.js";
 
 const data = pageData();
 const scene = data.scene;
@@ -20,10 +20,6 @@ let mode = "select";
 let currentClass = classes.find((c) => !state.objects.some((o) => o.class === c)) || classes[0];
 const undoStack = [];
 const redoStack = [];
-let saveState = "saved";
-let inFlight = null;
-let pendingSave = false;
-let retryTimer = null;
 
 function clone(objects) {
   return objects.map((o) => ({
@@ -159,70 +155,21 @@ function addBoxByKeyboard() {
 
 // ---- saving --------------------------------------------------------------------------------
 
-const status = $("#save-status");
-
-function setSaveState(s, message) {
-  saveState = s;
-  const labels = {
-    saved: "Saved",
-    dirty: "Unsaved changes",
-    saving: "Saving…",
-    conflict: "Conflict",
-    error: "Not saved",
-  };
-  status.dataset.state = s;
-  status.textContent = labels[s];
-  status.title = message || labels[s];
-}
-
-const scheduleSave = debounce(() => save(), 600);
+const autosave = new Autosave({
+  statusEl: $("#save-status"),
+  snapshot: () => JSON.stringify(state),
+  send: async () => {
+    const r = await scenes.saveObjects(scene.id, version, state.objects, state.agent);
+    version = r?.version ?? version + 1;
+  },
+  onConflict: (err) => showConflict(err),
+});
 
 function markDirty() {
-  if (saveState === "conflict") return;
-  setSaveState("dirty");
-  scheduleSave();
-}
-
-async function save() {
-  if (saveState === "conflict") return;
-  if (inFlight) {
-    pendingSave = true;
-    return;
-  }
-  clearTimeout(retryTimer);
-  setSaveState("saving");
-  const sent = JSON.stringify(state);
-  inFlight = scenes.saveObjects(scene.id, version, state.objects, state.agent);
-  try {
-    const r = await inFlight;
-    version = r?.version ?? version + 1;
-    if (JSON.stringify(state) === sent && !pendingSave) setSaveState("saved");
-    else pendingSave = true;
-  } catch (err) {
-    if (err instanceof ApiError && err.status === 409) {
-      showConflict(err);
-    } else {
-      setSaveState("error", err.message);
-      toast(`Not saved: ${err.message}`, "error", 8000);
-      // The service unreachable or briefly failing: try again; a refusal (4xx) waits for
-      // the next edit instead.
-      if (!(err instanceof ApiError) || err.status === 0 || err.status >= 500) {
-        retryTimer = setTimeout(() => {
-          if (saveState === "error") save();
-        }, 3000);
-      }
-    }
-  } finally {
-    inFlight = null;
-  }
-  if (pendingSave && saveState !== "conflict" && saveState !== "error") {
-    pendingSave = false;
-    save();
-  }
+  autosave.changed();
 }
 
 function showConflict(err) {
-  setSaveState("conflict", err.message);
   const current = err.body?.error?.detail?.current;
   const theirs = current?.scene ?? current;
   replace(
@@ -260,13 +207,6 @@ $("#conflict-copy").addEventListener("click", async () => {
     toast("Your version is on the clipboard.", "ok");
   } catch {
     toast("The clipboard is not available here.", "error");
-  }
-});
-
-window.addEventListener("beforeunload", (e) => {
-  if (saveState === "dirty" || saveState === "saving" || saveState === "error") {
-    scheduleSave.flush();
-    e.preventDefault();
   }
 });
 
@@ -461,7 +401,7 @@ document.addEventListener("keydown", (e) => {
     redo();
   } else if (mod && e.key.toLowerCase() === "s") {
     e.preventDefault();
-    scheduleSave.flush();
+    autosave.flush();
   } else if (mod || e.altKey && !e.key.startsWith("Arrow")) {
     return;
   } else if (/^[1-9]$/.test(e.key)) {
@@ -500,4 +440,3 @@ document.addEventListener("keydown", (e) => {
 });
 
 render();
-setSaveState("saved");
