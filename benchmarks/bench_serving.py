@@ -1,0 +1,473 @@
+"""Serving speed (issue 7): the HTTP floor, POST /plan with micro-batching on and off, POST
+/plan/batch, and the service's memory. Loopback only; bounded in clients, time and count.
+
+    .venv/bin/python benchmarks/bench_serving.py [--checkpoints DIR] [--seconds 5]
+        [--repeats 3] [--clients 1,8,64] [--seed 0] [--json OUT.json]
+
+What it does: builds the benchmark data (`ml.household.dataset.build_benchmark(seed)`, no
+images; or `--data DIR`), turns pool scenes into 10-object POST /plan bodies, registers an
+AOG-LSTM and an Action-LSTM through app.registry in a throwaway data folder (the models of
+`--checkpoints DIR`, e.g. what `bench_training.py --save DIR` wrote; else a few epochs of the
+product configuration, since serving speed depends on the architecture, not the weights) and
+starts two `aogplan serve` processes (one uvicorn worker each, 127.0.0.1, free ports, no job
+worker): one with micro-batching (the defaults), one with `AOGPLAN_PLAN_BATCHING=false` (one
+forward pass per request). Every request carries a `plan` API key, as a robot's would.
+
+Then, `--repeats` times, interleaved so that a change in the machine's load hits every
+configuration alike: for each client count, POST /plan/validate (the floor: same body, same
+auth and validation, no model), POST /plan batched, POST /plan naive, each for `--seconds`
+with wrk (Debian's `wrk`, if installed) or a bounded async httpx client. Then POST /plan/batch
+with 1,000 bodies, `--repeats` + 1 times (the first is a warm-up). Reported: medians over the
+repeats of requests/s, p50 and p99, the ratios of issue 7's targets, and each server's RSS.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from common import (
+    Server,
+    benchmark_data,
+    find_checkpoints,
+    load_average,
+    log,
+    machine,
+    median,
+    prepare_service,
+    quick_models,
+    read_splits,
+    scratch_dir,
+    ten_object_bodies,
+    write_json,
+)
+
+HERE = Path(__file__).resolve().parent
+MAX_CLIENTS = 256
+MAX_SECONDS = 60
+MAX_REPEATS = 10
+MAX_REQUESTS = 500_000  # per run, httpx client only (wrk is bounded by time)
+N_BODIES = 256
+BATCH_ITEMS = 1000
+
+TARGETS = {
+    "plan_vs_floor_64": 0.6,
+    "batched_vs_naive_64": 5.0,
+    "p99_ms_8": 25.0,
+    "batch_plans_per_s": 5000.0,
+}
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--checkpoints", type=Path, help="folder with action_lstm.pt, aog_lstm.pt")
+    parser.add_argument(
+        "--untrained",
+        action="store_true",
+        help="serve untrained models of the product configuration (smoke tests only)",
+    )
+    parser.add_argument("--data", type=Path, help="benchmark folder (aogplan data build --out)")
+    parser.add_argument("--seed", type=int, default=0, help="data, bodies and quick models")
+    parser.add_argument("--seconds", type=float, default=5.0, help=f"per run (<= {MAX_SECONDS})")
+    parser.add_argument(
+        "--repeats", type=int, default=3, help=f"runs per figure (<= {MAX_REPEATS})"
+    )
+    parser.add_argument("--clients", default="1,8,64", help=f"client counts (<= {MAX_CLIENTS})")
+    parser.add_argument(
+        "--batch-items", type=int, default=BATCH_ITEMS, help="POST /plan/batch size"
+    )
+    parser.add_argument("--tool", choices=("auto", "wrk", "httpx"), default="auto")
+    parser.add_argument(
+        "--server-env",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="extra environment for both servers (e.g. OMP_NUM_THREADS=1); repeatable",
+    )
+    parser.add_argument("--json", type=Path, help="write the results here")
+    parser.add_argument("--keep", action="store_true", help="keep the scratch folder")
+    args = parser.parse_args(argv)
+    try:
+        args.client_counts = sorted({int(c) for c in args.clients.split(",") if c.strip()})
+    except ValueError:
+        parser.error(f"--clients {args.clients!r}: a comma-separated list of integers")
+    if not args.client_counts or not all(1 <= c <= MAX_CLIENTS for c in args.client_counts):
+        parser.error(f"--clients must be 1..{MAX_CLIENTS}")
+    if not 0.5 <= args.seconds <= MAX_SECONDS:
+        parser.error(f"--seconds must be 0.5..{MAX_SECONDS}")
+    if not 1 <= args.repeats <= MAX_REPEATS:
+        parser.error(f"--repeats must be 1..{MAX_REPEATS}")
+    if not 1 <= args.batch_items <= BATCH_ITEMS:
+        parser.error(f"--batch-items must be 1..{BATCH_ITEMS} (the service's default limit)")
+    if args.checkpoints is not None and args.untrained:
+        parser.error("--checkpoints and --untrained exclude each other")
+    for item in args.server_env:
+        if "=" not in item:
+            parser.error(f"--server-env {item!r}: NAME=VALUE")
+    if args.tool == "auto":
+        args.tool = "wrk" if shutil.which("wrk") else "httpx"
+    elif args.tool == "wrk" and not shutil.which("wrk"):
+        parser.error("--tool wrk: wrk is not installed (apt-get install wrk)")
+    return args
+
+
+# -- load generators ---------------------------------------------------------------------
+
+
+def run_wrk(url: str, path: str, key: str, bodies: Path, clients: int, seconds: float) -> dict:
+    command = [
+        "wrk",
+        "-t1",  # one client thread: on a 2-core machine every other core serves
+        f"-c{clients}",
+        f"-d{max(1, round(seconds))}s",
+        "--timeout",
+        "30s",
+        "-s",
+        str(HERE / "plan_load.lua"),
+        url,
+        "--",
+        path,
+        key,
+        str(bodies),
+    ]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=seconds + 60)
+    line = next((x for x in done.stdout.splitlines() if x.startswith("WRK_JSON ")), None)
+    if done.returncode != 0 or line is None:
+        raise SystemExit(f"wrk failed ({done.returncode}): {done.stdout[-2000:]}{done.stderr}")
+    raw = json.loads(line.removeprefix("WRK_JSON "))
+    errors = sum(raw[k] for k in ("connect", "read", "write", "status", "timeout"))
+    seconds_run = raw["duration_us"] / 1e6
+    return {
+        "requests": raw["requests"],
+        "errors": errors,
+        "rps": raw["requests"] / seconds_run,
+        "p50_ms": raw["p50_us"] / 1000,
+        "p90_ms": raw["p90_us"] / 1000,
+        "p99_ms": raw["p99_us"] / 1000,
+        "max_ms": raw["max_us"] / 1000,
+    }
+
+
+def run_httpx(
+    url: str, path: str, key: str, bodies: list[dict], clients: int, seconds: float
+) -> dict:
+    import httpx
+    import numpy as np
+
+    latencies: list[float] = []
+    errors = 0
+    encoded = [json.dumps(b).encode() for b in bodies]
+    headers = {"Authorization": f"Bearer {key}", "Content-Type": "application/json"}
+
+    async def client(http: httpx.AsyncClient, offset: int, until: float) -> None:
+        nonlocal errors
+        i = offset
+        while time.perf_counter() < until and len(latencies) < MAX_REQUESTS:
+            i = (i + 1) % len(encoded)
+            started = time.perf_counter()
+            try:
+                response = await http.post(path, content=encoded[i], headers=headers)
+                ok = response.status_code == 200
+            except httpx.HTTPError:
+                ok = False
+            latencies.append(time.perf_counter() - started)
+            errors += not ok
+
+    async def main() -> float:
+        limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
+        async with httpx.AsyncClient(base_url=url, limits=limits, timeout=30) as http:
+            started = time.perf_counter()
+            until = started + seconds
+            await asyncio.gather(*(client(http, k * 17, until) for k in range(clients)))
+            return time.perf_counter() - started
+
+    elapsed = asyncio.run(main())
+    ms = np.asarray(latencies) * 1000
+    return {
+        "requests": len(latencies),
+        "errors": errors,
+        "rps": len(latencies) / elapsed,
+        "p50_ms": float(np.percentile(ms, 50)),
+        "p90_ms": float(np.percentile(ms, 90)),
+        "p99_ms": float(np.percentile(ms, 99)),
+        "max_ms": float(ms.max()),
+    }
+
+
+# -- checks ------------------------------------------------------------------------------
+
+
+def check_server(server: Server, key: str, body: dict) -> None:
+    """One request of each kind answers per the contract before any load is put on it."""
+    import httpx
+
+    headers = {"Authorization": f"Bearer {key}"}
+    valid = httpx.post(f"{server.url}/plan/validate", json=body, headers=headers, timeout=30)
+    if valid.status_code != 200 or valid.json() != {"valid": True}:
+        raise SystemExit(f"{server.name}: POST /plan/validate {valid.status_code} {valid.text}")
+    for decoder in ("constrained", "aog"):
+        plan = httpx.post(
+            f"{server.url}/plan", json={**body, "decoder": decoder}, headers=headers, timeout=60
+        )
+        if plan.status_code != 200 or not plan.json()["valid_parse"]:
+            raise SystemExit(
+                f"{server.name}: POST /plan ({decoder}) {plan.status_code} {plan.text}"
+            )
+
+
+def run_batch(server: Server, key: str, bodies: list[dict], items: int) -> dict:
+    import httpx
+
+    requests = [bodies[i % len(bodies)] for i in range(items)]
+    started = time.perf_counter()
+    response = httpx.post(
+        f"{server.url}/plan/batch",
+        json={"requests": requests},
+        headers={"Authorization": f"Bearer {key}"},
+        timeout=300,
+    )
+    seconds = time.perf_counter() - started
+    if response.status_code != 200:
+        raise SystemExit(f"POST /plan/batch: {response.status_code} {response.text[:500]}")
+    results = response.json()["results"]
+    bad = [r for r in results if "error" in r or not r.get("valid_parse")]
+    if len(results) != items or bad:
+        raise SystemExit(f"POST /plan/batch: {len(results)} results, {len(bad)} bad: {bad[:2]}")
+    return {"seconds": seconds, "plans_per_s": items / seconds}
+
+
+# -- the run -----------------------------------------------------------------------------
+
+
+def summarize(runs: list[dict]) -> dict:
+    return {
+        "rps": median([r["rps"] for r in runs]),
+        "p50_ms": median([r["p50_ms"] for r in runs]),
+        "p99_ms": median([r["p99_ms"] for r in runs]),
+        "errors": sum(r["errors"] for r in runs),
+        "requests": sum(r["requests"] for r in runs),
+        "runs": runs,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    from ml.household import load_household
+
+    started = time.perf_counter()
+    results: dict[str, Any] = {
+        "benchmark": "bench_serving",
+        "command": " ".join([Path(sys.executable).name, *sys.argv]),
+        "seed": args.seed,
+        "tool": args.tool,
+        "machine": machine(),
+        "settings": {
+            "seconds": args.seconds,
+            "repeats": args.repeats,
+            "clients": args.client_counts,
+            "server_env": args.server_env,
+        },
+    }
+    log(f"bench_serving: seed {args.seed}, {args.tool}, clients {args.client_counts}")
+    domain = load_household()
+    with scratch_dir(args.keep, "aogplan-bench-serving-") as scratch:
+        data_dir = benchmark_data(args.seed, args.data, scratch)
+        pool = read_splits(data_dir, domain, ("pool",))["pool"]
+        bodies = ten_object_bodies(domain, pool, N_BODIES, args.seed)
+        bodies_file = scratch / "bodies.jsonl"
+        bodies_file.write_text("".join(json.dumps(b, separators=(",", ":")) + "\n" for b in bodies))
+        models, results["models"] = _models(args, domain, data_dir)
+        service_dir = scratch / "service"
+        service_dir.mkdir()
+        key = prepare_service(service_dir, models)
+        del models
+        extra = dict(item.split("=", 1) for item in args.server_env)
+        results["server_torch_threads"] = _torch_threads({**os.environ, **extra})
+        servers = {
+            "batched": Server(service_dir, {**extra, "AOGPLAN_PLAN_BATCHING": "true"}, "batched"),
+            "naive": Server(service_dir, {**extra, "AOGPLAN_PLAN_BATCHING": "false"}, "naive"),
+        }
+        try:
+            for server in servers.values():  # one after the other: they share the data folder
+                server.start()
+            results["memory_idle"] = {n: s.memory() for n, s in servers.items()}
+            for server in servers.values():
+                check_server(server, key, bodies[0])
+                _load(args, server.url, "/plan", key, bodies_file, bodies, 8, min(2, args.seconds))
+            results["memory_warm"] = {n: s.memory() for n, s in servers.items()}
+            log("servers ready and warm")
+            results["runs"] = _measure(args, servers, key, bodies_file, bodies)
+            batch = servers["batched"]
+            run_batch(batch, key, bodies, args.batch_items)  # warm-up
+            batches = [run_batch(batch, key, bodies, args.batch_items) for _ in range(args.repeats)]
+            results["plan_batch"] = {
+                "items": args.batch_items,
+                "plans_per_s": median([b["plans_per_s"] for b in batches]),
+                "runs": batches,
+            }
+            log(f"POST /plan/batch: {results['plan_batch']['plans_per_s']:.0f} plans/s")
+            results["memory_end"] = {n: s.memory() for n, s in servers.items()}
+        finally:
+            for server in servers.values():
+                server.stop()
+    results["load_average_end"] = load_average()
+    results["wall_seconds"] = round(time.perf_counter() - started, 1)
+    results["summary"] = _summary(results, args.client_counts)
+    print(report(results))
+    write_json(args.json, results)
+    errors = sum(v["errors"] for v in results["runs"].values())
+    return 1 if errors else 0
+
+
+def _torch_threads(env: dict[str, str]) -> int:
+    """What torch.get_num_threads() is in a server process started with `env`."""
+    code = "import torch; print(torch.get_num_threads())"
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    return int(done.stdout.strip())
+
+
+def _models(args: argparse.Namespace, domain: Any, data_dir: Path) -> tuple[dict, dict]:
+    from ml.checkpoint import load_checkpoint
+
+    if args.checkpoints is not None:
+        paths = find_checkpoints(args.checkpoints)
+        models = {kind: load_checkpoint(path, domain) for kind, path in paths.items()}
+        return models, {"source": "checkpoints", **{k: str(p) for k, p in paths.items()}}
+    if args.untrained:
+        from ml.bench import QUICK, action_config, aog_config
+        from ml.models.aog_lstm import build_aog_lstm
+        from ml.plan_encoding import model_spec
+        from ml.train import build_model
+
+        action = build_model(
+            "action_lstm", action_config("ours", QUICK), model_spec(domain), domain
+        )
+        aog = build_aog_lstm(aog_config("ours", 1), domain, seed=args.seed)
+        return {"action_lstm": action.eval(), "aog_lstm": aog.eval()}, {"source": "untrained"}
+    log("training quick models (the product configuration, a few epochs)")
+    return quick_models(domain, data_dir, args.seed), {"source": "quick training"}
+
+
+def _load(
+    args: argparse.Namespace,
+    url: str,
+    path: str,
+    key: str,
+    bodies_file: Path,
+    bodies: list[dict],
+    clients: int,
+    seconds: float,
+) -> dict:
+    if args.tool == "wrk":
+        return run_wrk(url, path, key, bodies_file, clients, seconds)
+    return run_httpx(url, path, key, bodies, clients, seconds)
+
+
+def _measure(
+    args: argparse.Namespace, servers: dict[str, Server], key: str, bodies_file: Path, bodies: list
+) -> dict[str, dict]:
+    configs = [
+        ("floor", servers["batched"], "/plan/validate"),
+        ("batched", servers["batched"], "/plan"),
+        ("naive", servers["naive"], "/plan"),
+    ]
+    runs: dict[str, list[dict]] = {}
+    for repeat in range(args.repeats):
+        for clients in args.client_counts:
+            for name, server, path in configs:
+                run = _load(args, server.url, path, key, bodies_file, bodies, clients, args.seconds)
+                run["load_average"] = load_average()[0]
+                runs.setdefault(f"{name}@{clients}", []).append(run)
+                log(
+                    f"repeat {repeat + 1}/{args.repeats} {name:7s} {clients:3d} clients: "
+                    f"{run['rps']:7.0f} req/s  p50 {run['p50_ms']:6.1f} ms  "
+                    f"p99 {run['p99_ms']:6.1f} ms  errors {run['errors']}"
+                )
+    return {name: summarize(r) for name, r in runs.items()}
+
+
+def _summary(results: dict, client_counts: list[int]) -> dict:
+    runs = results["runs"]
+    top = max(client_counts)
+    out: dict[str, Any] = {"clients_max": top}
+
+    def paired(a: str, b: str) -> float:
+        # Ratios per repeat (the two ran back to back), then the median.
+        pairs = zip(runs[a]["runs"], runs[b]["runs"], strict=True)
+        return median([x["rps"] / y["rps"] for x, y in pairs])
+
+    out["plan_vs_floor"] = paired(f"batched@{top}", f"floor@{top}")
+    out["batched_vs_naive"] = paired(f"batched@{top}", f"naive@{top}")
+    if 8 in client_counts:
+        out["p99_ms_8"] = runs["batched@8"]["p99_ms"]
+    out["batch_plans_per_s"] = results["plan_batch"]["plans_per_s"]
+    out["rss_mib"] = max(m["rss_mib"] for m in results["memory_end"].values())
+    return out
+
+
+def report(results: dict) -> str:
+    """The results as the markdown of docs/benchmarks.md."""
+    runs, summary = results["runs"], results["summary"]
+    lines = [
+        f"machine: {results['machine']['nproc']} cores ({results['machine']['cpu']}), "
+        f"load average at start {results['machine']['load_average']}, "
+        f"at end {results['load_average_end']}; load tool {results['tool']}; "
+        f"models: {results['models']['source']}",
+        "",
+        "| endpoint | clients | requests/s | p50 ms | p99 ms | errors |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    names = {
+        "floor": "POST /plan/validate (floor)",
+        "batched": "POST /plan, micro-batching",
+        "naive": "POST /plan, one forward per request",
+    }
+    order = list(names)
+    for key in sorted(runs, key=lambda k: (int(k.split("@")[1]), order.index(k.split("@")[0]))):
+        name, clients = key.split("@")
+        r = runs[key]
+        lines.append(
+            f"| {names[name]} | {clients} | {r['rps']:.0f} | {r['p50_ms']:.1f} | "
+            f"{r['p99_ms']:.1f} | {r['errors']} |"
+        )
+    batch = results["plan_batch"]
+    lines += [
+        "",
+        f"POST /plan/batch, {batch['items']} scenes: {batch['plans_per_s']:.0f} plans/s "
+        f"(median of {len(batch['runs'])})",
+        "",
+        f"- /plan at {summary['clients_max']} clients vs the floor: "
+        f"{summary['plan_vs_floor']:.2f}x (target >= {TARGETS['plan_vs_floor_64']})",
+        f"- micro-batching vs naive at {summary['clients_max']} clients: "
+        f"{summary['batched_vs_naive']:.2f}x (target >= {TARGETS['batched_vs_naive_64']})",
+    ]
+    if "p99_ms_8" in summary:
+        lines.append(
+            f"- /plan p99 at 8 clients: {summary['p99_ms_8']:.1f} ms "
+            f"(target <= {TARGETS['p99_ms_8']})"
+        )
+    lines.append(
+        f"- /plan/batch: {summary['batch_plans_per_s']:.0f} plans/s "
+        f"(target >= {TARGETS['batch_plans_per_s']:.0f})"
+    )
+    for stage in ("memory_idle", "memory_warm", "memory_end"):
+        mem = results[stage]
+        lines.append(
+            f"- RSS {stage.removeprefix('memory_')}: "
+            + ", ".join(
+                f"{n} {m['rss_mib']:.0f} MiB (peak {m['peak_rss_mib']:.0f})" for n, m in mem.items()
+            )
+        )
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

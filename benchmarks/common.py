@@ -1,0 +1,279 @@
+"""What the speed benchmarks (issue 7) share: the machine's description, medians, the
+benchmark data, the 10-object request bodies, models in a registry and a server process.
+
+Not a benchmark itself; `bench_serving.py` and `bench_training.py` import it (run them from the
+repository root with .venv/bin/python, see benchmarks/README.md).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import platform
+import shutil
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+# The two model kinds the service serves, and the file names a checkpoint folder may use:
+# ours (bench_training.py --save) or `aogplan bench`'s (<config>-<kind>.pt).
+KINDS = ("action_lstm", "aog_lstm")
+CHECKPOINT_NAMES = {kind: (f"{kind}.pt", f"ours-{kind}.pt") for kind in KINDS}
+
+
+def load_average() -> list[float]:
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+def machine() -> dict[str, Any]:
+    """What a reader needs to compare figures: cores, load, versions."""
+    import torch
+
+    return {
+        "nproc": len(os.sched_getaffinity(0)),
+        "cpu": _cpu_model(),
+        "load_average": load_average(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "torch_threads_default": torch.get_num_threads(),
+        "platform": platform.platform(),
+    }
+
+
+def _cpu_model() -> str:
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    return platform.processor() or "unknown"
+
+
+def median(values: Sequence[float]) -> float:
+    return float(statistics.median(values)) if values else float("nan")
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def log(message: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')} load {load_average()[0]:.1f}] {message}", flush=True)
+
+
+# -- data --------------------------------------------------------------------------------
+
+
+def benchmark_data(seed: int, data_dir: Path | None, scratch: Path) -> Path:
+    """The benchmark splits: `data_dir` if given, else built (no images) under `scratch`."""
+    if data_dir is not None:
+        if not (data_dir / "train.jsonl").is_file():
+            raise SystemExit(f"--data {data_dir}: no train.jsonl (aogplan data build --out ...)")
+        return data_dir
+    from ml.household.dataset import build_benchmark
+
+    out = scratch / "benchmark"
+    build_benchmark(seed=seed, out_dir=out, images=False)
+    return out
+
+
+def read_splits(data_dir: Path, domain: Any, names: Sequence[str]) -> dict[str, list[Any]]:
+    from ml.household.dataset import read_split
+
+    return {name: read_split(data_dir / f"{name}.jsonl", domain) for name in names}
+
+
+def ten_object_bodies(domain: Any, rows: Sequence[Any], n: int, seed: int) -> list[dict]:
+    """`n` POST /plan bodies, each a benchmark scene padded to 10 objects.
+
+    The issue measures a 10-object scene; the benchmark's own scenes hold 2-9, so each body takes
+    a pool scene and adds distractors of classes it lacks (random box inside the image, random
+    states), then shuffles the objects as a detector would list them. Bodies differ, so no
+    cache keyed by the scene turns the load into repeats of one request.
+    """
+    rng = np.random.default_rng(seed)
+    vocabulary = domain.vocabulary
+    bodies = []
+    for i in range(n):
+        row = rows[int(rng.integers(len(rows)))] if i >= len(rows) else rows[i]
+        scene = row.scene.to_dict()
+        have = {o["class"] for o in scene["objects"]}
+        missing = [c for c in vocabulary.class_names if c not in have]
+        rng.shuffle(missing)
+        for cls in missing[: max(0, 10 - len(scene["objects"]))]:
+            w, h = (float(v) for v in rng.uniform(0.05, 0.15, size=2))
+            x, y = float(rng.uniform(0, 1 - w)), float(rng.uniform(0, 1 - h))
+            attributes = {
+                spec.name: str(rng.choice(spec.values)) for spec in vocabulary.attributes_of(cls)
+            }
+            bbox = [round(v, 4) for v in (x, y, w, h)]
+            scene["objects"].append({"class": cls, "bbox": bbox, "attributes": attributes})
+        scene["objects"] = [scene["objects"][j] for j in rng.permutation(len(scene["objects"]))]
+        bodies.append({"task": row.task, "scene": scene, "decoder": "constrained"})
+    return bodies
+
+
+# -- models ------------------------------------------------------------------------------
+
+
+def find_checkpoints(folder: Path) -> dict[str, Path]:
+    found = {}
+    for kind, names in CHECKPOINT_NAMES.items():
+        for name in names:
+            if (folder / name).is_file():
+                found[kind] = folder / name
+                break
+        else:
+            raise SystemExit(
+                f"--checkpoints {folder}: no {' or '.join(names)} "
+                "(bench_training.py --save DIR or aogplan bench --out DIR writes them)"
+            )
+    return found
+
+
+def quick_models(domain: Any, data_dir: Path, seed: int) -> dict[str, Any]:
+    """A few epochs of the product's configuration ("ours"): serving speed depends on the
+    architecture, not on how well trained it is, so a short schedule is enough here."""
+    from ml.bench import QUICK, action_config, aog_config, to_annotated
+    from ml.train import train_action_lstm, train_aog_lstm
+
+    splits = read_splits(data_dir, domain, ("train", "val"))
+    train = [r.plan_sample() for r in splits["train"]]
+    val = [r.plan_sample() for r in splits["val"]]
+    aog = train_aog_lstm(
+        domain,
+        to_annotated(domain, train),
+        to_annotated(domain, val),
+        aog_config("ours", 3),
+        seed=seed,
+    ).model
+    config = action_config("ours", QUICK, epochs=2)
+    action = train_action_lstm(domain, train, [], val, config, seed=seed).model
+    return {"action_lstm": action, "aog_lstm": aog}
+
+
+def prepare_service(data_dir: Path, models: dict[str, Any]) -> str:
+    """Migrate a fresh data folder, install the household domain, register and activate the
+    models through app.registry (as a training job does) and make a `plan` API key."""
+    from app import registry
+    from app.config import Settings
+    from app.db import get_database, upgrade
+    from app.security.accounts import create_api_key
+    from app.storage.domain import current_domain, install_domain
+    from ml.household import load_household
+
+    settings = Settings(environment="test", data_dir=data_dir)
+    database = get_database(settings)
+    upgrade(database)
+    with database.transaction() as session:
+        install_domain(session, load_household())
+        domain = current_domain(session)
+    for kind, model in models.items():
+        registry.save_model(
+            database,
+            settings,
+            kind=kind,
+            model=model,
+            domain=domain,
+            config=model.config.to_dict(),
+            data_ids={},
+            metrics={},
+            activate=True,
+        )
+    with database.transaction() as session:
+        _, key = create_api_key(session, "plan", "speed benchmark")
+    database.dispose()
+    return key
+
+
+class Server:
+    """`aogplan serve` (one uvicorn worker) on 127.0.0.1 and a free port, as a subprocess."""
+
+    def __init__(self, data_dir: Path, env: dict[str, str], name: str) -> None:
+        self.data_dir, self.name = data_dir, name
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.env = {k: v for k, v in os.environ.items() if not k.startswith("AOGPLAN_")}
+        self.env.update(
+            AOGPLAN_DATA_DIR=str(data_dir),
+            AOGPLAN_ENVIRONMENT="test",
+            AOGPLAN_WORKER_IN_PROCESS="false",  # nothing but /plan runs in the measured process
+            AOGPLAN_MODEL_POLL_SECONDS="60",
+            AOGPLAN_MIGRATE_ON_START="false",
+            **env,
+        )
+        self.log_path = data_dir / f"server-{name}.log"
+        self.process: subprocess.Popen | None = None
+
+    def start(self, timeout: float = 120.0) -> None:
+        import httpx
+
+        aogplan = Path(sys.executable).parent / "aogplan"
+        command = [str(aogplan), "serve", "--host", "127.0.0.1", "--port", str(self.port)]
+        command += ["--log-level", "warning"]
+        with self.log_path.open("w") as out:
+            self.process = subprocess.Popen(
+                command, env=self.env, stdout=out, stderr=subprocess.STDOUT
+            )
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.process.poll() is not None:
+                raise SystemExit(f"server {self.name} exited:\n{self.log_path.read_text()[-3000:]}")
+            with contextlib.suppress(httpx.HTTPError):
+                ready = httpx.get(f"{self.url}/readyz", timeout=2)
+                if ready.status_code == 200:
+                    return
+            time.sleep(0.2)
+        raise SystemExit(f"server {self.name} not ready within {timeout:.0f}s")
+
+    def memory(self) -> dict[str, float]:
+        """Resident set size now and at its peak (MiB), from /proc."""
+        assert self.process is not None
+        out = {}
+        for line in Path(f"/proc/{self.process.pid}/status").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key in ("VmRSS", "VmHWM"):
+                out["rss_mib" if key == "VmRSS" else "peak_rss_mib"] = int(value.split()[0]) / 1024
+        return out
+
+    def stop(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+
+
+@contextlib.contextmanager
+def scratch_dir(keep: bool, prefix: str) -> Iterator[Path]:
+    path = Path(tempfile.mkdtemp(prefix=prefix))
+    try:
+        yield path
+    finally:
+        if keep:
+            print(f"kept {path}", flush=True)
+        else:
+            shutil.rmtree(path, ignore_errors=True)
+
+
+def write_json(path: Path | None, results: dict[str, Any]) -> None:
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(results, indent=1) + "\n")
+        print(f"wrote {path}", flush=True)
