@@ -147,6 +147,19 @@ class PrefixAutomaton:
             out.add(None)
         return out
 
+    def valid_ids(
+        self, tasks: Sequence[str], ids: torch.Tensor, lengths: torch.Tensor
+    ) -> torch.Tensor:
+        """(batch,) bool: whether each plan of atomic ids (batch, steps), its first
+        `lengths` steps, is the plan of some parse; stepping every plan at once."""
+        state = self.root_states(tasks)
+        last = self.next_state.shape[1] - 1
+        for t in range(ids.shape[1]):
+            active = (lengths > t) & (state >= 0)
+            nxt = self.next_state[state.clamp(min=0), ids[:, t].clamp(min=0, max=last)]
+            state = torch.where(active, nxt, state)
+        return (state >= 0) & self.accepting[state.clamp(min=0)]
+
     def is_valid(self, tasks: Sequence[str], plans: Sequence[Sequence[AtomicAction]]) -> list[bool]:
         """Whether each plan is the plan of some parse of its task's AOG."""
         out = []

@@ -108,32 +108,34 @@ class Planner:
             with torch.inference_mode():
                 if resolved == "nn":
                     steps = [[(a, 1.0) for a in plan] for plan in model.predict(features)]
-                else:
-                    decoded = decode(
-                        model,
-                        features,
-                        tasks,
-                        self.index,
-                        decoder=resolved,
-                        automaton=self.automaton,
-                    )
-                    steps = decoded.plans()
+                    return self._results(tasks, steps)
+                decoded = decode(
+                    model, features, tasks, self.index, decoder=resolved, automaton=self.automaton
+                )
         finally:
             model.train(was_training)
-        return self._results(tasks, steps)
+        # The answer "infeasible" is the one step task_fail, whatever a greedy decoder adds.
+        fail_first = decoded.atomic_ids[:, 0] == self.index.id_of(TASK_FAIL_ACTION)
+        decoded.lengths = torch.where(fail_first & (decoded.lengths > 0), 1, decoded.lengths)
+        valid = self.automaton.valid_ids(tasks, decoded.atomic_ids, decoded.lengths).tolist()
+        return self._results(tasks, decoded.plans(), valid)
 
     def _results(
-        self, tasks: Sequence[str], steps: list[list[tuple[AtomicAction, float]]]
+        self,
+        tasks: Sequence[str],
+        steps: list[list[tuple[AtomicAction, float]]],
+        valid: Sequence[bool] | None = None,
     ) -> list[PlanResult]:
         out = []
         for task, plan in zip(tasks, steps, strict=True):
             fails = any(a == TASK_FAIL_ACTION for a, _ in plan)
             if plan and plan[0][0] == TASK_FAIL_ACTION:
-                plan = plan[:1]  # the answer "infeasible" is that one step
+                plan = plan[:1]
             out.append(PlanResult(task, not fails, plan))
-        valid = self.automaton.is_valid(tasks, [r.plan for r in out])
+        if valid is None:
+            valid = self.automaton.is_valid(tasks, [r.plan for r in out])
         for result, ok in zip(out, valid, strict=True):
-            result.valid_parse = ok
+            result.valid_parse = bool(ok)
         return out
 
     def _plan_aog(self, items: Sequence[tuple[str, Scene]]) -> list[PlanResult]:

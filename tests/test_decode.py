@@ -165,3 +165,21 @@ def test_automaton_state_count_is_a_trie() -> None:
     }
     # one state per distinct (task, prefix), plus the dead state
     assert automaton.n_states == len(distinct_prefixes) + 1
+
+
+def test_tensor_validity_matches_the_list_version() -> None:
+    d = domain()
+    index, automaton = compile_domain(d)
+    tasks, plans = [], []
+    for task in d.tasks.values():
+        for plan in task.aog.parse_plans()[:3]:
+            tasks += [task.name] * 3
+            plans += [plan, plan[:-1], (*plan, plan[0])]
+    width = max(len(p) for p in plans)
+    ids = torch.full((len(plans), width), index.stop, dtype=torch.long)
+    for i, plan in enumerate(plans):
+        ids[i, : len(plan)] = torch.tensor([index.id_of(a) for a in plan])
+    lengths = torch.tensor([len(p) for p in plans])
+    got = automaton.valid_ids(tasks, ids, lengths).tolist()
+    assert got == automaton.is_valid(tasks, plans)
+    assert got[::3] == [True] * (len(plans) // 3)
