@@ -64,7 +64,10 @@ def get_models(request: Request) -> Any:
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 DatabaseDep = Annotated[Database, Depends(get_database)]
-SessionDep = Annotated[Session, Depends(get_session)]
+# scope="function": the commit runs before the response is sent. With the default ("request")
+# FastAPI sends the response first, so a client could be told "saved" for a write that a crash
+# right then loses (tests/test_conflicts.py::test_a_restart_loses_no_saved_work).
+SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 ReadSessionDep = Annotated[Session, Depends(get_read_session)]
 DomainDep = Annotated[Any, Depends(get_domain)]  # ml.domain.domain.Domain
 PlannerDep = Annotated[Any, Depends(get_planner)]  # app.planning.PlanService
