@@ -24,6 +24,23 @@ export function lineChart(svgEl, series, opts = {}) {
   const H = 180;
   const m = { l: 44, r: 10, t: 10, b: 24 };
   svgEl.replaceChildren();
+  // The legend sits above the plot, wrapped into rows, so it never covers a line.
+  const showLegend = series.length > 1 || opts.legend;
+  const legendItems = [];
+  if (showLegend) {
+    let x = m.l;
+    let row = 0;
+    series.forEach((s, i) => {
+      const w = 28 + s.name.length * 6.2;
+      if (x + w > W - m.r && x > m.l) {
+        x = m.l;
+        row += 1;
+      }
+      legendItems.push({ x, y: 8 + row * 13, name: s.name, color: COLORS[i % COLORS.length] });
+      x += w;
+    });
+    m.t = 18 + row * 13 + 6;
+  }
   const all = series.flatMap((s) => s.points).filter(([x, y]) => Number.isFinite(x) && Number.isFinite(y));
   if (!all.length) {
     svgEl.append(svg("text", { x: W / 2, y: H / 2, "text-anchor": "middle", class: "chart-empty" }, opts.empty || "No points yet"));
@@ -63,16 +80,14 @@ export function lineChart(svgEl, series, opts = {}) {
     const [lx, ly] = pts[pts.length - 1];
     svgEl.append(svg("circle", { cx: sx(lx), cy: sy(ly), r: 3, fill: color }));
   });
-  if (series.length > 1 || opts.legend) {
+  if (showLegend) {
     const legend = svg("g", { class: "chart-legend" });
-    let x = m.l + 6;
-    series.forEach((s, i) => {
+    for (const item of legendItems) {
       legend.append(
-        svg("rect", { x, y: m.t, width: 10, height: 3, fill: COLORS[i % COLORS.length] }),
-        svg("text", { x: x + 14, y: m.t + 5 }, s.name),
+        svg("rect", { x: item.x, y: item.y, width: 10, height: 3, fill: item.color }),
+        svg("text", { x: item.x + 14, y: item.y + 5 }, item.name),
       );
-      x += 22 + s.name.length * 6;
-    });
+    }
     svgEl.append(legend);
   }
 }

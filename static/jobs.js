@@ -8,6 +8,7 @@ import { jobs, rows } from "./endpoints.js";
 import { $, duration, el, replace, title, toast, when } from "./ui.js";
 
 const ACTIVE = new Set(["queued", "running"]);
+const STAGE_NAMES = { train_aog_lstm: "AOG-LSTM", train_action_lstm: "Action-LSTM" };
 let list = [];
 let selectedId = Number(new URLSearchParams(location.search).get("job")) || null;
 let lastLogId = 0;
@@ -120,7 +121,16 @@ function historySeries(history) {
   }
   // One stage (a single job): the metric's name alone; the pipeline keeps its stage prefix.
   const stages = new Set((history || []).map((h) => h.stage || "training"));
-  const short = (name) => (stages.size > 1 ? title(name) : title(name.split(": ").pop()));
+  const short = (name) => {
+    const [stage, metric] = name.includes(": ") ? name.split(": ") : [name, ""];
+    const what = metric
+      .replace(/accuracy/g, "acc.")
+      .replace(/sequence/g, "seq.")
+      .replace(/or_node/g, "or-node");
+    const who = STAGE_NAMES[stage] || title(stage);
+    if (!metric) return who;
+    return stages.size > 1 ? `${who} ${title(what)}` : title(what);
+  };
   const toSeries = (m) => [...m].map(([name, points]) => ({ name: short(name), points }));
   return { loss: toSeries(loss), acc: toSeries(acc) };
 }

@@ -2,7 +2,7 @@
 // the predicted parse (every or-node's distribution as small bars) and its plan. Accept (A),
 // Correct (C: the or-node labeler, pre-filled; saving makes it an annotation), Reject (R).
 
-import { branchText, normalizeAog, walk } from "./aog.js";
+import { branchText, displayLabel, normalizeAog, walk } from "./aog.js";
 import { samples } from "./endpoints.js";
 import { SceneView } from "./scene-view.js";
 import { $, atomicText, el, pageData, replace, title, toast, typingIn } from "./ui.js";
@@ -134,7 +134,7 @@ function renderParse(s) {
       return el(
         "li",
         { class: "parse-item" },
-        el("div", { class: "parse-head" }, el("span", { class: "or-no" }, String(k + 1)), el("strong", {}, aog.nodes[node].label)),
+        el("div", { class: "parse-head" }, el("span", { class: "or-no" }, String(k + 1)), el("strong", { title: aog.nodes[node].label }, displayLabel(aog.nodes[node].label))),
         el(
           "ul",
           { class: "dist" },
