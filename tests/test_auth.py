@@ -284,3 +284,10 @@ def test_outside_production_the_secret_is_random_per_installation_and_kept(tmp_p
     assert session_secret(make_settings(tmp_path / "a")) == secret_a  # survives a restart
     mode = stat.S_IMODE(os.stat(tmp_path / "a" / "secret_key").st_mode)
     assert mode == 0o600
+
+
+def test_jobs_are_filed_under_the_signed_in_person(client) -> None:
+    sign_in(client, "root")
+    job = client.post("/api/jobs", json={"kind": "train_aog_lstm"})
+    assert job.status_code == 201, job.text
+    assert job.json()["created_by"] == "root"

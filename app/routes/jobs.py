@@ -7,7 +7,7 @@ from __future__ import annotations
 import datetime as dt
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Depends, Query, Request
 
 from app.deps import ReadSessionDep, SessionDep, require
 from app.errors import ApiError, invalid
@@ -26,6 +26,7 @@ from app.schemas import (
     Limit,
     Offset,
 )
+from app.security.enforce import recorded_as
 
 router = APIRouter(prefix="/api/jobs", tags=["jobs"])
 
@@ -78,7 +79,7 @@ def job_public(job: Job, *, now: dt.datetime | None = None) -> dict[str, Any]:
         422: {"model": ErrorResponse, "description": "Unknown kind or a bad parameter."},
     },
 )
-def create_job(body: JobCreate, session: SessionDep) -> dict[str, Any]:
+def create_job(body: JobCreate, session: SessionDep, request: Request) -> dict[str, Any]:
     """Queue a job; `{"kind": "pipeline"}` trains both models, generates and evaluates."""
     try:
         job = queue.enqueue(
@@ -87,6 +88,7 @@ def create_job(body: JobCreate, session: SessionDep) -> dict[str, Any]:
             body.params,
             priority=body.priority,
             allow_parallel=body.allow_parallel,
+            created_by=recorded_as(request, None),
         )
     except queue.JobConflict as exc:
         raise ApiError(409, str(exc), detail={"job": _jsonable(job_public(exc.job))}) from None
