@@ -178,6 +178,7 @@ class ProgressBar:
         self.stage_started = time.monotonic()
         self.stage_first_step = 0
         self.last_line = ""
+        self.last_key = ""
 
     def line(self, progress: dict[str, Any]) -> str:
         step, total = int(progress.get("step", 0)), int(progress.get("total", 0) or 0)
@@ -198,9 +199,11 @@ class ProgressBar:
 
     def update(self, progress: dict[str, Any]) -> None:
         text = self.line(progress)
-        if text == self.last_line:
+        # A log file gets a line per step, not one per tick of the ETA.
+        key = text if self.tty else text.split("  ETA ")[0]
+        if key == self.last_key:
             return
-        self.last_line = text
+        self.last_key, self.last_line = key, text
         if self.tty:
             self.stream.write("\r" + text.ljust(100))
         else:

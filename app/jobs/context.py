@@ -100,11 +100,8 @@ class JobContext:
 
     def save_partial_result(self, result: dict) -> None:
         """Store a result so far (pipeline stages): a re-run after a crash can skip done work."""
-        step = (self._pending or {}).get("step", 0)
-        total = (self._pending or {}).get("total", 0)
-        queue.record_progress(
-            self.database, self.held, step=step, total=total, partial_result=result
-        )
+        self.flush()
+        queue.record_progress(self.database, self.held, partial_result=result)
 
     def partial_result(self) -> dict:
         """The result a previous attempt stored, if any."""

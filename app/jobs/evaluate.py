@@ -42,13 +42,13 @@ def run(ctx: JobContext, params: Params) -> dict[str, Any]:
     if not samples:
         raise ValueError(f"the {params.split!r} split has no annotated scenes to evaluate on")
     row, model = load_model(ctx.database, ctx.settings, domain, params.kind, params.version)
-    ctx.progress(0, 1, stage=f"evaluate {params.split}", force=True)
+    ctx.progress(0, 1, stage=f"evaluate:{params.split}", force=True)
     ctx.log(f"evaluating {params.kind} v{row.version} on {len(samples)} {params.split} samples")
     metrics = evaluate(model, domain, samples, decoder)
     key = params.split if decoder == DEFAULT_DECODER[params.kind] else f"{params.split}:{decoder}"
     with ctx.database.transaction() as session:
         set_metrics(session, row.id, key, metrics)
-    ctx.progress(1, 1, stage=f"evaluate {params.split}", force=True)
+    ctx.progress(1, 1, stage=f"evaluate:{params.split}", force=True)
     return {
         "model": model_ref(row),
         "split": params.split,

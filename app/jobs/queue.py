@@ -289,25 +289,29 @@ def record_progress(
     database: Database,
     held: Claim,
     *,
-    step: int,
-    total: int,
+    step: int | None = None,
+    total: int | None = None,
     stage: str | None = None,
     loss: float | None = None,
     metrics: dict | None = None,
     history_entry: dict | None = None,
     partial_result: dict | None = None,
 ) -> None:
-    """Store the job's progress (and append one point to its training curve)."""
+    """Store the job's progress (and append one point to its training curve).
+
+    What is not given stays as it was, except that a new `stage` clears the loss and metrics
+    of the previous one (an evaluation has no training loss).
+    """
     with database.transaction() as session:
         job = _held(session, held)
         progress = dict(job.progress or {})
-        progress.update(step=step, total=total)
-        if stage is not None:
+        if stage is not None and stage != progress.get("stage"):
+            progress.pop("loss", None)
+            progress.pop("metrics", None)
             progress["stage"] = stage
-        if loss is not None:
-            progress["loss"] = loss
-        if metrics is not None:
-            progress["metrics"] = metrics
+        for key, value in (("step", step), ("total", total), ("loss", loss), ("metrics", metrics)):
+            if value is not None:
+                progress[key] = value
         if history_entry is not None:
             history = list(progress.get("history", []))[-(MAX_HISTORY - 1) :]
             history.append(history_entry)
