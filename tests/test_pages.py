@@ -152,8 +152,8 @@ def test_seeded_dashboard_counts(seeded) -> None:  # type: ignore[no-untyped-def
     text = client.get("/").text
     row = re.search(r'<tr data-task="make_tea">(.*?)</tr>', text, re.S).group(1)
     cells = re.findall(r'<td class="num[^"]*">(\d+)</td>', row)
-    # task 2; annotated (2 train + 1 val), generated 2, pending 2, accepted/corrected/rejected 0
-    assert cells[:7] == ["2", "3", "2", "2", "0", "0", "0"]  # first: the task number
+    # task 2: annotated (train) 2, held out (val) 1, generated 2, pending 2, reviewed 0 0 0
+    assert cells[:8] == ["2", "2", "1", "2", "2", "0", "0", "0"]
     assert "wait for review" in text
 
 

@@ -196,7 +196,7 @@ def label_or_nodes(
         }
     else:
         suggestion = live_suggestion(request, session, scene, task.name)
-    next_id = _next_unannotated(session, task, scene_id)
+    next_id = _next_unannotated(session, task, scene)
     tasks = tasks_of(session)
     return render(
         request,
@@ -264,14 +264,15 @@ def live_suggestion(
     }
 
 
-def _next_unannotated(session: Session, task: Task, after: int) -> int | None:
-    """The next scene (by id, wrapping round) that this task may use and has no annotation."""
+def _next_unannotated(session: Session, task: Task, scene: Scene) -> int | None:
+    """The next scene of the same split (by id, wrapping round) that this task may use and
+    that has no annotation for it: annotators stay in the set they are working on."""
     lacking = ~exists().where(and_(Annotation.scene_id == Scene.id, Annotation.task_id == task.id))
     usable = or_(Scene.task_id == task.id, Scene.task_id.is_(None))
-    base = select(func.min(Scene.id)).where(lacking, usable, Scene.split != "pool")
-    found = session.scalar(base.where(Scene.id > after))
+    base = select(func.min(Scene.id)).where(lacking, usable, Scene.split == scene.split)
+    found = session.scalar(base.where(Scene.id > scene.id))
     if found is None:
-        found = session.scalar(base.where(Scene.id < after))
+        found = session.scalar(base.where(Scene.id < scene.id))
     return found
 
 

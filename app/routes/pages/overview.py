@@ -10,8 +10,10 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.deps import DomainDep, ReadSessionDep
+from app.jobs.data import TRAIN_SPLITS
 from app.models import (
     JOB_STATES,
+    SPLITS,
     Annotation,
     GeneratedSample,
     Job,
@@ -43,7 +45,10 @@ FEW_ANNOTATIONS = 10
 def dashboard(request: Request, session: ReadSessionDep) -> HTMLResponse:
     """Per task: annotations, samples, reviews, the active models; what to do next."""
     tasks = tasks_of(session)
-    annotated = counts_by(session, Annotation.task_id)
+    # Training annotations (what the jobs learn from: train and pool scenes) apart from the
+    # held-out ones (val, test), which only measure.
+    annotated = _annotation_counts(session, TRAIN_SPLITS)
+    held_out = _annotation_counts(session, tuple(s for s in SPLITS if s not in TRAIN_SPLITS))
     generated = counts_by(session, GeneratedSample.task_id)
     reviews: dict[int, dict[str, int]] = {}
     for task_id, state, n in session.execute(
@@ -68,6 +73,7 @@ def dashboard(request: Request, session: ReadSessionDep) -> HTMLResponse:
             {
                 "task": t,
                 "annotated": annotated.get(t.id, 0),
+                "held_out": held_out.get(t.id, 0),
                 "generated": generated.get(t.id, 0),
                 "pending": r.get("pending", 0),
                 "accepted": r.get("accepted", 0),
@@ -83,7 +89,15 @@ def dashboard(request: Request, session: ReadSessionDep) -> HTMLResponse:
     hints = next_steps(rows, n_scenes, aog_model, action_model, running or 0)
     totals = {
         key: sum(r[key] for r in rows)
-        for key in ("annotated", "generated", "pending", "accepted", "corrected", "rejected")
+        for key in (
+            "annotated",
+            "held_out",
+            "generated",
+            "pending",
+            "accepted",
+            "corrected",
+            "rejected",
+        )
     }
     return render(
         request,
@@ -105,6 +119,16 @@ def dashboard(request: Request, session: ReadSessionDep) -> HTMLResponse:
             "running_jobs": running or 0,
         },
     )
+
+
+def _annotation_counts(session: Session, splits: tuple[str, ...]) -> dict[int, int]:
+    query = (
+        select(Annotation.task_id, func.count())
+        .join(Scene, Scene.id == Annotation.scene_id)
+        .where(Scene.split.in_(splits))
+        .group_by(Annotation.task_id)
+    )
+    return {task_id: n for task_id, n in session.execute(query)}
 
 
 def next_steps(
@@ -133,7 +157,7 @@ def next_steps(
                 "text": f"{len(few)} task{'s' if len(few) != 1 else ''} "
                 f"{'have' if len(few) != 1 else 'has'} fewer than {FEW_ANNOTATIONS} "
                 "annotations.",
-                "href": f"/scenes?task={first}&annotated=no",
+                "href": f"/scenes?task={first}&annotated=no&split=train",
                 "action": f"Annotate {first.replace('_', ' ')}",
             }
         )
