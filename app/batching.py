@@ -2,9 +2,12 @@
 
 Concurrent requests are gathered into one forward pass, as BentoML's adaptive batching or Ray
 Serve's `@serve.batch` do. A batch is flushed when it holds `max_batch_size` items, or when its
-oldest item has waited `max_wait_ms`; while one batch runs (in a worker thread, so the event
-loop keeps accepting requests) the next one fills up, so under load batches grow by themselves
-and a lone request waits at most `max_wait_ms`.
+oldest item has waited `max_wait_ms`, or when it is as large as the largest of the last few
+batches (the concurrency the batcher has just seen: a lone client's request goes at once
+instead of waiting for company that never comes; a crowd waits for itself). While one batch
+runs (in a worker thread, so the event loop keeps accepting requests) the next one fills up,
+so under load batches grow by themselves and a lone request waits at most `max_wait_ms`,
+usually not at all.
 
 `enabled=False` is the naive mode (one forward pass per request, still off the event loop),
 kept selectable so that the comparison of issue 7 can be re-run.
@@ -19,12 +22,15 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
+from collections import deque
 from collections.abc import Callable, Hashable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
 log = logging.getLogger(__name__)
+
+RECENT_BATCHES = 8
 
 RunBatch = Callable[[Hashable, list[Any]], Sequence[Any]]
 
@@ -80,6 +86,10 @@ class MicroBatcher:
         self._queue: asyncio.Queue[_Pending] | None = None
         self._collector: asyncio.Task | None = None
         self._inflight: list[_Pending] = []
+        # Sizes of the last few batches: the next one flushes once it is as large as the
+        # largest (see the module docstring); a few, so that one batch that happened to split
+        # does not halve the next ones. Empty: a first lone request never waits.
+        self._recent: deque[int] = deque(maxlen=RECENT_BATCHES)
 
     async def start(self) -> None:
         if self._collector is None and self.enabled:
@@ -152,6 +162,8 @@ class MicroBatcher:
                     continue
                 except asyncio.QueueEmpty:
                     pass
+                if len(batch) >= max(self._recent, default=1):
+                    break
                 remaining = deadline - time.perf_counter()
                 if remaining <= 0:
                     break
@@ -159,6 +171,8 @@ class MicroBatcher:
                     batch.append(await asyncio.wait_for(queue.get(), remaining))
                 except TimeoutError:
                     break
+            # Everything queued was taken: the batch size is the concurrency seen right now.
+            self._recent.append(len(batch))
             live = [p for p in batch if not p.future.cancelled()]
             self._inflight = live
             groups: dict[Hashable, list[_Pending]] = {}

@@ -1,0 +1,66 @@
+"""The micro-batcher adapts its wait to the concurrency it sees (issue 7): a lone client is not
+held back by the max wait, and a crowd whose requests straggle in still shares one pass."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+from app.batching import MicroBatcher
+
+LONG_WAIT_MS = 400.0  # far above any hand-off, so that waiting it would show
+
+
+def _recorder(calls: list[int]):
+    def run_batch(key: str, payloads: list[int]) -> list[int]:
+        calls.append(len(payloads))
+        return [p + 1 for p in payloads]
+
+    return run_batch
+
+
+def test_a_lone_client_does_not_wait_for_company() -> None:
+    calls: list[int] = []
+
+    async def main() -> list[float]:
+        batcher = MicroBatcher(_recorder(calls), max_batch_size=64, max_wait_ms=LONG_WAIT_MS)
+        await batcher.start()
+        latencies = []
+        try:
+            for i in range(10):
+                started = time.perf_counter()
+                assert await batcher.submit("k", i) == i + 1
+                latencies.append(time.perf_counter() - started)
+        finally:
+            await batcher.stop()
+        return latencies
+
+    latencies = asyncio.run(main())
+    assert calls == [1] * 10
+    # Waiting the max wait even once would take 0.4 s; a loaded machine still answers in far less.
+    assert max(latencies) < LONG_WAIT_MS / 1000 / 2, latencies
+
+
+def test_a_crowd_waits_for_its_stragglers() -> None:
+    calls: list[int] = []
+
+    async def main() -> None:
+        batcher = MicroBatcher(_recorder(calls), max_batch_size=64, max_wait_ms=LONG_WAIT_MS)
+        await batcher.start()
+        try:
+            # Eight clients at once: one pass of eight.
+            await asyncio.gather(*(batcher.submit("k", i) for i in range(8)))
+
+            async def late(i: int) -> int:
+                await asyncio.sleep(0.05)
+                return await batcher.submit("k", i)
+
+            # The same eight, half of them 50 ms late: they still share one pass.
+            early = [batcher.submit("k", i) for i in range(4)]
+            await asyncio.gather(*early, *(late(i) for i in range(4, 8)))
+        finally:
+            await batcher.stop()
+
+    asyncio.run(main())
+    assert calls[-1] == 8, calls
+    assert sum(calls) == 16
