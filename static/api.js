@@ -94,7 +94,11 @@ export async function api(method, path, body, { signal, quiet = false } = {}) {
     }
   }
   if (response.ok) return parsed;
-  const err = new ApiError(response.status, errorMessage(parsed, response.status), parsed);
+  let message = errorMessage(parsed, response.status);
+  // A 403 reads the same everywhere: what was refused, and why (the role lacks it, or the
+  // page's CSRF token is stale). The caller shows it where the action was taken.
+  if (response.status === 403) message = `Not allowed: ${message}`;
+  const err = new ApiError(response.status, message, parsed);
   if (!quiet) {
     if (response.status === 401) emit("unauthorized", err);
     else if (response.status === 403) emit("forbidden", err);
@@ -120,7 +124,8 @@ export function qs(params) {
   return out ? `?${out}` : "";
 }
 
-// Default reactions; a page may add its own (the labeler shows its conflict banner).
+// The default reaction to 401; pages handle 403 and 409 where the action was taken (the
+// labeler's conflict banner), and may subscribe here too.
 onApiEvent("unauthorized", () => {
   const next = encodeURIComponent(location.pathname + location.search);
   location.assign(`/login?next=${next}`);

@@ -1,8 +1,6 @@
 // Small DOM helpers shared by every page. User data only ever reaches the DOM as text
 // (textContent / attribute values), never as HTML.
 
-import { onApiEvent } from "./api.js";
-
 const SVG_NS = "http://www.w3.org/2000/svg";
 
 /** Build an element: el("div", {class: "x", onclick: fn}, child, "text", ...). */
@@ -123,5 +121,3 @@ export function atomicText(a) {
   if (a.action !== undefined) return `${a.action}(${a.object})`;
   return String(a);
 }
-
-onApiEvent("forbidden", (err) => toast(err.message || "You are not allowed to do that.", "error"));

@@ -84,3 +84,17 @@ def test_review_one_sample_of_each_action_and_see_the_counts_change(page, server
     assert saved["data"][0]["plan"] == corrected
     assert saved["data"][0]["source"] == "review"
     screenshot(page, "review-done")
+
+
+def test_an_annotator_may_not_review_and_is_told_why(new_context, server) -> None:  # type: ignore[no-untyped-def]
+    scene = add_scene(server.settings, task="pour_water", seed=34, split="pool")
+    add_generated_samples(server.settings, [scene], "pour_water")
+    page = new_context("ui-annotator-only", "annotator").new_page()
+    page.goto("/review?task=pour_water")
+    expect(page.locator("#queue .queue-item")).to_have_count(1)
+    before = counts(page)
+    page.keyboard.press("a")
+    expect(page.locator(".toast-error")).to_contain_text("Not allowed")
+    expect(page.locator(".toast-error")).to_contain_text("review")
+    assert counts(page) == before
+    expect(page.locator("#queue .queue-item")).to_have_count(1)
