@@ -291,10 +291,10 @@ class LeafFeasibility(nn.Module):
         return logit + self.absent * (involved * absent.unsqueeze(1)).sum(-1)
 
     def l1(self) -> torch.Tensor:
-        return sum(
-            e.weight.abs().sum()
-            for e in (self.pair, self.action, self.preceding, self.context, self.involved)
-        )
+        # Only the specific weights (per pair) pay: shared ones (per action, per object
+        # involved) are few and hold across pairs, the explanation to prefer. (Measured on
+        # a dev set: penalising the shared ones too costs ~1 point of sequence accuracy.)
+        return sum(e.weight.abs().sum() for e in (self.pair, self.preceding, self.context))
 
 
 class BranchScorer(nn.Module):
