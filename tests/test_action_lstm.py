@@ -122,3 +122,24 @@ def test_ours_features_carry_the_relations() -> None:
         assert features["distances"][0, cup, -1].item() == pytest.approx(expected, abs=1e-5)
     with pytest.raises(ValueError, match="unknown task 'nope'"):
         encode_features(d, SceneEncoder(d.vocabulary), ["nope"], [sample.scene])
+
+
+@pytest.mark.parametrize("variant", ["paper", "ours"])
+def test_every_parameter_learns_from_the_loss(variant: str) -> None:
+    """A module the loss never reaches (say, a feature wired to nothing) is a silent bug."""
+    d, spec, data, (inputs, targets) = _batch(12)
+    model = ActionLSTM(tiny_config(variant), spec, d)
+    _, loss = model(inputs, targets)
+    loss.backward()
+    assert [n for n, p in model.named_parameters() if p.grad is None] == []
+
+
+def test_feasibility_speaks_against_task_fail_only() -> None:
+    d, spec, data, (inputs, targets) = _batch(4)
+    model = ActionLSTM(tiny_config("ours"), spec, d).eval()
+    logits, _ = model(inputs, targets)
+    with torch.no_grad():
+        model.fail_weight[1] += 5.0  # the bias against task_fail
+    shifted, _ = model(inputs, targets)
+    moved = (shifted[2] - logits[2]).abs().amax(dim=(0, 1)) > 1e-4  # per candidate
+    assert moved.tolist() == model.fail_candidate.tolist()

@@ -437,6 +437,9 @@ class ActionLSTM(nn.Module):
         rows = context["rows"]
         prev_rows = rows.gather(1, prev_object[..., None].expand(*prev_object.shape, rows.shape[2]))
         scores = self.candidates(context["prepared"], out, last, has, prev_rows)
+        scale, bias = self.fail_weight
+        against = (bias - scale * context["feasible"])[:, None, None]  # (batch, 1, 1)
+        scores = scores + torch.where(self.fail_candidate, against, torch.zeros_like(against))
         return (
             scores
             + logits[0][..., self.candidates.cand_action]
