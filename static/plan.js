@@ -61,8 +61,10 @@ function showError(message) {
 }
 
 function clearPlan() {
+  stop();
   steps = [];
   shown = 0;
+  replace($("#plan-meta"));
   renderSteps();
 }
 
@@ -94,6 +96,7 @@ $("#plan-form").addEventListener("submit", async (e) => {
     }
   } catch (err) {
     showError(err.message);
+    clearPlan();
     return;
   }
   $("#plan-go").disabled = true;

@@ -60,6 +60,8 @@ def test_try_it_plans_with_the_active_model_step_by_step(page, server, models) -
     expect(error).to_be_visible()
     expect(error).to_contain_text("mug")
     expect(error).to_contain_text("cup")
+    expect(page.locator("#plan-list li")).to_have_count(0)  # the old plan is gone
+    expect(page.locator("#plan-meta")).to_have_text("")
     page.fill("#scene-json", "{not json")
     page.locator("#plan-go").click()
     expect(error).to_contain_text("not valid JSON")
