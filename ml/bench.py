@@ -45,32 +45,35 @@ LEARNING_CURVE = (50, 100, 215, 430, 860)
 
 @dataclass(frozen=True)
 class Schedule:
-    aog_epochs: int
-    aog_aug_epochs: int  # the AOG-LSTM on annotations + generated samples (13x the data)
-    action_epochs: int  # Action-LSTM on annotations + generated samples
+    aog_epochs: dict  # per configuration
+    aog_aug_epochs: dict  # the AOG-LSTM on annotations + generated samples (13x the data)
+    action_epochs: dict  # Action-LSTM on annotations + generated samples
+    curriculum_k: dict  # tau += 0.2 every K epochs
     small_epochs: int  # sequence models on the annotations alone (13x fewer samples)
-    curriculum_k: int  # tau += 0.2 every K epochs
     pool: int | None  # pool items used (None: all)
     curve_sizes: tuple[int, ...]
     curve_action_epochs: int
 
 
+# The paper trains for hundreds of epochs (tau grows every K = 100); on 2 CPU cores the full
+# run has an hour, so the schedule is compressed: tau still goes 0.2 -> 0.8 (every sample in)
+# within the first half of the epochs, and selection on val picks the best epoch.
 FULL = Schedule(
-    aog_epochs=150,
-    aog_aug_epochs=30,
-    action_epochs=30,
-    small_epochs=120,
-    curriculum_k=5,
+    aog_epochs={"paper": 60, "ours": 150},
+    aog_aug_epochs={"paper": 15, "ours": 30},
+    action_epochs={"paper": 20, "ours": 30},
+    curriculum_k={"paper": 3, "ours": 5},
+    small_epochs=100,
     pool=None,
     curve_sizes=LEARNING_CURVE,
-    curve_action_epochs=20,
+    curve_action_epochs=15,
 )
 QUICK = Schedule(
-    aog_epochs=15,
-    aog_aug_epochs=3,
-    action_epochs=3,
-    small_epochs=8,
-    curriculum_k=1,
+    aog_epochs={"paper": 10, "ours": 15},
+    aog_aug_epochs={"paper": 2, "ours": 3},
+    action_epochs={"paper": 2, "ours": 3},
+    curriculum_k={"paper": 1, "ours": 1},
+    small_epochs=6,
     pool=520,
     curve_sizes=(50, 215),
     curve_action_epochs=2,
@@ -81,7 +84,9 @@ def action_config(name: str, schedule: Schedule, **overrides: Any) -> ActionLSTM
     """The Action-LSTM of a configuration: the paper's (eq. 5 at 512, SGD 0.1, momentum 0.9,
     weight decay 5e-4, batch 40, greedy selection) or ours (the "ours" variant, small and
     regularised: on 215 annotations bigger models overfit on val, and Adam at 3e-3)."""
-    base: dict[str, Any] = dict(epochs=schedule.action_epochs, curriculum_k=schedule.curriculum_k)
+    base: dict[str, Any] = dict(
+        epochs=schedule.action_epochs[name], curriculum_k=schedule.curriculum_k[name]
+    )
     if name == "ours":
         base.update(
             variant="ours",
@@ -146,6 +151,8 @@ class Bench:
         self.stages: dict[str, float] = {}
         self.results: dict[str, Any] = {"models": {}, "training": {}, "curve": {}}
         self.started = time.perf_counter()
+        # Other work on the machine slows every stage; the report says how busy it was.
+        self.load_at_start = os.getloadavg()
 
     @contextlib.contextmanager
     def stage(self, name: str) -> Iterator[None]:
@@ -230,7 +237,7 @@ class Bench:
                 self.domain,
                 to_annotated(self.domain, train),
                 to_annotated(self.domain, val),
-                aog_config(name, s.aog_epochs),
+                aog_config(name, s.aog_epochs[name]),
                 seed=self.seed,
             ).model
         self.score(f"{name}/aog_lstm", aog, data, ("aog",))
@@ -251,7 +258,7 @@ class Bench:
                 self.domain,
                 aug,
                 to_annotated(self.domain, val),
-                aog_config(name, s.aog_aug_epochs),
+                aog_config(name, s.aog_aug_epochs[name]),
                 seed=self.seed,
             ).model
         self.score(f"{name}/aog_lstm_aug", aog_aug, data, ("aog",))
@@ -271,7 +278,7 @@ class Bench:
             models / f"{name}-aog_lstm.pt",
             aog,
             domain=self.domain,
-            step=s.aog_epochs,
+            step=s.aog_epochs[name],
             metrics=self.results["models"][f"{name}/aog_lstm"],
         )
 
@@ -348,7 +355,10 @@ class Bench:
                         self.domain,
                         to_annotated(self.domain, train),
                         to_annotated(self.domain, data["val"]),
-                        aog_config(name, s.aog_epochs),
+                        # the same number of sample passes as at 215 annotations, at most
+                        aog_config(
+                            name, min(s.aog_epochs[name], -(-s.aog_epochs[name] * 215 // n))
+                        ),
                         seed=self.seed,
                     ).model
                     generated = [
@@ -389,6 +399,8 @@ class Bench:
             "machine": platform.machine(),
             "python": platform.python_version(),
             "domain_hash": self.domain.hash(),
+            "load_average_at_start": self.load_at_start,
+            "load_average_at_end": os.getloadavg(),
         }
         return self.results
 

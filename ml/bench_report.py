@@ -310,9 +310,10 @@ class Report:
             f"Command: `{meta.get('command', 'aogplan bench')}` (seed {meta['seed']}). "
             f"Machine: {meta['cores']} cores ({meta['machine']}), torch {meta['torch']}, "
             f"training on {meta['train_threads']} thread (see ml/train.py for why). "
-            f"Wall time {self.r['wall_seconds'] / 60:.1f} min. Data: "
-            + ", ".join(f"{k} {v}" for k, v in self.r["data"].items())
-            + ".",
+            f"Wall time {self.r['wall_seconds'] / 60:.1f} min (load average "
+            f"{meta.get('load_average_at_start', ['?'])[0]:.1f} at the start, "
+            f"{meta.get('load_average_at_end', ['?'])[0]:.1f} at the end: other work shared "
+            "the cores). Data: " + ", ".join(f"{k} {v}" for k, v in self.r["data"].items()) + ".",
             "",
             "Two configurations side by side: **paper config** (the paper's models and SGD "
             "schedule, greedy decoding) and **ours config** (the 'ours' AOG-LSTM and "

@@ -1,0 +1,60 @@
+"""`aogplan bench`: its arguments and its figures (the run itself is a benchmark, not a test)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from PIL import Image
+
+from app.cli import main
+from ml.bench import FULL, QUICK, _subset
+from ml.bench_report import line_chart
+from ml.paper_tables import TABLE_I_ACTIONS, TABLE_III
+
+
+def test_bad_arguments_get_one_readable_line(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(SystemExit):
+        main(["bench", "--seed", "-3"])
+    assert "the seed is an integer >= 0, got -3" in capsys.readouterr().err
+    assert main(["bench", "--data", str(tmp_path), "--out", str(tmp_path / "o")]) == 1
+    assert "holds no train.jsonl" in capsys.readouterr().err
+
+
+def test_quick_is_the_same_pipeline_on_a_smaller_schedule() -> None:
+    assert QUICK.pool is not None and QUICK.pool < 2600 and FULL.pool is None
+    assert set(QUICK.curve_sizes) <= set(FULL.curve_sizes)
+    assert FULL.curve_sizes == (50, 100, 215, 430, 860)
+    for name in ("paper", "ours"):
+        assert QUICK.action_epochs[name] < FULL.action_epochs[name]
+
+
+def test_subset_keeps_every_task() -> None:
+    class S:
+        def __init__(self, task: str) -> None:
+            self.task = task
+
+    rows = [S("a")] * 10 + [S("b")] * 10 + [S("c")] * 2
+    picked = _subset(rows, 7)
+    assert [s.task for s in picked] == ["a", "b", "c", "a", "b", "c", "a"]
+
+
+def test_paper_numbers_have_every_column() -> None:
+    assert all(len(v) == 14 for v in TABLE_I_ACTIONS.values())  # 13 classes + overall
+    assert all(len(v) == 13 for v in TABLE_III.values())  # 12 tasks + overall
+    assert TABLE_III["Ours w/ AOG"][-1] == 93.7
+
+
+def test_line_chart_draws_a_png(tmp_path: Path) -> None:
+    path = tmp_path / "c.png"
+    line_chart(
+        path,
+        [
+            ("loss", "loss", {"a": [(0, 1.0), (1, 0.5)], "b": [(0, 0.8)]}),
+            ("curve", "acc", {"x": [(50, 0.2), (860, 0.9)]}),
+        ],
+        log_x=False,
+    )
+    image = Image.open(path)
+    assert image.size[0] > image.size[1] > 100
+    assert len(image.convert("RGB").getcolors(maxcolors=10_000) or []) > 3  # not blank
