@@ -162,7 +162,7 @@ def _train_member(
             )
             _, loss = member(batch, targets[idx, :width])
             optimizer.zero_grad(set_to_none=True)
-            objective = loss + config.l1 * member.l1_penalty() if config.l1 else loss
+            objective = loss + member.l1_penalty()
             objective.backward()
             torch.nn.utils.clip_grad_norm_(member.parameters(), config.grad_clip)
             optimizer.step()

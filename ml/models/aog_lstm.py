@@ -71,7 +71,8 @@ class AOGLSTMConfig:
     momentum: float = 0.9  # sgd only
     weight_decay: float = 1e-4
     grad_clip: float = 5.0
-    l1: float = 3e-4  # "ours": weight of the L1 penalty on the linear scores
+    l1: float = 3e-4  # "ours": L1 penalty on the leaf feasibility weights (per pair)
+    l1_scorer: float = 1e-3  # "ours": L1 penalty on the branch scores' state weights
     val_every: int = 5  # epochs between model-selection checks on val
     threads: int = 1
 
@@ -100,7 +101,7 @@ class AOGLSTMConfig:
         for name in ("lr", "grad_clip"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"AOGLSTMConfig.{name}={getattr(self, name)!r}; must be > 0")
-        for name in ("weight_decay", "momentum", "l1"):
+        for name in ("weight_decay", "momentum", "l1", "l1_scorer"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"AOGLSTMConfig.{name}={getattr(self, name)!r}; must be >= 0")
         if not isinstance(self.scorer_hidden, int) or self.scorer_hidden < 0:
@@ -506,11 +507,14 @@ class AOGLSTM(nn.Module):
         return logits.masked_fill(~valid, NEG_INF)
 
     def l1_penalty(self) -> torch.Tensor:
-        """The sum of |w| over the linear parts of "ours" (zero for "paper"): most decisions
-        turn on one or two inputs, and a sparse score finds which."""
+        """The weighted sums of |w| over the linear parts of "ours" (zero for "paper"): most
+        decisions turn on one or two inputs, and a sparse score finds which. (Without it, an
+        attribute that happens to separate a few training cases shifts a distance threshold
+        by a few hundredths: exactly the margin the benchmark's decisions keep.)"""
         if self.config.variant == "paper":
             return torch.zeros(())
-        return self.feasibility.l1() + self.scorer.l1()
+        config = self.config
+        return config.l1 * self.feasibility.l1() + config.l1_scorer * self.scorer.l1()
 
     # -- teacher forcing ------------------------------------------------------------------
 
