@@ -31,30 +31,35 @@ def _postgres_admin_url() -> str:
 
 
 @pytest.fixture(scope="session")
-def _postgres_databases() -> Iterator[list[str]]:
-    """Databases made for this session, dropped at its end."""
+def _postgres_schemas() -> Iterator[list[str]]:
+    """Schemas made for this session, dropped at its end.
+
+    A fresh schema (named in the URL's search_path) per test rather than a fresh database:
+    dropping a database forces a checkpoint and costs about half a second; a schema, nothing.
+    """
     made: list[str] = []
     yield made
     if made:
-        engine = sa.create_engine(os.environ[POSTGRES_ENV], isolation_level="AUTOCOMMIT")
-        with engine.connect() as conn:
+        engine = sa.create_engine(os.environ[POSTGRES_ENV])
+        with engine.begin() as conn:
             for name in made:
-                conn.execute(sa.text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+                conn.execute(sa.text(f'DROP SCHEMA IF EXISTS "{name}" CASCADE'))
         engine.dispose()
 
 
 @pytest.fixture(params=["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)])
-def db_url(request: pytest.FixtureRequest, tmp_path: Path, _postgres_databases: list[str]) -> str:
+def db_url(request: pytest.FixtureRequest, tmp_path: Path, _postgres_schemas: list[str]) -> str:
     if request.param == "sqlite":
         return f"sqlite:///{tmp_path / 'test.db'}"
     admin = _postgres_admin_url()
     name = f"aogplan_test_{uuid.uuid4().hex[:12]}"
-    engine = sa.create_engine(admin, isolation_level="AUTOCOMMIT")
-    with engine.connect() as conn:
-        conn.execute(sa.text(f'CREATE DATABASE "{name}"'))
+    engine = sa.create_engine(admin)
+    with engine.begin() as conn:
+        conn.execute(sa.text(f'CREATE SCHEMA "{name}"'))
     engine.dispose()
-    _postgres_databases.append(name)
-    return make_url(admin).set(database=name).render_as_string(hide_password=False)
+    _postgres_schemas.append(name)
+    url = make_url(admin).update_query_dict({"options": f"-csearch_path={name}"})
+    return url.render_as_string(hide_password=False)
 
 
 @pytest.fixture
