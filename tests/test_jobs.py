@@ -431,3 +431,49 @@ def test_cli_runs_a_job_with_a_progress_bar_and_lists_jobs_and_models(cli_settin
     assert "registered aog_lstm v1 (active)" in capsys.readouterr().out
     assert main(["jobs", "cancel", "1"]) == 1
     assert "already ended" in capsys.readouterr().err
+
+
+TINY_ACTION = dict(hidden=16, feature_hidden=16, batch_size=8, eval_every=2, curriculum_k=2)
+
+
+@pytest.mark.slow
+def test_the_pipeline_resumes_after_its_finished_stages(settings, dataset):
+    """A re-run of the pipeline (its first worker died after stage 1) starts at stage 2, and
+    the whole method runs: generation on the pool, Action-LSTM, evaluation."""
+    first = enqueue(dataset, "train_aog_lstm", {"config": {**TINY_AOG, "epochs": 2}})
+    Worker(settings, database=dataset).run_once()
+    stage_one = job(dataset, first).result
+    pipeline = enqueue(
+        dataset,
+        "pipeline",
+        {
+            "aog_config": {**TINY_AOG, "epochs": 2},
+            "action_config": {**TINY_ACTION, "epochs": 4},
+            "evaluate_splits": ["val", "test"],
+        },
+    )
+    with dataset.transaction() as session:  # what the dead attempt had saved
+        session.get(Job, pipeline).result = {"stages": {"train_aog_lstm": stage_one}}
+    Worker(settings, database=dataset).run_once()
+    done = job(dataset, pipeline)
+    assert done.state == "succeeded", done.error
+    assert list(done.result["stages"]) == [
+        "train_aog_lstm",
+        "generate_samples",
+        "train_action_lstm",
+        "evaluate:val",
+    ]
+    assert done.result["stages"]["generate_samples"]["samples"] == 12  # the pool's pairs
+    assert done.result["models"] == {
+        "aog_lstm": stage_one["model"],
+        "action_lstm": {"kind": "action_lstm", "version": 1, "id": 2},
+    }
+    assert 0 <= done.result["metrics"]["val"]["sequence_accuracy"] <= 1
+    messages = logs(dataset, pipeline)
+    assert "resuming after the finished stages: train_aog_lstm" in messages
+    assert "no annotated 'test' scenes: not evaluated" in messages
+    with dataset.transaction(readonly=True) as session:
+        kinds = sorted((v.kind, v.version) for v in session.scalars(select(ModelVersion)))
+        assert kinds == [("action_lstm", 1), ("aog_lstm", 1)]  # stage 1 was not run again
+        evaluated = session.scalars(select(ModelVersion).where(ModelVersion.kind == "action_lstm"))
+        assert "val" in evaluated.one().metrics

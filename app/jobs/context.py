@@ -109,19 +109,19 @@ class JobContext:
             job = queue.get_job(session, self.job_id)
             return dict(job.result or {})
 
-    def callbacks(self, stage: str, *, step_offset: int = 0, total: int | None = None) -> Any:
+    def callbacks(self, stage: str) -> Any:
         """An ml.training.TrainCallbacks reporting epochs as this job's progress."""
-        return _Callbacks(self, stage, step_offset, total)
+        return _Callbacks(self, stage)
 
 
 class _Callbacks:
-    def __init__(self, ctx: JobContext, stage: str, offset: int, total: int | None) -> None:
-        self.ctx, self.stage, self.offset, self.total = ctx, stage, offset, total
+    def __init__(self, ctx: JobContext, stage: str) -> None:
+        self.ctx, self.stage = ctx, stage
 
     def on_epoch(self, epoch: int, total: int, loss: float, metrics: dict) -> None:
         self.ctx.progress(
-            self.offset + epoch,
-            self.total if self.total is not None else total,
+            epoch,
+            total,
             stage=self.stage,
             loss=float(loss),
             metrics={k: v for k, v in metrics.items() if _is_number(v)},
