@@ -31,7 +31,7 @@ export class Autosave {
     this.show("saved");
     window.addEventListener("beforeunload", (e) => {
       if (this.unsaved) {
-        this.scheduled.flush();
+        this.flush();
         e.preventDefault();
       }
     });
@@ -55,8 +55,9 @@ export class Autosave {
     this.scheduled();
   }
 
+  /** Save now what is unsaved (nothing to send when it is all saved). */
   flush() {
-    this.scheduled.flush();
+    if (this.state === "dirty" || this.state === "error") this.scheduled.flush();
   }
 
   async save() {

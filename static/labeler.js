@@ -169,6 +169,15 @@ function markDirty() {
   autosave.changed();
 }
 
+async function goWhenSaved(href) {
+  autosave.flush();
+  for (let i = 0; i < 50 && autosave.state === "saving"; i++) {
+    await new Promise((r) => setTimeout(r, 100));
+  }
+  if (autosave.state === "saved") location.assign(href);
+  else toast("This scene is not saved yet: see the state at the top right.", "error");
+}
+
 function showConflict(err) {
   const current = err.body?.error?.detail?.current;
   const theirs = current?.scene ?? current;
@@ -436,6 +445,12 @@ document.addEventListener("keydown", (e) => {
   } else if (e.key === "v") {
     mode = "select";
     render();
+  } else if (e.key === "PageDown" || e.key === "PageUp") {
+    // The next / previous scene, once this one is saved.
+    const link = document.querySelector(e.key === "PageDown" ? 'a[rel="next"]' : 'a[rel="prev"]');
+    if (!link) return;
+    e.preventDefault();
+    goWhenSaved(link.href);
   }
 });
 

@@ -99,9 +99,12 @@ def test_undo_redo_and_keyboard_only_box(page, server) -> None:  # type: ignore[
     assert page.locator("#inspector .bbox-text").inner_text().startswith("x 0.420")
     page.keyboard.press("Delete")
     assert page.locator("#stage g.box").count() == 0
-    expect(page.locator("#save-status")).to_have_attribute("data-state", "saved")
-    page.reload()
+    # PageUp goes to the previous scene once this one is saved; coming back, it is empty.
+    page.keyboard.press("PageUp")
+    page.wait_for_url(lambda url: not url.endswith(f"/scenes/{scene_id}"))
+    page.goto(f"/scenes/{scene_id}")
     assert page.locator("#stage g.box").count() == 0
+    assert page.request.get(f"/api/scenes/{scene_id}").json()["objects"] == []
 
 
 def test_two_people_edit_the_same_scene_and_the_second_sees_the_conflict(
