@@ -7,6 +7,7 @@ micro-batcher, and start the in-process job worker if the settings ask for one.
 
 from __future__ import annotations
 
+import gc
 import importlib
 import json
 import logging
@@ -155,6 +156,30 @@ def _start_services(app: FastAPI, settings: Settings) -> list[Any]:
     return stoppable
 
 
+_gc_tuned = False
+
+
+def _tune_gc() -> None:
+    """Once per process, after the first start: freeze what starting allocated (torch, the
+    domain, the models: a quarter of a million objects) out of the collector's reach, and
+    collect young objects less often.
+
+    A request allocates thousands of small objects (JSON, validation, the scene); with the
+    default thresholds each young collection could escalate into a full pass over everything
+    torch left in memory. Measured on the 2-core machine (issue 7, docs/benchmarks.md): parsing
+    and validating a 1,000-scene POST /plan/batch body took 3x less CPU. Objects frozen here are
+    still freed by reference counting; only cycles among them would stay.
+    """
+    global _gc_tuned
+    if _gc_tuned:
+        return
+    _gc_tuned = True
+    gc.collect()
+    gc.freeze()
+    young, middle, old = gc.get_threshold()
+    gc.set_threshold(max(young, 20_000), middle, old)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The application for `settings` (default: the environment's)."""
     settings = settings or get_settings()
@@ -171,6 +196,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
         await planner.start()
         app.state.planner = planner
+        _tune_gc()
         try:
             yield
         finally:
