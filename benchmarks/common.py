@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import platform
 import shutil
@@ -115,13 +116,13 @@ def ten_object_bodies(domain: Any, rows: Sequence[Any], n: int, seed: int) -> li
         missing = [c for c in vocabulary.class_names if c not in have]
         rng.shuffle(missing)
         for cls in missing[: max(0, 10 - len(scene["objects"]))]:
-            w, h = (float(v) for v in rng.uniform(0.05, 0.15, size=2))
-            x, y = float(rng.uniform(0, 1 - w)), float(rng.uniform(0, 1 - h))
+            # Rounded as a detector's output would be; down, so that x + w stays <= 1.
+            w, h = (round(float(v), 4) for v in rng.uniform(0.05, 0.15, size=2))
+            x, y = (math.floor(float(rng.uniform(0, 1 - s)) * 1e4) / 1e4 for s in (w, h))
             attributes = {
                 spec.name: str(rng.choice(spec.values)) for spec in vocabulary.attributes_of(cls)
             }
-            bbox = [round(v, 4) for v in (x, y, w, h)]
-            scene["objects"].append({"class": cls, "bbox": bbox, "attributes": attributes})
+            scene["objects"].append({"class": cls, "bbox": [x, y, w, h], "attributes": attributes})
         scene["objects"] = [scene["objects"][j] for j in rng.permutation(len(scene["objects"]))]
         bodies.append({"task": row.task, "scene": scene, "decoder": "constrained"})
     return bodies
@@ -250,6 +251,16 @@ class Server:
                 out["rss_mib" if key == "VmRSS" else "peak_rss_mib"] = int(value.split()[0]) / 1024
         return out
 
+    def cpu_seconds(self) -> float:
+        """User + system CPU time the server has used so far (all its threads), from /proc.
+
+        On a shared machine requests/s depend on what else runs; CPU time per request much
+        less, so the benchmark reports both."""
+        assert self.process is not None
+        fields = Path(f"/proc/{self.process.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        ticks = os.sysconf("SC_CLK_TCK")
+        return (int(fields[11]) + int(fields[12])) / ticks  # utime, stime
+
     def stop(self) -> None:
         if self.process is not None and self.process.poll() is None:
             self.process.terminate()
@@ -277,3 +288,47 @@ def write_json(path: Path | None, results: dict[str, Any]) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(results, indent=1) + "\n")
         print(f"wrote {path}", flush=True)
+
+
+# -- profiles ----------------------------------------------------------------------------
+
+
+def py_spy() -> str | None:
+    """py-spy, if installed (`pip install py-spy` into the venv; for profiling only)."""
+    candidate = Path(sys.executable).parent / "py-spy"
+    return str(candidate) if candidate.exists() else shutil.which("py-spy")
+
+
+def start_profile(pid: int, seconds: float, out: Path) -> subprocess.Popen:
+    """py-spy sampling `pid` (all threads, native frames off) into collapsed stacks at `out`."""
+    tool = py_spy()
+    if tool is None:
+        raise SystemExit("--profile needs py-spy: .venv/bin/pip install py-spy")
+    command = [tool, "record", "-p", str(pid), "-d", str(max(1, round(seconds))), "-r", "200"]
+    command += ["-f", "raw", "-o", str(out), "--nonblocking"]
+    return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
+def summarize_profile(path: Path, top: int = 25) -> list[tuple[str, float, float]]:
+    """(function, own share, inclusive share) of the samples in a collapsed-stack file, the
+    largest inclusive shares first; idle threads (waiting on a lock, a selector or a queue) are
+    left out, so the shares are of the time spent working."""
+    own: dict[str, int] = {}
+    inclusive: dict[str, int] = {}
+    total = 0
+    # The innermost frame of a thread that waits (for a socket, a lock, a queue, a sleep).
+    idle = ("select (selectors.py", "wait (threading.py", "get (queue.py", "_run_once (uv")
+    for line in path.read_text().splitlines():
+        stack, _, count_text = line.rpartition(" ")
+        if not stack or not count_text.isdigit():
+            continue
+        frames = [f.strip() for f in stack.split(";") if f.strip()]
+        if not frames or any(i in frames[-1] for i in idle):
+            continue
+        count = int(count_text)
+        total += count
+        own[frames[-1]] = own.get(frames[-1], 0) + count
+        for frame in set(frames):
+            inclusive[frame] = inclusive.get(frame, 0) + count
+    ranked = sorted(inclusive, key=lambda f: -inclusive[f])[:top]
+    return [(f, own.get(f, 0) / max(total, 1), inclusive[f] / max(total, 1)) for f in ranked]
