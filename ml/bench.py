@@ -81,25 +81,13 @@ QUICK = Schedule(
 
 
 def action_config(name: str, schedule: Schedule, **overrides: Any) -> ActionLSTMConfig:
-    """The Action-LSTM of a configuration: the paper's (eq. 5 at 512, SGD 0.1, momentum 0.9,
-    weight decay 5e-4, batch 40, greedy selection) or ours (the "ours" variant, small and
-    regularised: on 215 annotations bigger models overfit on val, and Adam at 3e-3)."""
+    """The Action-LSTM of a configuration: `ActionLSTMConfig.paper()` or our defaults, on the
+    schedule's epochs."""
     base: dict[str, Any] = dict(
         epochs=schedule.action_epochs[name], curriculum_k=schedule.curriculum_k[name]
     )
-    if name == "ours":
-        base.update(
-            variant="ours",
-            hidden=64,
-            feature_hidden=32,
-            object_hidden=32,
-            scorer_hidden=32,
-            optimizer="adam",
-            lr=3e-3,
-            weight_decay=1e-4,
-            batch_size=32,
-            select_decoder="constrained",
-        )
+    if name == "paper":
+        return ActionLSTMConfig.paper(**{**base, **overrides})
     return ActionLSTMConfig(**{**base, **overrides})
 
 

@@ -4,8 +4,10 @@ Every sequence model here (Action-LSTM, RNN, MLP, the joint variant) exposes the
 interface, so one decoder serves them all:
 
     state = model.begin(features)                      # features: the batch of (task, scene)
-    scores, state = model.step(state, prev_action, prev_object)
+    scores, state = model.step(state, prev_action, prev_object, context_object)
     # scores: (batch, n_actions * n_objects + 1) log-scores over atomic actions, the last = stop
+    # context_object: (batch, ids + 1), per atomic action the object of the leaf before it in
+    # the task's graph where the plan so far is a parse prefix (PrefixAutomaton), else None
 
 The atomic action (a, o) has id `a * n_objects + o` over the vocabulary's action and object
 tokens (task_fail included); `STOP` is the extra last column.
@@ -35,7 +37,11 @@ class StepModel(Protocol):
     def begin(self, features: dict[str, torch.Tensor]) -> Any: ...
 
     def step(
-        self, state: Any, prev_action: torch.Tensor, prev_object: torch.Tensor
+        self,
+        state: Any,
+        prev_action: torch.Tensor,
+        prev_object: torch.Tensor,
+        context_object: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, Any]: ...
 
 
@@ -91,16 +97,22 @@ class PrefixAutomaton:
         accepting: list[bool] = [False]
         roots: list[int] = []
         self.max_plan_len = 0
+        # (state, atomic id) -> the object of the leaf before it in the graph's order.
+        context: dict[tuple[int, int], int] = {}
+        agent = len(index.object_tokens)
         for task in tasks:
             root = len(edges)
             edges.append({})
             accepting.append(False)
             roots.append(root)
-            for plan in task.aog.parse_plans():
+            aog = task.aog
+            previous = _previous_leaf_objects(aog, index.object_tokens, agent)
+            for choices, plan in zip(aog.parses(), aog.parse_plans(), strict=True):
                 self.max_plan_len = max(self.max_plan_len, len(plan))
                 state = root
-                for atomic in plan:
+                for atomic, node in zip(plan, _parse_leaf_nodes(aog, choices), strict=True):
                     atomic_id = index.id_of(atomic)
+                    context.setdefault((state, atomic_id), previous[node])
                     nxt = edges[state].get(atomic_id)
                     if nxt is None:
                         nxt = len(edges)
@@ -114,6 +126,11 @@ class PrefixAutomaton:
             for atomic_id, nxt in out.items():
                 table[state, atomic_id] = nxt
         self.next_state = table  # (states, atomic ids)
+        # context_object[state, id]: what the step would act after in the graph (the previous
+        # leaf's object; `agent` = none), e.g. the source a pour_into(cup) pours from.
+        self.context_object = torch.full((len(edges), n_ids + 1), agent, dtype=torch.long)
+        for (state, atomic_id), obj in context.items():
+            self.context_object[state, atomic_id] = obj
         self.accepting = torch.tensor(accepting, dtype=torch.bool)  # (states,)
         # allowed[state] over atomic ids + stop: the decoder's mask, precomputed once.
         self.allowed = torch.cat([table >= 0, self.accepting[:, None]], dim=1)
@@ -177,6 +194,31 @@ class PrefixAutomaton:
         return out
 
 
+def _parse_leaf_nodes(aog: Any, choices: Sequence[int]) -> list[int]:
+    """The leaf nodes of a parse, in plan order (AOG.walk's traversal, by node)."""
+    stack, k, out = [0], 0, []
+    while stack:
+        node = aog.nodes[stack.pop()]
+        if node.atomic is not None:
+            out.append(node.index)
+        elif node.type == "or":
+            stack.append(node.children[choices[k]])
+            k += 1
+        else:
+            stack.extend(reversed(node.children))
+    return out
+
+
+def _previous_leaf_objects(aog: Any, objects: Sequence[str], none: int) -> dict[int, int]:
+    """Leaf node -> the object of the leaf before it in pre-order (`none` for the first)."""
+    out, last = {}, none
+    for node in aog.nodes:
+        if node.atomic is not None:
+            out[node.index] = last
+            last = objects.index(node.atomic.object)
+    return out
+
+
 @dataclass
 class Decoded:
     """A batch of decoded plans as tensors; `plans()` turns them into atomic actions."""
@@ -227,6 +269,9 @@ def decode(
     if decoder == "constrained":
         # A plan never outgrows the automaton's depth; one more step to take the stop.
         max_steps = automaton.max_plan_len + 1
+    if automaton is not None:
+        # Greedy too follows the automaton while its plan stays a parse prefix (-1 after),
+        # for the context it gives the model.
         state_ids = automaton.root_states(tasks)  # (batch,)
     stop = index.stop
     # The start token is one past the last real token on both inputs.
@@ -238,7 +283,10 @@ def decode(
     lengths = torch.zeros(batch, dtype=torch.long)
     state = model.begin(features)
     for t in range(max_steps):
-        scores, state = model.step(state, prev_a, prev_o)  # (batch, ids + 1)
+        context = None
+        if automaton is not None:
+            context = automaton.context_object[state_ids.clamp(min=0)]  # (batch, ids + 1)
+        scores, state = model.step(state, prev_a, prev_o, context)  # (batch, ids + 1)
         if decoder == "constrained":
             scores = scores.masked_fill(~automaton.allowed[state_ids], float("-inf"))
         probs = torch.softmax(scores, dim=1)
@@ -248,8 +296,8 @@ def decode(
         chosen_ids[:, t] = torch.where(stopping, stop, choice)
         chosen_p[:, t] = torch.where(stopping, 0.0, p)
         lengths += (~stopping).long()
-        if decoder == "constrained":
-            moving = ~stopping
+        if automaton is not None:
+            moving = ~stopping & (state_ids >= 0)
             nxt = automaton.next_state[state_ids.clamp(min=0), choice.clamp(max=stop - 1)]
             state_ids = torch.where(moving, nxt, state_ids)
         done = stopping

@@ -45,6 +45,8 @@ SEQUENCE_MODELS: dict[str, type] = {
     "nn": NearestNeighbour,
 }
 
+PAPER_ONLY = ("mlp", "joint", "nn")
+
 __all__ = ["SEQUENCE_MODELS", "build_model", "train_action_lstm", "train_aog_lstm"]
 
 
@@ -100,20 +102,24 @@ class EncodedSet:
 
     def _allowed(self, domain: Any, spec: ModelSpec) -> torch.Tensor:
         """(N, T, J): which candidates (the AOGs' atomic actions, then stop) the task's AOG
-        allows at each step of the plan; everything once a plan has left the grammar."""
+        allows at each step of the plan; everything once a plan has left the grammar. Also
+        sets `context_object` (N, T, J): each candidate's graph context (ml.decode)."""
         from ml.models.action_lstm import candidate_ids
         from ml.planner import compile_domain
 
         _, automaton = compile_domain(domain)
         columns = torch.tensor(candidate_ids(spec)[2])
         state = automaton.root_states(self.tasks)  # (N,)
-        steps = []
+        steps, contexts = [], []
         for t in range(self.target_ids.shape[1]):
             row = automaton.allowed[state.clamp(min=0)][:, columns]  # (N, J)
             steps.append(torch.where((state >= 0)[:, None], row, torch.ones_like(row)))
+            # state -1 (off the grammar) reads the dead state 0: no context anywhere
+            contexts.append(automaton.context_object[state.clamp(min=0)][:, columns])
             ids = self.target_ids[:, t].clamp(max=automaton.next_state.shape[1] - 1)
             moved = automaton.next_state[state.clamp(min=0), ids]
             state = torch.where(state >= 0, moved, state)
+        self.context_object = torch.stack(contexts, dim=1)  # (N, T, J)
         return torch.stack(steps, dim=1)
 
     def __len__(self) -> int:
@@ -125,6 +131,7 @@ class EncodedSet:
         inputs["prev_action"] = self.seq["prev_action"][idx, :width]
         inputs["prev_object"] = self.seq["prev_object"][idx, :width]
         inputs["allowed"] = self.allowed[idx, :width]
+        inputs["context_object"] = self.context_object[idx, :width]
         targets = {k: self.seq[k][idx, :width] for k in ("action", "object", "atomic")}
         return inputs, targets
 
@@ -193,7 +200,8 @@ def train_action_lstm(
     samples; returns the model selected on `val`, its metrics and the per-epoch history."""
     from ml.planner import compile_domain
 
-    config = config or ActionLSTMConfig()
+    if config is None:  # the baselines the paper has only in its own variant get its config
+        config = ActionLSTMConfig.paper() if kind in PAPER_ONLY else ActionLSTMConfig()
     samples = list(annotated) + list(generated)
     if not samples:
         raise ValueError("no training samples: need at least one annotated or generated sample")

@@ -9,6 +9,7 @@ from action_helpers import domain, splits, tiny_config
 from ml.features import SceneEncoder
 from ml.models.action_lstm import ActionLSTM, ActionLSTMConfig
 from ml.plan_encoding import IGNORE, encode_features, encode_plans, model_spec
+from ml.planner import compile_domain
 from ml.train import EncodedSet
 
 
@@ -31,8 +32,9 @@ def test_config_rejects_bad_values_by_name() -> None:
     assert ActionLSTMConfig.from_dict(config.to_dict()) == config
 
 
-def test_paper_defaults() -> None:
-    config = ActionLSTMConfig()
+def test_paper_config_and_our_defaults() -> None:
+    config = ActionLSTMConfig.paper()
+    assert config.variant == "paper"
     assert (config.hidden, config.feature_hidden, config.batch_size) == (512, 256, 40)
     assert (config.optimizer, config.lr, config.momentum, config.weight_decay) == (
         "sgd",
@@ -41,6 +43,9 @@ def test_paper_defaults() -> None:
         5e-4,
     )
     assert (config.tau_start, config.tau_step, config.curriculum_k) == (0.2, 0.2, 100)
+    assert ActionLSTMConfig.paper(epochs=7).epochs == 7
+    ours = ActionLSTMConfig()
+    assert (ours.variant, ours.select_decoder) == ("ours", "constrained")
 
 
 @pytest.mark.parametrize("variant", ["paper", "ours"])
@@ -68,8 +73,16 @@ def test_teacher_forcing_equals_stepping(variant: str) -> None:
     logits, _ = model(inputs, targets)
     features = {k: v for k, v in inputs.items() if k in data.features}
     state = model.begin(features)
+    # The decoder follows the automaton along the plan; so does this test.
+    _, automaton = compile_domain(d)
+    states = automaton.root_states(data.tasks)
     for t in range(inputs["prev_action"].shape[1]):
-        scores, state = model.step(state, inputs["prev_action"][:, t], inputs["prev_object"][:, t])
+        context = automaton.context_object[states.clamp(min=0)]
+        scores, state = model.step(
+            state, inputs["prev_action"][:, t], inputs["prev_object"][:, t], context
+        )
+        ids = data.target_ids[:, t].clamp(max=automaton.next_state.shape[1] - 1)
+        states = torch.where(states >= 0, automaton.next_state[states.clamp(min=0), ids], states)
         if variant == "paper":
             from ml.models.action_lstm import factored_scores
 

@@ -18,7 +18,9 @@ features leave for the LSTM to find alone, all of it generic:
   every step from its action and object embeddings, its object's scene row, an attention
   read-out from the candidate over the object tokens, h_t, which primitive actions the plan
   has done, and the distances from the candidate's object to the object of the most recent
-  step of each primitive action ("where the plan has been"). Its score joins the two heads'
+  step of each primitive action ("where the plan has been"); and the same for the candidate's
+  graph context: the object of the leaf before it in the task's AOG (what a pour_into(cup)
+  pours from), read off the prefix automaton. Its score joins the two heads'
   logits into one distribution over atomic actions;
 - feasibility from the AOG's own logic: every leaf of the task's graph gets a "can be done"
   logit from its action, its object's scene row and the previous leaf's object's row; and-nodes
@@ -52,31 +54,37 @@ NEG = -1e9  # the score of an atomic action a model cannot produce
 
 @dataclass(frozen=True)
 class ActionLSTMConfig:
-    """Model size and training schedule. Defaults: the paper where it says, ours where not."""
+    """Model size and training schedule. The defaults are our best configuration (what the
+    service trains); `ActionLSTMConfig.paper()` is the paper's: eq. 5 at 512, SGD with
+    momentum 0.9, weight decay 5e-4, batch 40, lr 0.1, greedy decoding for selection.
 
-    variant: str = "paper"
-    hidden: int = 512  # the LSTM (and h0) size
-    feature_hidden: int = 256  # each of relu(W_fI f^I), relu(W_fT f^T)
-    object_hidden: int = 64  # "ours": object token size
+    Ours is small on purpose: with 215 annotations, wider models (256, 512) reached lower
+    validation accuracy in our runs (they overfit), and Adam at 3e-3 converges in tens of
+    epochs where SGD needs hundreds."""
+
+    variant: str = "ours"
+    hidden: int = 64  # the LSTM (and h0) size; the paper: 512
+    feature_hidden: int = 32  # each of relu(W_fI f^I), relu(W_fT f^T); the paper: 256
+    object_hidden: int = 32  # "ours": object token size
     embed_dim: int = 16  # "ours": action and object embeddings of the candidate scorer
-    scorer_hidden: int = 64  # "ours": the candidate scorer's MLP
+    scorer_hidden: int = 32  # "ours": the candidate scorer's MLP
     dropout: float = 0.0
     # training
-    epochs: int = 300
-    batch_size: int = 40
-    optimizer: str = "sgd"
-    lr: float = 0.1
-    momentum: float = 0.9
-    weight_decay: float = 5e-4
+    epochs: int = 30
+    batch_size: int = 32
+    optimizer: str = "adam"
+    lr: float = 3e-3
+    momentum: float = 0.9  # sgd only
+    weight_decay: float = 1e-4
     grad_clip: float = 5.0  # SGD at lr 0.1 on an LSTM diverges now and then without it
     # curriculum (eq. 6)
     curriculum: bool = True
     tau_start: float = 0.2
     tau_step: float = 0.2
-    curriculum_k: int = 100
+    curriculum_k: int = 5  # the paper: 100 (with hundreds of epochs)
     # model selection on val: every `eval_every` epochs, with this decoder
     eval_every: int = 5
-    select_decoder: str = "greedy"
+    select_decoder: str = "constrained"
 
     def __post_init__(self) -> None:
         problems = []
@@ -102,6 +110,24 @@ class ActionLSTMConfig:
             problems.append("weight_decay, momentum and grad_clip must be >= 0")
         if problems:
             raise ValueError("ActionLSTMConfig: bad " + "; bad ".join(problems))
+
+    @classmethod
+    def paper(cls, **overrides: Any) -> ActionLSTMConfig:
+        """The paper's model and schedule (§V, §VI-A)."""
+        base: dict[str, Any] = dict(
+            variant="paper",
+            hidden=512,
+            feature_hidden=256,
+            epochs=300,
+            batch_size=40,
+            optimizer="sgd",
+            lr=0.1,
+            momentum=0.9,
+            weight_decay=5e-4,
+            curriculum_k=100,
+            select_decoder="greedy",
+        )
+        return cls(**{**base, **overrides})
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -208,8 +234,11 @@ class CandidateScorer(nn.Module):
         self.static = nn.Linear(2 * e + spec.row_dim + 1 + att, d)
         # step: h_t, which primitive actions occurred, the previous step's object's row
         self.dynamic = nn.Linear(config.hidden + spec.n_actions + spec.row_dim, d)
-        # candidate x step: distances to the object of each action's most recent step
+        # candidate x step: distances to the object of each action's most recent step, and
+        # the same for the object of the leaf before it in the graph, with that object's row
         self.relation = nn.Linear(spec.n_actions, d, bias=False)
+        self.context_relation = nn.Linear(spec.n_actions, d, bias=False)
+        self.context_row = nn.Linear(spec.row_dim + e, d, bias=False)
         self.out = nn.Sequential(nn.ReLU(), nn.Linear(d, d), nn.ReLU(), nn.Linear(d, 1))
 
     def prepare(self, tokens: torch.Tensor, features: dict[str, torch.Tensor]) -> Any:
@@ -234,16 +263,32 @@ class CandidateScorer(nn.Module):
         last_object: torch.Tensor,
         has_action: torch.Tensor,
         prev_rows: torch.Tensor,
+        graph_context: torch.Tensor,
+        features: dict[str, Any],
     ) -> torch.Tensor:
         """h (batch, T, hidden), last_object/has_action (batch, T, n_actions), prev_rows
-        (batch, T, row_dim) -> scores (batch, T, J)."""
+        (batch, T, row_dim), graph_context (batch, T, J) objects -> scores (batch, T, J)."""
         static, dist = prepared
         batch, steps = h.shape[:2]
         n_cand, n_cols = dist.shape[1], dist.shape[2]
         dynamic = self.dynamic(torch.cat([h, has_action, prev_rows], dim=-1))  # (batch, T, d)
         index = last_object[:, :, None, :].expand(batch, steps, n_cand, self.n_actions)
         rel = dist[:, None].expand(batch, steps, n_cand, n_cols).gather(3, index)
-        z = static[:, None] + dynamic[:, :, None] + self.relation(rel)  # (batch, T, J, d)
+        # The graph context's object: its row and its distances to where the plan has been.
+        distances, rows = features["distances"], features["rows"]  # (batch, K, K), (batch, K, r)
+        flat = graph_context.reshape(batch, steps * n_cand)
+        ctx_dist = distances.gather(1, flat[..., None].expand(*flat.shape, n_cols))
+        ctx_dist = ctx_dist.view(batch, steps, n_cand, n_cols).gather(3, index)
+        ctx_rows = rows.gather(1, flat[..., None].expand(*flat.shape, rows.shape[2]))
+        ctx_rows = ctx_rows.view(batch, steps, n_cand, rows.shape[2])
+        ctx = torch.cat([ctx_rows, self.object_emb(graph_context)], dim=-1)
+        z = (
+            static[:, None]
+            + dynamic[:, :, None]
+            + self.relation(rel)
+            + self.context_relation(ctx_dist)
+            + self.context_row(ctx)
+        )  # (batch, T, J, d)
         return self.out(z).squeeze(-1)
 
 
@@ -432,11 +477,14 @@ class ActionLSTM(nn.Module):
         last: torch.Tensor,
         has: torch.Tensor,
         prev_object: torch.Tensor,
+        graph_context: torch.Tensor,
     ) -> torch.Tensor:
         """(batch, T, J): the candidate scores plus the two heads' logits of its parts."""
         rows = context["rows"]
         prev_rows = rows.gather(1, prev_object[..., None].expand(*prev_object.shape, rows.shape[2]))
-        scores = self.candidates(context["prepared"], out, last, has, prev_rows)
+        scores = self.candidates(
+            context["prepared"], out, last, has, prev_rows, graph_context, context
+        )
         scale, bias = self.fail_weight
         against = (bias - scale * context["feasible"])[:, None, None]  # (batch, 1, 1)
         scores = scores + torch.where(self.fail_candidate, against, torch.zeros_like(against))
@@ -445,6 +493,15 @@ class ActionLSTM(nn.Module):
             + logits[0][..., self.candidates.cand_action]
             + logits[1][..., self.candidates.cand_object]
         )
+
+    def _graph_context(self, context_object: torch.Tensor | None, batch: int) -> torch.Tensor:
+        """(batch, J): per candidate, the object of the leaf before it in the task's graph
+        (from the decoder's automaton; the agent slot where unknown)."""
+        if context_object is None:
+            return torch.full(
+                (batch, len(self.candidates.cand_table)), self.spec.n_objects, dtype=torch.long
+            )
+        return context_object[:, self.candidates.cand_table]
 
     def forward(
         self, batch: dict[str, torch.Tensor], targets: dict[str, torch.Tensor] | None = None
@@ -461,7 +518,14 @@ class ActionLSTM(nn.Module):
         logits = self._logits(out)
         if self.ours:
             last, has = track_plan(prev_a, prev_o, self.spec.n_actions, self.spec.n_objects)
-            joint = self._candidate_logits(context, out, logits, last, has, prev_o)
+            graph_context = batch.get("context_object")
+            if graph_context is None:  # no automaton path known: no graph context
+                graph_context = torch.full(
+                    (*prev_a.shape, len(self.candidates.cand_table)),
+                    self.spec.n_objects,
+                    dtype=torch.long,
+                )
+            joint = self._candidate_logits(context, out, logits, last, has, prev_o, graph_context)
             logits = (*logits, joint)
         if targets is None:
             return logits, None
@@ -487,7 +551,11 @@ class ActionLSTM(nn.Module):
         return (self._initial_state(context["h0"]), context, tracked)
 
     def step(
-        self, state: Any, prev_action: torch.Tensor, prev_object: torch.Tensor
+        self,
+        state: Any,
+        prev_action: torch.Tensor,
+        prev_object: torch.Tensor,
+        context_object: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, Any]:
         rnn_state, context, tracked = state
         x = self._inputs(prev_action[:, None], prev_object[:, None], context)  # (batch, 1, n_in)
@@ -499,8 +567,15 @@ class ActionLSTM(nn.Module):
         last = last.scatter(1, prev_action[:, None], prev_object[:, None])
         has = has.scatter(1, prev_action[:, None], 1.0)
         n_a = self.spec.n_actions
+        graph_context = self._graph_context(context_object, prev_action.shape[0])[:, None]
         joint = self._candidate_logits(
-            context, out, logits, last[:, None, :n_a], has[:, None, :n_a], prev_object[:, None]
+            context,
+            out,
+            logits,
+            last[:, None, :n_a],
+            has[:, None, :n_a],
+            prev_object[:, None],
+            graph_context,
         )[:, 0]  # (batch, J)
         table = joint.new_full((joint.shape[0], self.spec.n_actions * self.spec.n_objects + 1), NEG)
         table = table.index_copy(1, self.candidates.cand_table, F.log_softmax(joint, dim=-1))

@@ -145,7 +145,11 @@ class MLPBaseline(nn.Module):
         return (base, base.new_zeros(base.shape[0], self.slots, self.token_dim), 0)
 
     def step(
-        self, state: Any, prev_action: torch.Tensor, prev_object: torch.Tensor
+        self,
+        state: Any,
+        prev_action: torch.Tensor,
+        prev_object: torch.Tensor,
+        context_object: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, Any]:
         base, history, t = state
         if 0 < t <= self.slots:  # step 0's input is the start token: nothing to remember yet
