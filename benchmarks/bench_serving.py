@@ -55,6 +55,7 @@ MAX_CLIENTS = 256
 MAX_SECONDS = 60
 MAX_REPEATS = 10
 MAX_REQUESTS = 500_000  # per run, httpx client only (wrk is bounded by time)
+MODES = ("floor", "batched", "naive")
 N_BODIES = 256
 BATCH_ITEMS = 1000
 
@@ -84,6 +85,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--batch-items", type=int, default=BATCH_ITEMS, help="POST /plan/batch size"
     )
+    parser.add_argument(
+        "--modes",
+        default=",".join(MODES),
+        help="what to load: floor (POST /plan/validate), batched, naive (default: all)",
+    )
     parser.add_argument("--tool", choices=("auto", "wrk", "httpx"), default="auto")
     parser.add_argument(
         "--server-env",
@@ -92,6 +98,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         metavar="NAME=VALUE",
         help="extra environment for both servers (e.g. OMP_NUM_THREADS=1); repeatable",
     )
+    parser.add_argument(
+        "--profile",
+        type=Path,
+        metavar="OUT.txt",
+        help="also py-spy the batched server under the largest client count (collapsed stacks)",
+    )
     parser.add_argument("--json", type=Path, help="write the results here")
     parser.add_argument("--keep", action="store_true", help="keep the scratch folder")
     args = parser.parse_args(argv)
@@ -99,6 +111,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.client_counts = sorted({int(c) for c in args.clients.split(",") if c.strip()})
     except ValueError:
         parser.error(f"--clients {args.clients!r}: a comma-separated list of integers")
+    args.mode_list = [m for m in MODES if m in {x.strip() for x in args.modes.split(",")}]
+    unknown = {x.strip() for x in args.modes.split(",")} - set(MODES)
+    if unknown or not args.mode_list:
+        parser.error(f"--modes {args.modes!r}: a comma-separated subset of {', '.join(MODES)}")
     if not args.client_counts or not all(1 <= c <= MAX_CLIENTS for c in args.client_counts):
         parser.error(f"--clients must be 1..{MAX_CLIENTS}")
     if not 0.5 <= args.seconds <= MAX_SECONDS:
@@ -227,6 +243,7 @@ def run_batch(server: Server, key: str, bodies: list[dict], items: int) -> dict:
     import httpx
 
     requests = [bodies[i % len(bodies)] for i in range(items)]
+    cpu = server.cpu_seconds()
     started = time.perf_counter()
     response = httpx.post(
         f"{server.url}/plan/batch",
@@ -241,7 +258,8 @@ def run_batch(server: Server, key: str, bodies: list[dict], items: int) -> dict:
     bad = [r for r in results if "error" in r or not r.get("valid_parse")]
     if len(results) != items or bad:
         raise SystemExit(f"POST /plan/batch: {len(results)} results, {len(bad)} bad: {bad[:2]}")
-    return {"seconds": seconds, "plans_per_s": items / seconds}
+    cpu_ms = (server.cpu_seconds() - cpu) * 1000 / items
+    return {"seconds": seconds, "plans_per_s": items / seconds, "cpu_ms_per_plan": cpu_ms}
 
 
 # -- the run -----------------------------------------------------------------------------
@@ -252,6 +270,7 @@ def summarize(runs: list[dict]) -> dict:
         "rps": median([r["rps"] for r in runs]),
         "p50_ms": median([r["p50_ms"] for r in runs]),
         "p99_ms": median([r["p99_ms"] for r in runs]),
+        "cpu_ms_per_request": median([r["cpu_ms_per_request"] for r in runs]),
         "errors": sum(r["errors"] for r in runs),
         "requests": sum(r["requests"] for r in runs),
         "runs": runs,
@@ -291,10 +310,14 @@ def main(argv: list[str] | None = None) -> int:
         del models
         extra = dict(item.split("=", 1) for item in args.server_env)
         results["server_torch_threads"] = _torch_threads({**os.environ, **extra})
+        # The floor and /plan/batch run on the batched server (the service's defaults).
         servers = {
-            "batched": Server(service_dir, {**extra, "AOGPLAN_PLAN_BATCHING": "true"}, "batched"),
-            "naive": Server(service_dir, {**extra, "AOGPLAN_PLAN_BATCHING": "false"}, "naive"),
+            "batched": Server(service_dir, {**extra, "AOGPLAN_PLAN_BATCHING": "true"}, "batched")
         }
+        if "naive" in args.mode_list:
+            servers["naive"] = Server(
+                service_dir, {**extra, "AOGPLAN_PLAN_BATCHING": "false"}, "naive"
+            )
         try:
             for server in servers.values():  # one after the other: they share the data folder
                 server.start()
@@ -311,10 +334,13 @@ def main(argv: list[str] | None = None) -> int:
             results["plan_batch"] = {
                 "items": args.batch_items,
                 "plans_per_s": median([b["plans_per_s"] for b in batches]),
+                "cpu_ms_per_plan": median([b["cpu_ms_per_plan"] for b in batches]),
                 "runs": batches,
             }
             log(f"POST /plan/batch: {results['plan_batch']['plans_per_s']:.0f} plans/s")
             results["memory_end"] = {n: s.memory() for n, s in servers.items()}
+            if args.profile is not None:
+                results["profile"] = _profile(args, servers["batched"], key, bodies_file, bodies)
         finally:
             for server in servers.values():
                 server.stop()
@@ -374,24 +400,49 @@ def _load(
 def _measure(
     args: argparse.Namespace, servers: dict[str, Server], key: str, bodies_file: Path, bodies: list
 ) -> dict[str, dict]:
-    configs = [
-        ("floor", servers["batched"], "/plan/validate"),
-        ("batched", servers["batched"], "/plan"),
-        ("naive", servers["naive"], "/plan"),
-    ]
+    where = {"floor": ("batched", "/plan/validate"), "batched": ("batched", "/plan")}
+    where["naive"] = ("naive", "/plan")
+    configs = [(mode, servers[where[mode][0]], where[mode][1]) for mode in args.mode_list]
     runs: dict[str, list[dict]] = {}
     for repeat in range(args.repeats):
         for clients in args.client_counts:
             for name, server, path in configs:
+                cpu = server.cpu_seconds()
                 run = _load(args, server.url, path, key, bodies_file, bodies, clients, args.seconds)
+                run["cpu_ms_per_request"] = (
+                    (server.cpu_seconds() - cpu) * 1000 / max(run["requests"], 1)
+                )
                 run["load_average"] = load_average()[0]
                 runs.setdefault(f"{name}@{clients}", []).append(run)
                 log(
                     f"repeat {repeat + 1}/{args.repeats} {name:7s} {clients:3d} clients: "
                     f"{run['rps']:7.0f} req/s  p50 {run['p50_ms']:6.1f} ms  "
-                    f"p99 {run['p99_ms']:6.1f} ms  errors {run['errors']}"
+                    f"p99 {run['p99_ms']:6.1f} ms  server CPU {run['cpu_ms_per_request']:.2f} "
+                    f"ms/request  errors {run['errors']}"
                 )
     return {name: summarize(r) for name, r in runs.items()}
+
+
+def _profile(
+    args: argparse.Namespace, server: Server, key: str, bodies_file: Path, bodies: list
+) -> dict:
+    """Where the batched server's time goes under the largest client count (py-spy)."""
+    from common import start_profile, summarize_profile
+
+    assert server.process is not None
+    clients = max(args.client_counts)
+    args.profile.parent.mkdir(parents=True, exist_ok=True)
+    spy = start_profile(server.process.pid, args.seconds, args.profile)
+    time.sleep(0.5)  # py-spy attaches
+    run = _load(args, server.url, "/plan", key, bodies_file, bodies, clients, args.seconds)
+    _, err = spy.communicate(timeout=args.seconds + 60)
+    if spy.returncode != 0 or not args.profile.exists():
+        raise SystemExit(f"py-spy failed: {err.decode()[-1000:]}")
+    top = summarize_profile(args.profile)
+    log(f"profile of POST /plan at {clients} clients ({run['rps']:.0f} req/s): {args.profile}")
+    for frame, own, inclusive in top:
+        print(f"  {inclusive * 100:5.1f}% incl {own * 100:5.1f}% own  {frame}")
+    return {"file": str(args.profile), "clients": clients, "run": run, "top": top}
 
 
 def _summary(results: dict, client_counts: list[int]) -> dict:
@@ -404,9 +455,11 @@ def _summary(results: dict, client_counts: list[int]) -> dict:
         pairs = zip(runs[a]["runs"], runs[b]["runs"], strict=True)
         return median([x["rps"] / y["rps"] for x, y in pairs])
 
-    out["plan_vs_floor"] = paired(f"batched@{top}", f"floor@{top}")
-    out["batched_vs_naive"] = paired(f"batched@{top}", f"naive@{top}")
-    if 8 in client_counts:
+    if f"batched@{top}" in runs and f"floor@{top}" in runs:
+        out["plan_vs_floor"] = paired(f"batched@{top}", f"floor@{top}")
+    if f"batched@{top}" in runs and f"naive@{top}" in runs:
+        out["batched_vs_naive"] = paired(f"batched@{top}", f"naive@{top}")
+    if "batched@8" in runs:
         out["p99_ms_8"] = runs["batched@8"]["p99_ms"]
     out["batch_plans_per_s"] = results["plan_batch"]["plans_per_s"]
     out["rss_mib"] = max(m["rss_mib"] for m in results["memory_end"].values())
@@ -422,8 +475,8 @@ def report(results: dict) -> str:
         f"at end {results['load_average_end']}; load tool {results['tool']}; "
         f"models: {results['models']['source']}",
         "",
-        "| endpoint | clients | requests/s | p50 ms | p99 ms | errors |",
-        "|---|---:|---:|---:|---:|---:|",
+        "| endpoint | clients | requests/s | p50 ms | p99 ms | server CPU ms/request | errors |",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     names = {
         "floor": "POST /plan/validate (floor)",
@@ -436,19 +489,25 @@ def report(results: dict) -> str:
         r = runs[key]
         lines.append(
             f"| {names[name]} | {clients} | {r['rps']:.0f} | {r['p50_ms']:.1f} | "
-            f"{r['p99_ms']:.1f} | {r['errors']} |"
+            f"{r['p99_ms']:.1f} | {r['cpu_ms_per_request']:.2f} | {r['errors']} |"
         )
     batch = results["plan_batch"]
     lines += [
         "",
-        f"POST /plan/batch, {batch['items']} scenes: {batch['plans_per_s']:.0f} plans/s "
-        f"(median of {len(batch['runs'])})",
+        f"POST /plan/batch, {batch['items']} scenes: {batch['plans_per_s']:.0f} plans/s, "
+        f"server CPU {batch['cpu_ms_per_plan']:.3f} ms/plan (median of {len(batch['runs'])})",
         "",
-        f"- /plan at {summary['clients_max']} clients vs the floor: "
-        f"{summary['plan_vs_floor']:.2f}x (target >= {TARGETS['plan_vs_floor_64']})",
-        f"- micro-batching vs naive at {summary['clients_max']} clients: "
-        f"{summary['batched_vs_naive']:.2f}x (target >= {TARGETS['batched_vs_naive_64']})",
     ]
+    if "plan_vs_floor" in summary:
+        lines.append(
+            f"- /plan at {summary['clients_max']} clients vs the floor: "
+            f"{summary['plan_vs_floor']:.2f}x (target >= {TARGETS['plan_vs_floor_64']})"
+        )
+    if "batched_vs_naive" in summary:
+        lines.append(
+            f"- micro-batching vs naive at {summary['clients_max']} clients: "
+            f"{summary['batched_vs_naive']:.2f}x (target >= {TARGETS['batched_vs_naive_64']})"
+        )
     if "p99_ms_8" in summary:
         lines.append(
             f"- /plan p99 at 8 clients: {summary['p99_ms_8']:.1f} ms "
