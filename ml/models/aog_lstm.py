@@ -63,6 +63,7 @@ class AOGLSTMConfig:
     lstm_in_scorer: bool = False  # "ours": let h_t into the branch scores
     dropout: float = 0.1
     ensemble: int = 1  # members trained with seeds seed, seed + 1, ...; distributions averaged
+    bootstrap: bool = False  # ensemble members train on bootstrap resamples (bagging)
     # training
     epochs: int = 150
     batch_size: int = 40
@@ -74,7 +75,7 @@ class AOGLSTMConfig:
     l1: float = 3e-4  # "ours": L1 penalty on the leaf feasibility weights (per pair)
     l1_scorer: float = 1e-3  # "ours": L1 penalty on the branch scores' state weights
     val_every: int = 5  # epochs between model-selection checks on val
-    threads: int = 1
+    threads: int = 1  # torch intra-op threads while training (see ml.train_aog)
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
