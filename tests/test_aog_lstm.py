@@ -69,11 +69,19 @@ def test_the_paper_config_is_the_papers_schedule():
     assert config.weight_decay == 5e-4
 
 
-@pytest.mark.parametrize("variant", VARIANTS)
-def test_forward_shapes_and_loss(variant):
+@pytest.mark.parametrize(
+    ("variant", "options"),
+    [
+        ("paper", {}),
+        ("ours", {}),
+        ("ours", {"lstm_in_scorer": True}),
+        ("ours", {"scorer_hidden": 8}),
+    ],
+)
+def test_forward_shapes_and_loss(variant, options):
     domain = load_household()
     samples = household_split(2, 0)[:10]
-    model = build_aog_lstm(_config(variant), domain, seed=0)
+    model = build_aog_lstm(_config(variant, **options), domain, seed=0)
     batch, targets = encode_batch(
         model.codec,
         [s.task for s in samples],

@@ -70,13 +70,17 @@ def test_the_batch_size_does_not_change_the_samples(trained):
         assert math.isclose(a.uncertainty, b.uncertainty, rel_tol=1e-4, abs_tol=1e-6)
 
 
-@pytest.mark.parametrize("variant", ["paper", "ours"])
-def test_step_by_step_decoding_matches_teacher_forcing_on_its_own_choices(variant, tmp_path):
+@pytest.mark.parametrize(
+    ("variant", "options"), [("paper", {}), ("ours", {}), ("ours", {"lstm_in_scorer": True})]
+)
+def test_step_by_step_decoding_matches_teacher_forcing_on_its_own_choices(
+    variant, options, tmp_path
+):
     """The incremental decoder (one or-node a step, states looked up) and the teacher-forced
     forward pass must be the same function: fed the decoder's choices, forward reproduces
     its distributions. Checked on a domain with a 3-way or-node too."""
     for domain in (load_household(), tiny_domain(tmp_path / "tiny")):
-        config = AOGLSTMConfig(variant=variant, **SMALL)
+        config = AOGLSTMConfig(variant=variant, **SMALL, **options)
         model = build_aog_lstm(config, domain, seed=3).eval()
         scene_source = household_split(1, 7)
         tasks = [domain.task_names[i % len(domain.task_names)] for i in range(len(scene_source))]

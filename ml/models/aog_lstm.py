@@ -8,15 +8,24 @@ f^AOG_t is the paper's encoding of the graph pruned by the choices before step t
 annotated ones in training, the predicted ones at inference). Loss eq. 2: the negative
 log-likelihood of the chosen branches, averaged over the or-nodes of the batch.
 
-variant "ours" keeps that backbone and scores each branch from what the decision is about
-(ml.features): per leaf of the task's graph, its (action, object), its object's scene row,
-an attention read-out from that leaf over the scene's objects, and the leaves that precede it;
-from the leaves, soft-logic feasibility of every subtree (and = all, or = any, the AOG's own
-semantics); per branch, its leaves pooled, its first leaf, its subtree's feasibility, and the
-distances from its first leaf's object to where the plan so far has been. An MLP scores each
-branch from those, the previous leaf, and (optionally) h_t, so that any number of branches
-works and unseen tasks built from the same pieces are scored the same way. Nothing in it
-knows the household domain.
+variant "ours" scores each branch from what the decision is about, with the same inputs
+any domain has (ml.features), and keeps the LSTM only as an option (`lstm_in_scorer`):
+
+- leaf feasibility: per leaf of the task's graph, a logistic model of whether it can be
+  carried out, over its object's state (present + attribute one-hots), the states of the
+  objects the plan surely involves before it, and the atomic actions that surely precede
+  it; an object the scene lacks blocks the steps that involve it (a learnt weight that
+  starts there). Soft logic over the AOG turns leaves into subtrees: and = all children
+  (product), or = any branch (noisy-or), the graph's own semantics.
+- branch score: linear per kind of branch (a single leaf, one kind per primitive action; an
+  empty branch; a subtree), in the subtree's feasibility (a positive weight), the distance
+  from the branch's first-leaf object to where the agent is now (a learnt pointer over
+  "the object of the most recent leaf with action a"), and the state of the object the
+  branch is about. L1 keeps these sparse, so one distance or one attribute decides.
+
+Any number of branches works (the score is per branch, masked to the ones an or-node has),
+and an unseen task built from the same pieces is scored the same way. Nothing in it knows
+the household domain: no threshold, no attribute, no object is named in the code.
 
 Batches come from `encode_batch`; `forward` is teacher forcing, `begin`/`step` decode one
 or-node at a time (ml.generate).
@@ -408,10 +417,11 @@ class AOGLSTM(nn.Module):
         self.max_branches = tables.max_branches
         for name, value in tables.tensors().items():
             self.register_buffer(name, value, persistent=False)
-        self.encoder = ImageTaskEncoder(self.codec.scenes.image_dim, domain.n_tasks, config)
-        self.aog_input = nn.Linear(self.codec.states.encoder.dim, config.feature_hidden)
-        self.lstm = nn.LSTM(config.feature_hidden, config.hidden, batch_first=True)
         self.dropout = nn.Dropout(config.dropout)
+        if self.uses_lstm:  # "ours" without lstm_in_scorer carries no unused weights
+            self.encoder = ImageTaskEncoder(self.codec.scenes.image_dim, domain.n_tasks, config)
+            self.aog_input = nn.Linear(self.codec.states.encoder.dim, config.feature_hidden)
+            self.lstm = nn.LSTM(config.feature_hidden, config.hidden, batch_first=True)
         # "ours" reads the object rows' present flag and attribute one-hots (not the boxes:
         # where an object is matters through distances only).
         self.state_dim = 1 + sum(len(v) for _, v in domain.vocabulary.feature_groups)
