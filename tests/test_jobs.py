@@ -457,12 +457,13 @@ def test_the_pipeline_resumes_after_its_finished_stages(settings, dataset):
     Worker(settings, database=dataset).run_once()
     done = job(dataset, pipeline)
     assert done.state == "succeeded", done.error
-    assert list(done.result["stages"]) == [
+    # (A set: PostgreSQL's JSONB keeps no key order.)
+    assert set(done.result["stages"]) == {
         "train_aog_lstm",
         "generate_samples",
         "train_action_lstm",
         "evaluate:val",
-    ]
+    }
     assert done.result["stages"]["generate_samples"]["samples"] == 12  # the pool's pairs
     assert done.result["models"] == {
         "aog_lstm": stage_one["model"],
