@@ -74,7 +74,8 @@ def parse_params(pairs: list[str]) -> dict[str, Any]:
     return params
 
 
-def _context():  # type: ignore[no-untyped-def]
+def service_context():  # type: ignore[no-untyped-def]
+    """The settings and the migrated database every command works on."""
     from app.config import get_settings
     from app.db import get_database, upgrade
 
@@ -89,7 +90,7 @@ def run_job(args: argparse.Namespace) -> int:
     from app.jobs import queue
     from app.storage.errors import Conflict
 
-    settings, database = _context()
+    settings, database = service_context()
     params = parse_params(args.param)
     try:
         with database.transaction() as session:
@@ -240,7 +241,7 @@ def describe_result(result: dict[str, Any]) -> str:
 def list_jobs(args: argparse.Namespace) -> int:
     from app.jobs import queue
 
-    _, database = _context()
+    _, database = service_context()
     with database.transaction(readonly=True) as session:
         jobs, total = queue.list_jobs(session, state=args.state, kind=args.kind, limit=args.limit)
         rows = [
@@ -280,7 +281,7 @@ def show_job(args: argparse.Namespace) -> int:
     from app.jobs import queue
     from app.storage.errors import NotFound
 
-    _, database = _context()
+    _, database = service_context()
     try:
         with database.transaction(readonly=True) as session:
             job = queue.get_job(session, args.job_id)
@@ -306,7 +307,7 @@ def cancel_job(args: argparse.Namespace) -> int:
     from app.jobs import queue
     from app.storage.errors import Conflict, NotFound
 
-    _, database = _context()
+    _, database = service_context()
     try:
         with database.transaction() as session:
             job = queue.cancel(session, args.job_id)

@@ -11,6 +11,8 @@ import argparse
 import sys
 from typing import Any
 
+from app.cli.jobs import service_context
+
 KINDS = ("aog_lstm", "action_lstm")
 # Metrics worth a column, in this order, where a version has them.
 HEADLINE = ("sequence_accuracy", "action_accuracy", "success_rate", "valid_parse_rate", "accuracy")
@@ -31,12 +33,6 @@ def register(subparsers: Any) -> None:
     rollback.set_defaults(func=rollback_model)
 
 
-def _context():  # type: ignore[no-untyped-def]
-    from app.cli.jobs import _context as context
-
-    return context()
-
-
 def _metrics_text(metrics: dict[str, Any]) -> str:
     parts = []
     for split, values in metrics.items():
@@ -53,7 +49,7 @@ def list_models(args: argparse.Namespace) -> int:
     from app.cli.jobs import print_table
     from app.registry import list_versions
 
-    _, database = _context()
+    _, database = service_context()
     with database.transaction(readonly=True) as session:
         rows = [
             (
@@ -85,7 +81,7 @@ def rollback_model(args: argparse.Namespace) -> int:
 def _change(action: Any) -> int:
     from app.storage.errors import Conflict, NotFound
 
-    settings, database = _context()
+    settings, database = service_context()
     try:
         with database.transaction() as session:
             version = action(session, settings)

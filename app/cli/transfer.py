@@ -14,6 +14,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from app.cli.jobs import service_context
+
 SPLITS = ("train", "val", "test", "test_unseen", "pool")
 
 
@@ -40,12 +42,6 @@ def register(subparsers: Any) -> None:
     export.set_defaults(func=export_scenes)
 
 
-def _context():  # type: ignore[no-untyped-def]
-    from app.cli.jobs import _context as context
-
-    return context()
-
-
 def _report(report: Any) -> int:
     print(report.summary())
     return 1 if report.rejected else 0
@@ -54,7 +50,7 @@ def _report(report: Any) -> int:
 def import_scenes(args: argparse.Namespace) -> int:
     from app.storage.transfer import import_jsonl_file
 
-    settings, database = _context()
+    settings, database = service_context()
     return _report(import_jsonl_file(database, settings, args.file))
 
 
@@ -69,7 +65,7 @@ def import_coco(args: argparse.Namespace) -> int:
         data = json.loads(args.file.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"{args.file}: not a JSON file ({exc})") from None
-    settings, database = _context()
+    settings, database = service_context()
     report = run_import(database, settings, data, split=args.split, images_dir=args.images)
     return _report(report)
 
@@ -77,7 +73,7 @@ def import_coco(args: argparse.Namespace) -> int:
 def export_scenes(args: argparse.Namespace) -> int:
     from app.storage.transfer import export_jsonl
 
-    settings, database = _context()
+    settings, database = service_context()
     to_stdout = str(args.file) == "-"
     if args.images and to_stdout:
         raise ValueError("--images needs a FILE to put the images next to, not stdout")
