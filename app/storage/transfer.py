@@ -348,12 +348,15 @@ def export_rows(session: Session, *, splits: list[str] | None = None) -> Iterato
     query = select(Scene).order_by(Scene.id)
     if splits:
         query = query.where(Scene.split.in_(splits))
-    for scene in session.scalars(query.execution_options(yield_per=500)):
-        annotations = list(
-            session.scalars(
-                select(Annotation).where(Annotation.scene_id == scene.id).order_by(Annotation.id)
-            )
-        )
+    # All annotations in one query (thousands of small rows), not one query per scene.
+    by_scene: dict[int, list[Annotation]] = {}
+    annotation_query = select(Annotation).join(Scene, Scene.id == Annotation.scene_id)
+    if splits:
+        annotation_query = annotation_query.where(Scene.split.in_(splits))
+    for annotation in session.scalars(annotation_query.order_by(Annotation.id)):
+        by_scene.setdefault(annotation.scene_id, []).append(annotation)
+    for scene in session.scalars(query):
+        annotations = by_scene.get(scene.id, [])
         base = {
             "id": scene.external_id or f"scene-{scene.id}",
             "split": scene.split,
