@@ -1,0 +1,189 @@
+"""The two scoring parts of the AOG-LSTM's "ours" variant (see ml.models.aog_lstm):
+per-leaf feasibility in the scene, and per-branch scores at an or-node.
+
+Both are linear models over generic inputs (object states, distances, the AOG's structure),
+with weights shared across actions and objects so that what the annotations teach about
+one pair or task carries over to the others, unseen tasks included.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ml.features import GraphTables
+
+if TYPE_CHECKING:
+    from ml.models.aog_lstm import AOGLSTMConfig
+
+
+class LeafFeasibility(nn.Module):
+    """ "ours": the log-odds that each leaf of the task's graph can be carried out in the scene.
+
+    A logistic model per atomic action over its object's state (present + attribute one-hots)
+    and the atomic actions that precede the leaf in the graph (a step may be made possible by
+    an earlier one). The weights are the sum of a per-(action, object), a per-action and a
+    per-object part, so that what is learnt about `grasp` or about `pot` carries over to
+    pairs and tasks seen rarely or never.
+    """
+
+    def __init__(self, tables: GraphTables, state_dim: int, is_class: torch.Tensor) -> None:
+        super().__init__()
+        self.n_a, self.n_o = tables.n_actions, tables.n_objects
+        n_pairs = self.n_a * self.n_o
+        self.pair = nn.Embedding(n_pairs, state_dim)
+        self.action = nn.Embedding(self.n_a, state_dim)
+        self.preceding = nn.Embedding(n_pairs, n_pairs)
+        # The state of each object that the plan involves before the leaf, per atomic action
+        # (pouring into the cup may depend on the source poured from) ...
+        self.context = nn.Embedding(n_pairs * self.n_o, state_dim)
+        # ... and per object, whatever the leaf ("a source poured from must hold water"):
+        # applied to the leaf's own object too, so what one leaf teaches about an object
+        # holds for every leaf that involves it.
+        self.involved = nn.Embedding(self.n_o, state_dim)
+        self.bias = nn.Embedding(n_pairs, 1)
+        # What acting on (or with) an object the scene lacks does to a leaf: learnt, but
+        # starting from "it blocks the step", the prior every grounded plan shares; the
+        # annotations alone have too few infeasible scenes to find it for every object.
+        self.absent = nn.Parameter(
+            torch.tensor(float(__import__("os").environ.get("ABSENT", "-10")))
+        )
+        self.register_buffer("is_class", is_class, persistent=False)
+        for emb in (self.pair, self.action, self.preceding, self.context, self.involved):
+            nn.init.normal_(emb.weight, std=0.01)
+        # Start optimistic: a plan of ~15 leaves is then feasible with probability ~0.8.
+        nn.init.constant_(self.bias.weight, 4.0)
+
+    def forward(
+        self,
+        object_state: torch.Tensor,
+        leaf_action: torch.Tensor,
+        leaf_object: torch.Tensor,
+        preceding: torch.Tensor,
+        context: torch.Tensor,
+    ) -> torch.Tensor:
+        # object_state: (B, n + 1, s) with a zero row for "no object"; leaves: (B, L);
+        # preceding: (B, L, n_a * n_o); context: (B, L, n_o) objects involved before the leaf
+        s = object_state.shape[-1]
+        a = leaf_action.clamp(max=self.n_a - 1)  # padding leaves are masked downstream
+        o = leaf_object.clamp(max=self.n_o - 1)
+        pair = a * self.n_o + o
+        own = object_state.gather(1, leaf_object.unsqueeze(-1).expand(-1, -1, s))  # (B, L, s)
+        weights = self.pair(pair) + self.action(a)  # (B, L, s)
+        logit = (weights * own).sum(-1) + self.bias(pair).squeeze(-1)  # (B, L)
+        logit = logit + (self.preceding(pair) * preceding).sum(-1)
+        states = object_state[:, None, : self.n_o]  # (B, 1, n_o, s)
+        relation = self.context.weight.view(-1, self.n_o, s)[pair]  # (B, L, n_o, s)
+        logit = logit + ((relation * states).sum(-1) * context).sum(-1)
+        involved = (context + F.one_hot(o, self.n_o)).clamp(max=1)  # (B, L, n_o)
+        need = (self.involved.weight * object_state[:, : self.n_o]).sum(-1)  # (B, n_o)
+        logit = logit + (involved * need.unsqueeze(1)).sum(-1)
+        # Scene objects the leaf involves that the scene lacks (never `water`: no class).
+        absent = (1 - object_state[:, : self.n_o, 0]) * self.is_class  # (B, n_o)
+        return logit + self.absent * (involved * absent.unsqueeze(1)).sum(-1)
+
+    def l1(self) -> torch.Tensor:
+        # Only the specific weights (per pair) pay: shared ones (per action, per object
+        # involved) are few and hold across pairs, the explanation to prefer. (Measured on
+        # a dev set: penalising the shared ones too costs ~1 point of sequence accuracy.)
+        return sum(e.weight.abs().sum() for e in (self.pair, self.preceding, self.context))
+
+
+class BranchScorer(nn.Module):
+    """ "ours": one score per branch, linear in what the branch is about, by kind of branch.
+
+    Kinds: a single leaf (one kind per primitive action: every `move_to` branch is scored
+    alike, whichever object it is about), an empty branch, a subtree among subtrees, a
+    subtree beside a leaf or an empty branch (e.g. "the plan, or fail"). Per kind, the score is
+
+        softplus(a_k) . feasibility + b_k * distance + w_k . subject's state + c_k
+
+    - feasibility: the log-odds and the log-probability that the branch subtree can be
+      carried out; their weights are kept positive, since a branch that cannot be carried
+      out is never the better choice;
+    - distance: from the branch's first-leaf object to where the agent is now, a learnt
+      convex mix (shared by all kinds) over "the object of the most recent leaf with
+      action a" for every primitive action a, and the agent's start;
+    - the subject (single-leaf branches only): the branch's first-leaf object, or where
+      that is no scene object (as `water` in pour_away(water)) the object of the previous
+      leaf; its state is its present flag and attribute one-hots;
+    - an empty branch ("do nothing") is the baseline: its score is its bias alone, so that
+      what it means is never mixed across or-nodes.
+
+    `hidden > 0` adds a small MLP on the same inputs for interactions a linear score cannot
+    express; `config.lstm_in_scorer` adds a per-kind linear read of the LSTM state h_t.
+    """
+
+    def __init__(self, tables: GraphTables, state_dim: int, config: AOGLSTMConfig) -> None:
+        super().__init__()
+        n_a = tables.n_actions
+        self.n_a = n_a
+        self.n_kinds = n_a + 4  # leaf kinds per action, empty, 2 subtree kinds, padding
+        self.dim = state_dim
+        self.weights = nn.Embedding(self.n_kinds, self.dim)
+        self.feasible = nn.Embedding(self.n_kinds, 2)
+        self.distance = nn.Embedding(self.n_kinds, 1)
+        self.bias = nn.Embedding(self.n_kinds, 1)
+        self.where = nn.Parameter(torch.zeros(n_a + 1))  # logits over the position slots
+        nn.init.normal_(self.weights.weight, std=0.01)
+        nn.init.zeros_(self.feasible.weight)
+        nn.init.zeros_(self.distance.weight)
+        nn.init.zeros_(self.bias.weight)
+        self.lstm = None
+        if config.lstm_in_scorer:
+            self.lstm = nn.Embedding(self.n_kinds, config.hidden)
+            nn.init.normal_(self.lstm.weight, std=0.01)
+        self.mlp = None
+        if config.scorer_hidden > 0:
+            self.mlp = nn.Sequential(
+                nn.Linear(self.dim + 3 + self.n_kinds, config.scorer_hidden),
+                nn.ReLU(),
+                nn.Dropout(config.dropout),
+                nn.Linear(config.scorer_hidden, 1),
+            )
+
+    def l1(self) -> torch.Tensor:
+        # Not the few distance weights (one per kind): L1 there only blunts comparisons.
+        return self.weights.weight.abs().sum()
+
+    def kinds(self, branch_kind: torch.Tensor, first_action: torch.Tensor) -> torch.Tensor:
+        leaf_kind = first_action.clamp(max=self.n_a - 1)
+        return torch.where(branch_kind == 0, leaf_kind, self.n_a + branch_kind - 1)
+
+    def forward(
+        self,
+        feasible: torch.Tensor,
+        distances: torch.Tensor,
+        x: torch.Tensor,
+        kind: torch.Tensor,
+        h: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        # feasible: (..., 2); distances: (..., n_a + 1); x: (..., dim); kind: (...) -> (...)
+        inputs = kind != self.n_a  # empty branches read nothing
+        now = (distances * self.where.softmax(0)).sum(-1) * inputs  # (...)
+        # A subtree is weighed by whether it can be carried out and how far away it starts,
+        # not by its first object's state directly: that way what source choices teach
+        # about an object's state has to go through feasibility, which the root's
+        # "plan or fail" of every task (unseen ones too) reads.
+        x = x * (kind < self.n_a).unsqueeze(-1)
+        # Alternatives that can all be carried out are compared on the rest: among subtrees,
+        # feasibility enters only as the log-probability, which saturates at 0.
+        among = kind == self.n_a + 1
+        feasible = torch.stack([feasible[..., 0] * ~among, feasible[..., 1]], dim=-1)
+        # Whether to take an optional single step is not a question of whether it can be
+        # taken: single-leaf branches read no feasibility, so that the leaf model learns
+        # "can be carried out" from plan-or-fail and source choices only.
+        subtree = kind > self.n_a
+        score = (F.softplus(self.feasible(kind)) * feasible).sum(-1) * subtree
+        score = score + self.distance(kind).squeeze(-1) * now
+        score = score + (self.weights(kind) * x).sum(-1) + self.bias(kind).squeeze(-1)
+        if self.lstm is not None and h is not None:
+            score = score + (self.lstm(kind) * h).sum(-1)
+        if self.mlp is not None:
+            onehot = F.one_hot(kind, self.n_kinds).to(x.dtype)
+            extra = torch.cat([feasible * inputs.unsqueeze(-1), now.unsqueeze(-1), x, onehot], -1)
+            score = score + self.mlp(extra).squeeze(-1)
+        return score
