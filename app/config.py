@@ -48,6 +48,11 @@ class Settings(BaseSettings):
         default=True, description="False = one forward pass per request (the naive baseline)"
     )
     plan_batch_limit: int = Field(default=1000, ge=1, description="items per POST /plan/batch")
+    # One: on a 2-core machine the event loop needs the other core, and under load two
+    # intra-op threads made a forward pass 8x costlier (issue 7, docs/benchmarks.md).
+    plan_torch_threads: int = Field(
+        default=1, ge=1, le=256, description="torch intra-op threads of a /plan forward pass"
+    )
     # None = required (`aogplan serve --demo` passes False: the demo's /plan is open).
     plan_requires_key: bool | None = None
 

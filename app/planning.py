@@ -71,9 +71,11 @@ class PlanService:
         max_batch_size: int = 64,
         max_wait_ms: float = 2.0,
         batching: bool = True,
+        torch_threads: int = 1,
     ) -> None:
         self.domain = domain
         self.models = models
+        self.torch_threads = torch_threads
         self.batcher = MicroBatcher(
             self._run_batch,
             max_batch_size=max_batch_size,
@@ -144,6 +146,12 @@ class PlanService:
         if loaded is None:
             raise NoActiveModel(kind)
         planner = self._planner_for(action, aog)
+        import torch
+
+        # torch's count is per thread (OpenMP): set in the thread that runs the forward passes,
+        # so a training job in another thread of this process keeps its own.
+        if torch.get_num_threads() != self.torch_threads:
+            torch.set_num_threads(self.torch_threads)
         results = planner.plan_batch([(item.task, item.scene) for item in items], decoder=decoder)
         model = {"kind": kind, "version": int(loaded.version)}
         return [
