@@ -111,15 +111,9 @@ def _too_large(limit: int) -> str:
 
 
 def _include_routers(app: FastAPI) -> None:
+    # Every router is required: a missing one is a broken install, not a smaller service.
     for name in ROUTERS:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name != name:
-                raise
-            log.debug("router %s not present; skipped", name)
-            continue
-        app.include_router(module.router)
+        app.include_router(importlib.import_module(name).router)
 
 
 def _start_services(app: FastAPI, settings: Settings) -> list[Any]:
