@@ -4,10 +4,11 @@ Every sequence model here (Action-LSTM, RNN, MLP, the joint variant) exposes the
 interface, so one decoder serves them all:
 
     state = model.begin(features)                      # features: the batch of (task, scene)
-    scores, state = model.step(state, prev_action, prev_object, context_object)
+    scores, state = model.step(state, prev_action, prev_object, graph)
     # scores: (batch, n_actions * n_objects + 1) log-scores over atomic actions, the last = stop
-    # context_object: (batch, ids + 1), per atomic action the object of the leaf before it in
-    # the task's graph where the plan so far is a parse prefix (PrefixAutomaton), else None
+    # graph: where the plan so far is followed by the prefix automaton, per atomic id (batch,
+    # ids + 1) "context_object" (the object of the leaf before it in the task's graph) and
+    # "allowed"; all-agent / all-True rows once a greedy plan left the grammar
 
 The atomic action (a, o) has id `a * n_objects + o` over the vocabulary's action and object
 tokens (task_fail included); `STOP` is the extra last column.
@@ -41,7 +42,7 @@ class StepModel(Protocol):
         state: Any,
         prev_action: torch.Tensor,
         prev_object: torch.Tensor,
-        context_object: torch.Tensor | None = None,
+        graph: dict[str, torch.Tensor] | None = None,
     ) -> tuple[torch.Tensor, Any]: ...
 
 
@@ -283,10 +284,16 @@ def decode(
     lengths = torch.zeros(batch, dtype=torch.long)
     state = model.begin(features)
     for t in range(max_steps):
-        context = None
+        graph = None
         if automaton is not None:
-            context = automaton.context_object[state_ids.clamp(min=0)]  # (batch, ids + 1)
-        scores, state = model.step(state, prev_a, prev_o, context)  # (batch, ids + 1)
+            rows = state_ids.clamp(min=0)  # -1 (left the grammar) reads the dead state 0
+            on_grammar = (state_ids >= 0)[:, None]
+            graph = {
+                "context_object": automaton.context_object[rows],  # (batch, ids + 1)
+                # unknown once off the grammar: everything, as in training (ml.train)
+                "allowed": automaton.allowed[rows] | ~on_grammar,
+            }
+        scores, state = model.step(state, prev_a, prev_o, graph)  # (batch, ids + 1)
         if decoder == "constrained":
             scores = scores.masked_fill(~automaton.allowed[state_ids], float("-inf"))
         probs = torch.softmax(scores, dim=1)

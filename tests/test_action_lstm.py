@@ -77,9 +77,13 @@ def test_teacher_forcing_equals_stepping(variant: str) -> None:
     _, automaton = compile_domain(d)
     states = automaton.root_states(data.tasks)
     for t in range(inputs["prev_action"].shape[1]):
-        context = automaton.context_object[states.clamp(min=0)]
+        rows = states.clamp(min=0)
+        graph = {
+            "context_object": automaton.context_object[rows],
+            "allowed": automaton.allowed[rows] | (states < 0)[:, None],
+        }
         scores, state = model.step(
-            state, inputs["prev_action"][:, t], inputs["prev_object"][:, t], context
+            state, inputs["prev_action"][:, t], inputs["prev_object"][:, t], graph
         )
         ids = data.target_ids[:, t].clamp(max=automaton.next_state.shape[1] - 1)
         states = torch.where(states >= 0, automaton.next_state[states.clamp(min=0), ids], states)

@@ -23,7 +23,7 @@ class ScriptedModel:
     def begin(self, features):  # type: ignore[no-untyped-def]
         return len(features["task"])
 
-    def step(self, state, prev_action, prev_object, context=None):  # type: ignore[no-untyped-def]
+    def step(self, state, prev_action, prev_object, graph=None):  # type: ignore[no-untyped-def]
         scores = torch.randn(state, self.n_ids, generator=self.generator) * 5
         if self.prefer is not None:
             scores[:, self.prefer] += 100.0

@@ -37,7 +37,6 @@ Training and the decoders (ml.decode) use `forward` and `begin`/`step` respectiv
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
@@ -45,11 +44,18 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ml.models.relational import (
+    NEG,
+    CandidateScorer,
+    Feasibility,
+    ObjectTokens,
+    candidate_ids,
+    track_plan,
+)
 from ml.plan_encoding import IGNORE, ModelSpec
 
 VARIANTS = ("paper", "ours")
 OPTIMIZERS = ("sgd", "adam")
-NEG = -1e9  # the score of an atomic action a model cannot produce
 
 
 @dataclass(frozen=True)
@@ -154,24 +160,6 @@ def factored_scores(action_logits: torch.Tensor, object_logits: torch.Tensor) ->
     return torch.cat([pairs.flatten(1), stop[:, None]], dim=1)
 
 
-def candidate_ids(spec: ModelSpec) -> tuple[list[int], list[int], list[int]]:
-    """Action, object and decoder-table ids of the candidates: the AOGs' atomic actions in
-    spec order, then stop (action n_actions, object n_objects, the table's stop column)."""
-    from ml.domain.aog import AtomicAction
-
-    actions, objects, table = [], [], []
-    for text in spec.atomic_actions:
-        atomic = AtomicAction.parse(text)
-        a, o = spec.action_tokens.index(atomic.action), spec.object_tokens.index(atomic.object)
-        actions.append(a)
-        objects.append(o)
-        table.append(a * spec.n_objects + o)
-    actions.append(spec.n_actions)
-    objects.append(spec.n_objects)
-    table.append(spec.n_actions * spec.n_objects)
-    return actions, objects, table
-
-
 class SceneTaskEncoder(nn.Module):
     """Eq. 5's first two lines: f^I and f^T to h0 (plus, for "ours", pooled object tokens)."""
 
@@ -188,196 +176,6 @@ class SceneTaskEncoder(nn.Module):
         if pooled is not None:
             f_it.append(pooled)
         return self.h0(torch.cat(f_it, dim=-1))  # (batch, hidden)
-
-
-class ObjectTokens(nn.Module):
-    """ "ours": each scene object (features + relations) as a token; masked mean/max pooled."""
-
-    def __init__(self, config: ActionLSTMConfig, spec: ModelSpec) -> None:
-        super().__init__()
-        d = config.object_hidden
-        self.encode = nn.Sequential(
-            nn.Linear(spec.object_dim, d), nn.ReLU(), nn.Linear(d, d), nn.ReLU()
-        )
-
-    def forward(self, features: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        mask = features["object_mask"]  # (batch, K) bool; the agent token is always there
-        tokens = self.encode(features["objects"]) * mask[..., None]  # (batch, K, d)
-        mean = tokens.sum(dim=1) / mask.sum(dim=1, keepdim=True).clamp(min=1)
-        peak = tokens.masked_fill(~mask[..., None], NEG).amax(dim=1)
-        return tokens, torch.cat([mean, peak], dim=-1)  # (batch, K, d), (batch, 2d)
-
-
-class CandidateScorer(nn.Module):
-    """ "ours": a score for every candidate atomic action at every step (see the module doc).
-
-    The first layer is split by what its inputs vary over — per candidate and sample
-    (`prepare`), per step, per candidate and step (the relations) — so that the (batch,
-    steps, candidates) grid only ever sees a small sum and the second layer.
-    """
-
-    def __init__(self, config: ActionLSTMConfig, spec: ModelSpec) -> None:
-        super().__init__()
-        actions, objects, table = candidate_ids(spec)
-        self.register_buffer("cand_action", torch.tensor(actions), persistent=False)
-        self.register_buffer("cand_object", torch.tensor(objects), persistent=False)
-        self.register_buffer("cand_table", torch.tensor(table), persistent=False)
-        self.n_actions = spec.n_actions
-        e, d, att = config.embed_dim, config.scorer_hidden, config.object_hidden
-        self.action_emb = nn.Embedding(spec.n_actions + 1, e)
-        self.object_emb = nn.Embedding(spec.n_objects + 1, e)
-        self.query = nn.Linear(2 * e, att)
-        self.key = nn.Linear(att, att)
-        self.value = nn.Linear(att, att)
-        # candidate: embeddings, its object's scene row, its distance to the agent's start,
-        # the attention read-out
-        self.static = nn.Linear(2 * e + spec.row_dim + 1 + att, d)
-        # step: h_t, which primitive actions occurred, the previous step's object's row
-        self.dynamic = nn.Linear(config.hidden + spec.n_actions + spec.row_dim, d)
-        # candidate x step: distances to the object of each action's most recent step, and
-        # the same for the object of the leaf before it in the graph, with that object's row
-        self.relation = nn.Linear(spec.n_actions, d, bias=False)
-        self.context_relation = nn.Linear(spec.n_actions, d, bias=False)
-        self.context_row = nn.Linear(spec.row_dim + e, d, bias=False)
-        self.out = nn.Sequential(nn.ReLU(), nn.Linear(d, d), nn.ReLU(), nn.Linear(d, 1))
-
-    def prepare(self, tokens: torch.Tensor, features: dict[str, torch.Tensor]) -> Any:
-        batch = tokens.shape[0]
-        emb = torch.cat([self.action_emb(self.cand_action), self.object_emb(self.cand_object)], -1)
-        q = self.query(emb)  # (J, att)
-        k, v = self.key(tokens), self.value(tokens)  # (batch, K, att)
-        weights = torch.einsum("ja,bka->bjk", q, k) / math.sqrt(q.shape[-1])
-        weights = weights.masked_fill(~features["object_mask"][:, None, :], NEG).softmax(-1)
-        read = torch.einsum("bjk,bka->bja", weights, v)  # (batch, J, att)
-        rows = features["rows"][:, self.cand_object]  # (batch, J, row_dim)
-        dist = features["distances"][:, self.cand_object]  # (batch, J, K); column K-1 = agent
-        static = self.static(
-            torch.cat([emb.expand(batch, *emb.shape), rows, dist[..., -1:], read], dim=-1)
-        )  # (batch, J, d)
-        return static, dist
-
-    def forward(
-        self,
-        prepared: Any,
-        h: torch.Tensor,
-        last_object: torch.Tensor,
-        has_action: torch.Tensor,
-        prev_rows: torch.Tensor,
-        graph_context: torch.Tensor,
-        features: dict[str, Any],
-    ) -> torch.Tensor:
-        """h (batch, T, hidden), last_object/has_action (batch, T, n_actions), prev_rows
-        (batch, T, row_dim), graph_context (batch, T, J) objects -> scores (batch, T, J)."""
-        static, dist = prepared
-        batch, steps = h.shape[:2]
-        n_cand, n_cols = dist.shape[1], dist.shape[2]
-        dynamic = self.dynamic(torch.cat([h, has_action, prev_rows], dim=-1))  # (batch, T, d)
-        index = last_object[:, :, None, :].expand(batch, steps, n_cand, self.n_actions)
-        rel = dist[:, None].expand(batch, steps, n_cand, n_cols).gather(3, index)
-        # The graph context's object: its row and its distances to where the plan has been.
-        distances, rows = features["distances"], features["rows"]  # (batch, K, K), (batch, K, r)
-        flat = graph_context.reshape(batch, steps * n_cand)
-        ctx_dist = distances.gather(1, flat[..., None].expand(*flat.shape, n_cols))
-        ctx_dist = ctx_dist.view(batch, steps, n_cand, n_cols).gather(3, index)
-        ctx_rows = rows.gather(1, flat[..., None].expand(*flat.shape, rows.shape[2]))
-        ctx_rows = ctx_rows.view(batch, steps, n_cand, rows.shape[2])
-        ctx = torch.cat([ctx_rows, self.object_emb(graph_context)], dim=-1)
-        z = (
-            static[:, None]
-            + dynamic[:, :, None]
-            + self.relation(rel)
-            + self.context_relation(ctx_dist)
-            + self.context_row(ctx)
-        )  # (batch, T, J, d)
-        return self.out(z).squeeze(-1)
-
-
-def track_plan(
-    prev_action: torch.Tensor, prev_object: torch.Tensor, n_actions: int, agent: int
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per step, from the inputs so far: the object of each primitive action's most recent
-    step (`agent` where it has not occurred) and whether it occurred; (batch, T, n_actions)."""
-    batch, steps = prev_action.shape
-    # One scratch column takes the start token's writes.
-    last = prev_action.new_full((batch, n_actions + 1), agent)
-    has = torch.zeros(batch, n_actions + 1)
-    lasts, hases = [], []
-    for t in range(steps):
-        a = prev_action[:, t : t + 1]
-        last = last.scatter(1, a, prev_object[:, t : t + 1])
-        has = has.scatter(1, a, 1.0)
-        lasts.append(last[:, :n_actions])
-        hases.append(has[:, :n_actions])
-    return torch.stack(lasts, 1), torch.stack(hases, 1)
-
-
-class Feasibility(nn.Module):
-    """ "ours": soft-logic feasibility of each sample's task graph, from its leaves up.
-
-    Returns (batch,) the log-odds that some branch of the root other than task_fail can be
-    carried out. Built from the domain's graphs (their leaves and structure), nothing else.
-    """
-
-    def __init__(self, config: ActionLSTMConfig, spec: ModelSpec, domain: Any) -> None:
-        super().__init__()
-        from ml.domain.vocabulary import TASK_FAIL
-        from ml.features import GraphTables
-
-        self.tables = GraphTables(domain)
-        for name, value in self.tables.tensors().items():
-            self.register_buffer(f"g_{name}", value, persistent=False)
-        # Per task row: the root's branches that are not the task_fail leaf (pad: FALSE).
-        false_col = self.tables.n_nodes + 1
-        branches = []
-        for name in self.tables.task_names:
-            aog = domain.tasks[name].aog
-            kids = [
-                c
-                for c in aog.nodes[0].children
-                if not (aog.nodes[c].atomic is not None and aog.nodes[c].atomic.action == TASK_FAIL)
-            ] or [false_col]
-            branches.append(kids)
-        width = max(len(b) for b in branches)
-        table = [b + [false_col] * (width - len(b)) for b in branches]
-        self.register_buffer("plan_branches", torch.tensor(table), persistent=False)
-        e, d = config.embed_dim, config.scorer_hidden
-        self.action_emb = nn.Embedding(spec.n_actions + 1, e)
-        self.object_emb = nn.Embedding(spec.n_objects + 1, e)
-        self.leaf = nn.Sequential(
-            nn.Linear(3 * e + 2 * spec.row_dim, d),
-            nn.ReLU(),
-            nn.Linear(d, d),
-            nn.ReLU(),
-            nn.Linear(d, 1),
-        )
-
-    def forward(self, features: dict[str, torch.Tensor]) -> torch.Tensor:
-        from ml.features import aggregate_feasibility
-
-        rows = features["task_row"]  # (batch,)
-        actions = self.g_leaf_action[rows]  # (batch, L); padding = n_actions
-        objects = self.g_leaf_object[rows]  # padding = n_objects = the agent's (zero) row
-        # The previous leaf in the graph's order: where the leaf's inputs usually come from.
-        previous = torch.cat(
-            [torch.full_like(objects[:, :1], self.object_emb.num_embeddings - 1), objects[:, :-1]],
-            dim=1,
-        )
-        scene = features["rows"]  # (batch, K, row_dim)
-        gather = lambda idx: scene.gather(1, idx[..., None].expand(*idx.shape, scene.shape[2]))  # noqa: E731
-        x = torch.cat(
-            [
-                self.action_emb(actions),
-                self.object_emb(objects),
-                self.object_emb(previous),
-                gather(objects),
-                gather(previous),
-            ],
-            dim=-1,
-        )  # (batch, L, in)
-        logit = self.leaf(x).squeeze(-1)  # (batch, L)
-        buffers = {name: getattr(self, f"g_{name}") for name in self.tables.tensors()}
-        odds = aggregate_feasibility(self.tables, buffers, rows, logit)  # (batch, nodes + 2)
-        return odds.gather(1, self.plan_branches[rows]).amax(dim=1)
 
 
 class ActionLSTM(nn.Module):
@@ -478,12 +276,13 @@ class ActionLSTM(nn.Module):
         has: torch.Tensor,
         prev_object: torch.Tensor,
         graph_context: torch.Tensor,
+        allowed: torch.Tensor,
     ) -> torch.Tensor:
         """(batch, T, J): the candidate scores plus the two heads' logits of its parts."""
         rows = context["rows"]
         prev_rows = rows.gather(1, prev_object[..., None].expand(*prev_object.shape, rows.shape[2]))
         scores = self.candidates(
-            context["prepared"], out, last, has, prev_rows, graph_context, context
+            context["prepared"], out, last, has, prev_rows, graph_context, allowed, context
         )
         scale, bias = self.fail_weight
         against = (bias - scale * context["feasible"])[:, None, None]  # (batch, 1, 1)
@@ -494,14 +293,18 @@ class ActionLSTM(nn.Module):
             + logits[1][..., self.candidates.cand_object]
         )
 
-    def _graph_context(self, context_object: torch.Tensor | None, batch: int) -> torch.Tensor:
-        """(batch, J): per candidate, the object of the leaf before it in the task's graph
-        (from the decoder's automaton; the agent slot where unknown)."""
-        if context_object is None:
-            return torch.full(
-                (batch, len(self.candidates.cand_table)), self.spec.n_objects, dtype=torch.long
+    def _graph(
+        self, graph: dict[str, torch.Tensor] | None, shape: tuple[int, ...]
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per candidate (shape + (J,)): the object of the leaf before it in the task's graph
+        (the agent slot where unknown) and whether the graph allows it (all where unknown)."""
+        n_cand = len(self.candidates.cand_table)
+        if graph is None:
+            return (
+                torch.full((*shape, n_cand), self.spec.n_objects, dtype=torch.long),
+                torch.ones((*shape, n_cand), dtype=torch.bool),
             )
-        return context_object[:, self.candidates.cand_table]
+        return graph["context_object"], graph["allowed"]
 
     def forward(
         self, batch: dict[str, torch.Tensor], targets: dict[str, torch.Tensor] | None = None
@@ -518,14 +321,11 @@ class ActionLSTM(nn.Module):
         logits = self._logits(out)
         if self.ours:
             last, has = track_plan(prev_a, prev_o, self.spec.n_actions, self.spec.n_objects)
-            graph_context = batch.get("context_object")
-            if graph_context is None:  # no automaton path known: no graph context
-                graph_context = torch.full(
-                    (*prev_a.shape, len(self.candidates.cand_table)),
-                    self.spec.n_objects,
-                    dtype=torch.long,
-                )
-            joint = self._candidate_logits(context, out, logits, last, has, prev_o, graph_context)
+            known = "context_object" in batch and "allowed" in batch
+            graph_context, allowed = self._graph(batch if known else None, tuple(prev_a.shape))
+            joint = self._candidate_logits(
+                context, out, logits, last, has, prev_o, graph_context, allowed
+            )
             logits = (*logits, joint)
         if targets is None:
             return logits, None
@@ -555,7 +355,7 @@ class ActionLSTM(nn.Module):
         state: Any,
         prev_action: torch.Tensor,
         prev_object: torch.Tensor,
-        context_object: torch.Tensor | None = None,
+        graph: dict[str, torch.Tensor] | None = None,
     ) -> tuple[torch.Tensor, Any]:
         rnn_state, context, tracked = state
         x = self._inputs(prev_action[:, None], prev_object[:, None], context)  # (batch, 1, n_in)
@@ -567,7 +367,10 @@ class ActionLSTM(nn.Module):
         last = last.scatter(1, prev_action[:, None], prev_object[:, None])
         has = has.scatter(1, prev_action[:, None], 1.0)
         n_a = self.spec.n_actions
-        graph_context = self._graph_context(context_object, prev_action.shape[0])[:, None]
+        cols = self.candidates.cand_table
+        if graph is not None:  # the decoder's automaton rows are over atomic ids: take ours
+            graph = {k: v[:, cols] for k, v in graph.items()}
+        graph_context, allowed = self._graph(graph, (prev_action.shape[0],))
         joint = self._candidate_logits(
             context,
             out,
@@ -575,7 +378,8 @@ class ActionLSTM(nn.Module):
             last[:, None, :n_a],
             has[:, None, :n_a],
             prev_object[:, None],
-            graph_context,
+            graph_context[:, None],
+            allowed[:, None],
         )[:, 0]  # (batch, J)
         table = joint.new_full((joint.shape[0], self.spec.n_actions * self.spec.n_objects + 1), NEG)
         table = table.index_copy(1, self.candidates.cand_table, F.log_softmax(joint, dim=-1))

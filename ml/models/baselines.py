@@ -149,7 +149,7 @@ class MLPBaseline(nn.Module):
         state: Any,
         prev_action: torch.Tensor,
         prev_object: torch.Tensor,
-        context_object: torch.Tensor | None = None,
+        graph: dict[str, torch.Tensor] | None = None,
     ) -> tuple[torch.Tensor, Any]:
         base, history, t = state
         if 0 < t <= self.slots:  # step 0's input is the start token: nothing to remember yet
