@@ -30,11 +30,16 @@ Permission = Literal["read", "annotate", "review", "jobs", "models", "domain", "
 Scope = Literal["plan", "api"]
 
 
-def get_settings(request: Request) -> Settings:
+# The getters below only read app.state, so they are `async def`: FastAPI runs a plain `def`
+# dependency in its thread pool, a thread hop per request per dependency for nothing (issue 7).
+# The sessions stay `def`: opening one may block on the database.
+
+
+async def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def get_database(request: Request) -> Database:
+async def get_database(request: Request) -> Database:
     return request.app.state.database
 
 
@@ -50,15 +55,15 @@ def get_read_session(request: Request) -> Iterator[Session]:
         yield session
 
 
-def get_domain(request: Request) -> Any:
+async def get_domain(request: Request) -> Any:
     return request.app.state.domain
 
 
-def get_planner(request: Request) -> PlanService:
+async def get_planner(request: Request) -> PlanService:
     return request.app.state.planner
 
 
-def get_models(request: Request) -> Any:
+async def get_models(request: Request) -> Any:
     return request.app.state.models
 
 
