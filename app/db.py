@@ -79,10 +79,10 @@ class Database:
         self.url = url
         self.engine = make_engine(url, busy_timeout_ms=busy_timeout_ms)
         self.is_sqlite = self.engine.dialect.name == "sqlite"
+        # Read-only connections begin with a plain BEGIN (never SQLite's write lock).
+        self.read_engine = self.engine.execution_options(**{READONLY_OPTION: True})
         self._write = sessionmaker(self.engine, expire_on_commit=False)
-        self._read = sessionmaker(
-            self.engine.execution_options(**{READONLY_OPTION: True}), expire_on_commit=False
-        )
+        self._read = sessionmaker(self.read_engine, expire_on_commit=False)
 
     def session(self, *, readonly: bool = False) -> Session:
         """A new session; the caller commits or rolls back and closes it."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 import datetime as dt
 import re
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
@@ -17,6 +18,9 @@ from sqlalchemy.orm import Session
 from app.models import utcnow
 from app.security import passwords, tokens
 from app.security.tables import ROLES, SCOPES, ApiKey, LoginAttempt, LoginSession, User
+
+if TYPE_CHECKING:
+    from app.db import Database
 
 USERNAME = re.compile(r"^[a-z0-9][a-z0-9_.@-]{0,63}$")
 SESSION_LIFETIME = dt.timedelta(days=7)
@@ -260,6 +264,22 @@ def revoke_api_key(session: Session, key_id: int) -> ApiKey:
     if key.revoked_at is None:
         key.revoked_at = utcnow()
     return key
+
+
+def lookup_api_key(database: Database, raw: str) -> tuple[int, str, str] | None:
+    """(id, prefix, scope) of the unrevoked key whose sha256 matches, else None.
+
+    find_api_key's check without an ORM session: it runs on every POST /plan, where setting up
+    a session cost more than the query itself (issue 7). A read-only connection, like a
+    read-only session: it never takes SQLite's write lock."""
+    if not raw.startswith(tokens.API_KEY_PREFIX) or len(raw) > 200:
+        return None
+    query = select(ApiKey.id, ApiKey.prefix, ApiKey.scope).where(
+        ApiKey.key_hash == tokens.digest(raw), ApiKey.revoked_at.is_(None)
+    )
+    with database.read_engine.connect() as connection:
+        row = connection.execute(query).first()
+    return None if row is None else (row[0], row[1], row[2])
 
 
 def find_api_key(session: Session, raw: str) -> ApiKey | None:

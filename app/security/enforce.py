@@ -104,11 +104,11 @@ def _lookup(request: Request) -> Caller:
         scheme, _, raw = authorization.partition(" ")
         if scheme.lower() != "bearer" or not raw.strip():
             raise _unauthorized("the Authorization header must be 'Bearer <API key>'")
-        with database.transaction(readonly=True) as session:
-            key = accounts.find_api_key(session, raw.strip())
-            if key is None:
-                raise _unauthorized("invalid or revoked API key")
-            return Caller(key.prefix, kind="key", key_id=key.id, scope=key.scope)
+        key = accounts.lookup_api_key(database, raw.strip())
+        if key is None:
+            raise _unauthorized("invalid or revoked API key")
+        key_id, prefix, scope = key
+        return Caller(prefix, kind="key", key_id=key_id, scope=scope)
     cookie = request.cookies.get(SESSION_COOKIE)
     if cookie:
         token = tokens.unsign_session(secret_of(request), cookie)
