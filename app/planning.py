@@ -146,13 +146,9 @@ class PlanService:
         if loaded is None:
             raise NoActiveModel(kind)
         planner = self._planner_for(action, aog)
-        import torch
-
-        # torch's count is per thread (OpenMP): set in the thread that runs the forward passes,
-        # so a training job in another thread of this process keeps its own.
-        if torch.get_num_threads() != self.torch_threads:
-            torch.set_num_threads(self.torch_threads)
-        results = planner.plan_batch([(item.task, item.scene) for item in items], decoder=decoder)
+        results = planner.plan_batch(
+            [(item.task, item.scene) for item in items], decoder=decoder, threads=self.torch_threads
+        )
         model = {"kind": kind, "version": int(loaded.version)}
         return [
             {

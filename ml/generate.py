@@ -9,16 +9,12 @@ written out. A sample's uncertainty is the mean entropy (nats) of its or-node di
     from ml.generate import generate_samples
     samples = generate_samples(model, domain, pool_items, batch_size=512)
 
-Threads: one by default (`threads=`), like training (ml/train.py) and for the same reason: a
-step here is a few small matrix products, and on our 2-core machine, shared with the service
-and other jobs, two intra-op threads made generation 6x slower in wall time and 6x costlier in
-CPU than one (issue 7, docs/benchmarks.md).
+Threads: one by default (`threads=`), like training (ml/train.py); ml/threads.py says why.
 """
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
@@ -29,6 +25,7 @@ from ml.domain.scene import Scene
 from ml.features import COMPLETE
 from ml.models.aog_lstm import AOGLSTM, AOGLSTMEnsemble, encode_batch
 from ml.samples import GeneratedSample, PoolItem
+from ml.threads import torch_threads
 
 
 @dataclass
@@ -92,16 +89,6 @@ def predict_parses(
         model.train(was_training)
 
 
-@contextlib.contextmanager
-def _torch_threads(n: int) -> Iterator[None]:
-    before = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
 def generate_samples(
     model: AOGLSTM | AOGLSTMEnsemble,
     domain: Domain,
@@ -113,11 +100,9 @@ def generate_samples(
     """Label every pool item with its greedy parse; ranked by uncertainty, descending."""
     if batch_size < 1:
         raise ValueError(f"batch_size={batch_size!r}; must be >= 1")
-    if threads < 1:
-        raise ValueError(f"threads={threads!r}; must be >= 1")
     if model.domain.hash() != domain.hash():
         raise ValueError("the model was trained on another domain (its AOG hash differs)")
-    with _torch_threads(threads):
+    with torch_threads(threads):
         return _generate(model, domain, pool_items, batch_size)
 
 

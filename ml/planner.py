@@ -24,6 +24,7 @@ import torch
 from ml.decode import AtomicIndex, PrefixAutomaton, decode
 from ml.domain.aog import TASK_FAIL_ACTION, AtomicAction
 from ml.domain.scene import Scene
+from ml.threads import torch_threads
 
 DECODERS = ("constrained", "greedy", "aog")
 
@@ -82,8 +83,17 @@ class Planner:
         return decoder
 
     def plan_batch(
-        self, items: Sequence[tuple[str, Scene]], decoder: str = "constrained"
+        self,
+        items: Sequence[tuple[str, Scene]],
+        decoder: str = "constrained",
+        *,
+        threads: int = 1,
     ) -> list[PlanResult]:
+        """Plans for `items`, with `threads` torch threads (ml/threads.py says why one)."""
+        with torch_threads(threads):
+            return self._plan_batch(items, decoder)
+
+    def _plan_batch(self, items: Sequence[tuple[str, Scene]], decoder: str) -> list[PlanResult]:
         if not items:
             return []
         tasks = [task for task, _ in items]

@@ -21,24 +21,46 @@ def settings(tmp_path_factory):
 
 
 @pytest.mark.parametrize("threads", [1, 2])
-def test_plan_forward_passes_use_the_configured_thread_count(settings, threads) -> None:
-    # torch's count is per thread (OpenMP): what matters is the one in the forward thread.
+def test_plan_forward_passes_use_the_configured_thread_count(
+    settings, threads, monkeypatch
+) -> None:
+    from ml.planner import Planner
+
     seen: list[int] = []
+    original = Planner._plan_batch
+
+    def spy(self, items, decoder):
+        seen.append(torch.get_num_threads())  # torch's count in the forward thread, right now
+        return original(self, items, decoder)
+
+    monkeypatch.setattr(Planner, "_plan_batch", spy)
     configured = settings.model_copy(update={"plan_torch_threads": threads})
     with TestClient(create_app(configured), headers=api_key(settings, "plan")) as client:
-        batcher = client.app.state.planner.batcher
-        original = batcher.run_batch
-
-        def run_batch(key, payloads):
-            results = original(key, payloads)
-            seen.append(torch.get_num_threads())
-            return results
-
-        batcher.run_batch = run_batch
         for _ in range(2):
             response = client.post("/plan", json=PLAN_BODY)
             assert response.status_code == 200, response.text
     assert seen == [threads, threads]
+
+
+def test_planning_restores_the_calling_threads_count() -> None:
+    from api_helpers import CUP_AND_POT, tiny_action_lstm
+
+    from ml.domain.scene import Scene
+    from ml.household import load_household
+    from ml.planner import Planner
+
+    domain = load_household()
+    planner = Planner(domain, action_model=tiny_action_lstm(domain))
+    scene = Scene.from_dict(CUP_AND_POT, domain.vocabulary)
+    before = torch.get_num_threads()
+    torch.set_num_threads(3)
+    try:
+        assert planner.plan_batch([("pour_water", scene)])[0].steps
+        assert torch.get_num_threads() == 3
+        with pytest.raises(ValueError, match="threads=0"):
+            planner.plan_batch([("pour_water", scene)], threads=0)
+    finally:
+        torch.set_num_threads(before)
 
 
 def test_the_default_is_one_thread_and_zero_is_refused() -> None:
