@@ -13,7 +13,8 @@ is on val only; test and test_unseen are scored once, at the end.
 
 Writes DIR/bench.json, DIR/report.md, DIR/training_curves.png, DIR/learning_curve.png and the
 main models' checkpoints under DIR/models/. `--quick` runs the same code paths on a smaller
-schedule (a fifth of the pool, a few epochs): minutes, for a smoke test, not for numbers.
+schedule (15% of the pool, a quarter of test, a few epochs): minutes, for a smoke test, not
+for numbers.
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ class Schedule:
     pool: int | None  # pool items used (None: all)
     curve_sizes: tuple[int, ...]
     curve_action_epochs: int
+    test_limit: int | None = None  # score on the first n of test (round-robin over tasks)
 
 
 # The paper trains for hundreds of epochs (tau grows every K = 100); on 2 CPU cores the full
@@ -74,9 +76,10 @@ QUICK = Schedule(
     action_epochs={"paper": 2, "ours": 3},
     curriculum_k={"paper": 1, "ours": 1},
     small_epochs=6,
-    pool=520,
+    pool=390,
     curve_sizes=(50, 215),
     curve_action_epochs=2,
+    test_limit=240,
 )
 
 
@@ -169,6 +172,8 @@ class Bench:
         pool = [r.pool_item() for r in rows["pool"]]
         if self.schedule.pool is not None:
             pool = _subset(pool, self.schedule.pool)
+        if self.schedule.test_limit is not None:
+            data["test"] = _subset(data["test"], self.schedule.test_limit)
         data["pool"] = pool
         self.results["data"] = {k: len(v) for k, v in data.items()}
         return data

@@ -74,7 +74,7 @@ class ActionLSTMConfig:
     object_hidden: int = 32  # "ours": object token size
     embed_dim: int = 16  # "ours": action and object embeddings of the candidate scorer
     scorer_hidden: int = 32  # "ours": the candidate scorer's MLP
-    dropout: float = 0.0
+    dropout: float = 0.1  # ours: chosen on a dev set (extra_train seed 1); the paper: 0
     # training
     epochs: int = 30
     batch_size: int = 32
@@ -132,6 +132,7 @@ class ActionLSTMConfig:
             weight_decay=5e-4,
             curriculum_k=100,
             select_decoder="greedy",
+            dropout=0.0,
         )
         return cls(**{**base, **overrides})
 
