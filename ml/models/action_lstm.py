@@ -20,8 +20,10 @@ features leave for the LSTM to find alone, all of it generic:
   has done, and the distances from the candidate's object to the object of the most recent
   step of each primitive action ("where the plan has been"); and the same for the candidate's
   graph context: the object of the leaf before it in the task's AOG (what a pour_into(cup)
-  pours from), read off the prefix automaton. Its score joins the two heads'
-  logits into one distribution over atomic actions;
+  pours from), read off the prefix automaton; and how much farther the candidate's object
+  is than the nearest object among the other allowed candidates (alternatives compete, as
+  two water sources do). Its score joins the two heads' logits into one distribution over
+  atomic actions;
 - feasibility from the AOG's own logic: every leaf of the task's graph gets a "can be done"
   logit from its action, its object's scene row and the previous leaf's object's row; and-nodes
   need all children, or-nodes any (ml.features.aggregate_feasibility); the best non-fail
