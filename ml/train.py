@@ -240,7 +240,9 @@ def train_action_lstm(
             order = pool[torch.randperm(len(pool), generator=generator)]
             model.train()
             loss_sum, steps_sum = 0.0, 0
-            for start in range(0, len(order), config.batch_size):
+            for batch_no, start in enumerate(range(0, len(order), config.batch_size)):
+                if batch_no % 25 == 24:  # a long epoch still answers a cancel within seconds
+                    check_cancel(callbacks, epoch)
                 idx = order[start : start + config.batch_size]
                 inputs, targets = train_set.batch(idx)
                 _, loss = model(inputs, targets)

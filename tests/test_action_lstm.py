@@ -160,3 +160,36 @@ def test_feasibility_speaks_against_task_fail_only() -> None:
     shifted, _ = model(inputs, targets)
     moved = (shifted[2] - logits[2]).abs().amax(dim=(0, 1)) > 1e-4  # per candidate
     assert moved.tolist() == model.fail_candidate.tolist()
+
+
+class _Recorder:
+    def __init__(self, stop_after: int) -> None:
+        self.epochs: list[tuple[int, int]] = []
+        self.stop_after = stop_after
+
+    def on_epoch(self, epoch: int, total: int, loss: float, metrics: dict) -> None:
+        assert loss > 0 and "n_samples" in metrics
+        self.epochs.append((epoch, total))
+
+    def should_stop(self) -> bool:
+        return len(self.epochs) >= self.stop_after
+
+
+def test_callbacks_report_progress_and_cancel() -> None:
+    from ml.train import train_action_lstm
+    from ml.training import TrainingCancelled
+
+    data = splits()
+    recorder = _Recorder(stop_after=2)
+    with pytest.raises(TrainingCancelled) as err:
+        train_action_lstm(
+            domain(),
+            data["train"][:30],
+            [],
+            data["val"][:5],
+            tiny_config(epochs=5),
+            seed=0,
+            callbacks=recorder,
+        )
+    assert recorder.epochs == [(0, 5), (1, 5)]
+    assert err.value.epoch == 2
