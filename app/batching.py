@@ -1,13 +1,13 @@
 """Adaptive micro-batching for POST /plan.
 
 Concurrent requests are gathered into one forward pass, as BentoML's adaptive batching or Ray
-Serve's `@serve.batch` do. A batch is flushed when it holds `max_batch_size` items, or when its
-oldest item has waited `max_wait_ms`, or when it is as large as the largest of the last few
-batches (the concurrency the batcher has just seen: a lone client's request goes at once
-instead of waiting for company that never comes; a crowd waits for itself). While one batch
-runs (in a worker thread, so the event loop keeps accepting requests) the next one fills up,
-so under load batches grow by themselves and a lone request waits at most `max_wait_ms`,
-usually not at all.
+Serve's `@serve.batch` do. A batch is flushed when it holds `max_batch_size` items, or
+`max_wait_ms` after it started collecting, or when it is as large as the concurrency the last
+few passes saw (their requests plus those that queued while they ran: a lone client's request
+goes at once instead of waiting for company that never comes; a crowd waits for itself).
+While one batch runs (in a worker thread, so the event loop keeps accepting requests) the next
+one fills up, so under load batches grow by themselves and a lone request waits at most
+`max_wait_ms`, usually not at all.
 
 `enabled=False` is the naive mode (one forward pass per request, still off the event loop),
 kept selectable so that the comparison of issue 7 can be re-run.
@@ -68,7 +68,7 @@ class MicroBatcher:
         run_batch: RunBatch,
         *,
         max_batch_size: int = 64,
-        max_wait_ms: float = 2.0,
+        max_wait_ms: float = 5.0,
         enabled: bool = True,
     ) -> None:
         if max_batch_size < 1:
@@ -86,9 +86,9 @@ class MicroBatcher:
         self._queue: asyncio.Queue[_Pending] | None = None
         self._collector: asyncio.Task | None = None
         self._inflight: list[_Pending] = []
-        # Sizes of the last few batches: the next one flushes once it is as large as the
-        # largest (see the module docstring); a few, so that one batch that happened to split
-        # does not halve the next ones. Empty: a first lone request never waits.
+        # The concurrency of the last few passes: the next batch flushes once it is as large as
+        # the largest (see the module docstring); a few, so that one pass that happened to see
+        # fewer does not halve the next ones. Empty: a first lone request never waits.
         self._recent: deque[int] = deque(maxlen=RECENT_BATCHES)
 
     async def start(self) -> None:
@@ -153,9 +153,13 @@ class MicroBatcher:
         while True:
             first = await queue.get()
             batch = [first]
-            # The deadline counts from when the oldest item arrived: items that queued up while
-            # the previous batch ran have waited already and go at once.
-            deadline = first.enqueued + self.max_wait
+            # The wait counts from when this batch starts collecting, not from when its oldest
+            # item arrived: in a closed loop the clients the previous batch answered come back a
+            # few ms later, and a deadline already past (the queued items waited through the
+            # previous pass) split a crowd into two groups that never merged again, each paying
+            # a forward pass (8 clients: batches of 3 and 5, or 7 and 1). Only a batch smaller
+            # than the recent ones waits at all, so a lone request still goes at once.
+            deadline = time.perf_counter() + self.max_wait
             while len(batch) < self.max_batch_size:
                 try:
                     batch.append(queue.get_nowait())
@@ -171,8 +175,6 @@ class MicroBatcher:
                     batch.append(await asyncio.wait_for(queue.get(), remaining))
                 except TimeoutError:
                     break
-            # Everything queued was taken: the batch size is the concurrency seen right now.
-            self._recent.append(len(batch))
             live = [p for p in batch if not p.future.cancelled()]
             self._inflight = live
             groups: dict[Hashable, list[_Pending]] = {}
@@ -192,4 +194,8 @@ class MicroBatcher:
                 for pending, result in zip(group, results, strict=True):
                     if not pending.future.done():
                         pending.future.set_result(result)
+            # The concurrency this pass saw: its own requests and those that queued while it
+            # ran. Counting only the batch would let two groups that take turns (4 and 4 of 8
+            # clients) each look like the whole crowd and never wait for the other.
+            self._recent.append(len(batch) + queue.qsize())
             self._inflight = []

@@ -43,7 +43,9 @@ class Settings(BaseSettings):
 
     # POST /plan micro-batching (issue 7).
     plan_batch_max_size: int = Field(default=64, ge=1, le=4096)
-    plan_batch_max_wait_ms: float = Field(default=2.0, ge=0, le=1000)
+    # 5 ms: in a closed loop a client answered by one batch needs a few ms to come back; with
+    # 2 ms eight clients split into two groups of four, each paying a forward pass (issue 7).
+    plan_batch_max_wait_ms: float = Field(default=5.0, ge=0, le=1000)
     plan_batching: bool = Field(
         default=True, description="False = one forward pass per request (the naive baseline)"
     )

@@ -69,7 +69,7 @@ class PlanService:
         models: ModelSource,
         *,
         max_batch_size: int = 64,
-        max_wait_ms: float = 2.0,
+        max_wait_ms: float = 5.0,
         batching: bool = True,
         torch_threads: int = 1,
     ) -> None:

@@ -64,3 +64,34 @@ def test_a_crowd_waits_for_its_stragglers() -> None:
     asyncio.run(main())
     assert calls[-1] == 8, calls
     assert sum(calls) == 16
+
+
+def test_a_closed_loop_crowd_that_arrived_staggered_merges_into_one_batch() -> None:
+    # Eight clients that each send their next request 1 ms after their answer, the first ones
+    # arriving while an earlier pass runs: the batches must grow to all eight, not settle into
+    # two groups that take turns (each paying a forward pass).
+    calls: list[int] = []
+
+    def run_batch(key: str, payloads: list[int]) -> list[int]:
+        calls.append(len(payloads))
+        time.sleep(0.01)  # a forward pass
+        return payloads
+
+    async def main() -> None:
+        batcher = MicroBatcher(run_batch, max_batch_size=64, max_wait_ms=5)
+        await batcher.start()
+
+        async def client(i: int) -> None:
+            await asyncio.sleep(0.002 * i)
+            for _ in range(12):
+                await batcher.submit("k", i)
+                await asyncio.sleep(0.001)
+
+        try:
+            await asyncio.gather(*(client(i) for i in range(8)))
+        finally:
+            await batcher.stop()
+
+    asyncio.run(main())
+    assert sum(calls) == 96
+    assert calls[-6:-1] == [8] * 5, calls
