@@ -23,6 +23,7 @@ Python loop is over steps (at most the longest plan + 1), never over samples.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -81,6 +82,11 @@ class AtomicIndex:
     def atomic(self, atomic_id: int) -> AtomicAction:
         a, o = divmod(atomic_id, self.n_objects)
         return AtomicAction(self.action_tokens[a], self.object_tokens[o])
+
+    @functools.cached_property
+    def table(self) -> tuple[AtomicAction, ...]:
+        """Every atomic id's action, built once (Decoded.plans reads it for every batch)."""
+        return tuple(self.atomic(i) for i in range(self.stop))
 
 
 class PrefixAutomaton:
@@ -230,7 +236,7 @@ class Decoded:
     index: AtomicIndex
 
     def plans(self) -> list[list[tuple[AtomicAction, float]]]:
-        table = [self.index.atomic(i) for i in range(self.index.stop)]
+        table = self.index.table
         ids = self.atomic_ids.tolist()
         probs = self.probs.tolist()
         return [
