@@ -1,0 +1,75 @@
+"""The speed benchmarks (benchmarks/, issue 7) run end to end with tiny counts and report what
+they measure. The figures themselves are not checked here: benchmarks are not tests."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+pytestmark = pytest.mark.slow
+
+
+def _run(script: str, *args: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / script), *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
+    )
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory) -> Path:
+    from ml.household.dataset import build_benchmark
+
+    out = tmp_path_factory.mktemp("bench-data")
+    build_benchmark(seed=0, out_dir=out, images=False)
+    return out
+
+
+def test_bench_serving_runs_and_reports_every_figure(data, tmp_path) -> None:
+    out = tmp_path / "serving.json"
+    done = _run(
+        "bench_serving.py",
+        *("--data", str(data), "--untrained", "--tool", "httpx", "--modes", "floor,batched"),
+        *("--clients", "1,2", "--seconds", "0.5", "--repeats", "1", "--batch-items", "20"),
+        *("--json", str(out)),
+    )
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    results = json.loads(out.read_text())
+    assert set(results["runs"]) == {"floor@1", "floor@2", "batched@1", "batched@2"}
+    for run in results["runs"].values():
+        assert run["requests"] > 0 and run["errors"] == 0
+        assert run["rps"] > 0 and run["p99_ms"] >= run["p50_ms"] > 0
+    assert results["plan_batch"]["items"] == 20 and results["plan_batch"]["plans_per_s"] > 0
+    assert results["memory_end"]["batched"]["rss_mib"] > 0
+    assert "| POST /plan/validate (floor) | 2 |" in done.stdout
+
+
+def test_bench_serving_refuses_unbounded_runs() -> None:
+    done = _run("bench_serving.py", "--clients", "1000", timeout=60)
+    assert done.returncode == 2
+    assert "--clients must be 1..256" in done.stderr
+
+
+def test_bench_training_runs_and_reports_every_figure(data, tmp_path) -> None:
+    out = tmp_path / "training.json"
+    done = _run(
+        "bench_training.py",
+        *("--data", str(data), "--quick", "--repeats", "1", "--generation-items", "50"),
+        *("--json", str(out), "--save", str(tmp_path / "models")),
+    )
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    results = json.loads(out.read_text())
+    assert results["pipeline"]["wall_seconds"] > 0
+    assert results["generation"]["samples_per_s"] > 0 and results["generation"]["items"] == 50
+    assert results["action_epoch"]["seconds_per_epoch"] > 0
+    assert 0 <= results["accuracy"]["test/valid_parse_rate"] <= 1
+    assert (tmp_path / "models" / "action_lstm.pt").is_file()
+    assert "full pipeline wall time" in done.stdout
