@@ -70,6 +70,7 @@ class MicroBatcher:
         max_batch_size: int = 64,
         max_wait_ms: float = 5.0,
         enabled: bool = True,
+        bulk_batch_size: int | None = None,
     ) -> None:
         if max_batch_size < 1:
             raise ValueError(f"max_batch_size must be >= 1, got {max_batch_size}")
@@ -77,6 +78,11 @@ class MicroBatcher:
             raise ValueError(f"max_wait_ms must be >= 0, got {max_wait_ms}")
         self.run_batch = run_batch
         self.max_batch_size = max_batch_size
+        # submit_many's batches: a caller's own list waits for nobody, so its batch size can be
+        # the one that is cheapest per item rather than the one that bounds a wait.
+        self.bulk_batch_size = bulk_batch_size or max_batch_size
+        if self.bulk_batch_size < 1:
+            raise ValueError(f"bulk_batch_size must be >= 1, got {bulk_batch_size}")
         self.max_wait = max_wait_ms / 1000.0
         self.enabled = enabled
         self.stats = BatchStats()
@@ -128,14 +134,15 @@ class MicroBatcher:
         return await future
 
     async def submit_many(self, key: Hashable, payloads: Sequence[Any]) -> list[Any]:
-        """Results for a list the caller already holds (POST /plan/batch): full batches at once.
+        """Results for a list the caller already holds (POST /plan/batch): batches of
+        `bulk_batch_size` at once.
 
         They bypass the queue (no wait is needed to fill them) but share the forward thread.
         """
         loop = asyncio.get_running_loop()
         results: list[Any] = []
-        for start in range(0, len(payloads), self.max_batch_size):
-            chunk = list(payloads[start : start + self.max_batch_size])
+        for start in range(0, len(payloads), self.bulk_batch_size):
+            chunk = list(payloads[start : start + self.bulk_batch_size])
             results.extend(await loop.run_in_executor(self._executor, self._run, key, chunk))
         return results
 

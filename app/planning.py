@@ -21,6 +21,11 @@ from ml.domain.scene import Scene
 
 log = logging.getLogger(__name__)
 
+# POST /plan/batch's forward passes: planning 1,000 scenes in batches of 128 cost 22% less CPU
+# than in batches of 64 (the micro-batches' size), and 256 no less than 128 (issue 7,
+# docs/benchmarks.md) while holding the forward thread twice as long.
+BULK_BATCH_SIZE = 128
+
 # Which model each decoder runs, and the job that produces it (named in the 503).
 DECODER_MODEL = {"constrained": "action_lstm", "greedy": "action_lstm", "aog": "aog_lstm"}
 PRODUCING_JOB = {"action_lstm": "train_action_lstm", "aog_lstm": "train_aog_lstm"}
@@ -81,6 +86,7 @@ class PlanService:
             max_batch_size=max_batch_size,
             max_wait_ms=max_wait_ms,
             enabled=batching,
+            bulk_batch_size=max(max_batch_size, BULK_BATCH_SIZE),
         )
         # Planner objects precompile the task automata: rebuilt only when a model changes.
         self._planner: Any = None

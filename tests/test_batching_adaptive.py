@@ -95,3 +95,28 @@ def test_a_closed_loop_crowd_that_arrived_staggered_merges_into_one_batch() -> N
     asyncio.run(main())
     assert sum(calls) == 96
     assert calls[-6:-1] == [8] * 5, calls
+
+
+def test_a_callers_own_list_runs_in_bulk_batches() -> None:
+    calls: list[int] = []
+
+    async def main() -> list[int]:
+        batcher = MicroBatcher(
+            _recorder(calls), max_batch_size=8, max_wait_ms=5, bulk_batch_size=20
+        )
+        await batcher.start()
+        try:
+            return await batcher.submit_many("k", list(range(45)))
+        finally:
+            await batcher.stop()
+
+    assert asyncio.run(main()) == [i + 1 for i in range(45)]
+    assert calls == [20, 20, 5]
+
+
+def test_plan_batch_forward_passes_hold_128_scenes() -> None:
+    from app.planning import BULK_BATCH_SIZE, PlanService
+
+    service = PlanService(domain=None, models=None, max_batch_size=64)
+    assert service.batcher.bulk_batch_size == BULK_BATCH_SIZE == 128
+    assert PlanService(None, None, max_batch_size=500).batcher.bulk_batch_size == 500
