@@ -27,6 +27,7 @@ from ml.domain.scene import Scene
 from ml.threads import torch_threads
 
 DECODERS = ("constrained", "greedy", "aog")
+SCENE_CACHE_SIZE = 4096
 
 
 @dataclass
@@ -61,7 +62,10 @@ class Planner:
         self.action_model = action_model
         self.aog_model = aog_model
         self.index, self.automaton = compile_domain(domain)
-        self.scene_encoder = SceneEncoder(domain.vocabulary)
+        # A small cache: a service plans a new scene with every request, and the default
+        # (200,000 scenes, ~4 KB each) would let a long-running process grow by up to ~800 MB
+        # for hits it never gets. An evaluation pass still hits it for scenes in several tasks.
+        self.scene_encoder = SceneEncoder(domain.vocabulary, cache_size=SCENE_CACHE_SIZE)
 
     @classmethod
     def for_model(cls, domain: Any, model: Any) -> Planner:

@@ -1,4 +1,5 @@
-"""POST /plan runs its forward passes with `plan_torch_threads` torch threads (issue 7)."""
+"""POST /plan runs its forward passes with `plan_torch_threads` torch threads, and a planner
+stays small however many scenes it plans (issue 7)."""
 
 from __future__ import annotations
 
@@ -67,3 +68,23 @@ def test_the_default_is_one_thread_and_zero_is_refused() -> None:
     assert Settings().plan_torch_threads == 1
     with pytest.raises(ValidationError, match="plan_torch_threads"):
         Settings(plan_torch_threads=0)
+
+
+def test_a_planner_keeps_a_bounded_scene_cache(monkeypatch) -> None:
+    # A service plans a new scene with every request: the encoder's cache must not grow with
+    # them (issue 7, serving memory).
+    import numpy as np
+    from api_helpers import tiny_action_lstm
+
+    import ml.planner
+    from ml.household import load_household
+    from ml.household.generator import generate
+
+    monkeypatch.setattr(ml.planner, "SCENE_CACHE_SIZE", 8)
+    domain = load_household()
+    planner = ml.planner.Planner(domain, action_model=tiny_action_lstm(domain))
+    rng = np.random.default_rng(0)
+    task = domain.task("pour_water")
+    for _ in range(5):
+        planner.plan_batch([("pour_water", generate(task, rng)[0]) for _ in range(6)])
+        assert len(planner.scene_encoder._cache) <= 8
