@@ -57,7 +57,8 @@ def predict_parses(
 ) -> Parses:
     """Greedy parses for one batch of (task, scene), every sample stepping together."""
     was_training = model.training
-    model.eval()
+    if was_training:  # eval()/train() walk every submodule: skipped when already in eval mode
+        model.eval()
     try:
         batch, _ = encode_batch(model.codec, tasks, scenes)
         transitions = model.states.transitions()
@@ -86,7 +87,8 @@ def predict_parses(
         choice_t = torch.stack(choices, 1)
         return Parses(choice_t, torch.stack(dists, 1), (choice_t >= 0).sum(1), torch.stack(ents, 1))
     finally:
-        model.train(was_training)
+        if was_training:
+            model.train()
 
 
 def generate_samples(

@@ -116,8 +116,11 @@ class Planner:
         from ml.plan_encoding import encode_features
 
         features = encode_features(self.domain, self.scene_encoder, tasks, scenes)
+        # eval() and train() walk every submodule (~1 ms a batch here): a served model is in
+        # eval mode already, so only a model in training mode is switched and put back.
         was_training = model.training
-        model.eval()
+        if was_training:
+            model.eval()
         try:
             with torch.inference_mode():
                 if resolved == "nn":
@@ -127,7 +130,8 @@ class Planner:
                     model, features, tasks, self.index, decoder=resolved, automaton=self.automaton
                 )
         finally:
-            model.train(was_training)
+            if was_training:
+                model.train()
         # The answer "infeasible" is the one step task_fail, whatever a greedy decoder adds.
         fail_first = decoded.atomic_ids[:, 0] == self.index.id_of(TASK_FAIL_ACTION)
         decoded.lengths = torch.where(fail_first & (decoded.lengths > 0), 1, decoded.lengths)

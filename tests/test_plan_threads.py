@@ -88,3 +88,21 @@ def test_a_planner_keeps_a_bounded_scene_cache(monkeypatch) -> None:
     for _ in range(5):
         planner.plan_batch([("pour_water", generate(task, rng)[0]) for _ in range(6)])
         assert len(planner.scene_encoder._cache) <= 8
+
+
+def test_planning_leaves_the_models_mode_as_it_found_it() -> None:
+    from api_helpers import CUP_AND_POT, tiny_action_lstm
+
+    from ml.domain.scene import Scene
+    from ml.household import load_household
+    from ml.planner import Planner
+
+    domain = load_household()
+    model = tiny_action_lstm(domain)
+    planner = Planner(domain, action_model=model)
+    scene = Scene.from_dict(CUP_AND_POT, domain.vocabulary)
+    for training in (True, False):
+        model.train(training)
+        planner.plan_batch([("pour_water", scene)])
+        assert model.training is training
+        assert all(m.training is training for m in model.modules())
