@@ -19,11 +19,10 @@ under load, one thread trained 1.3-5x faster than two. Pass `threads` for a big 
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import math
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import torch
@@ -34,6 +33,7 @@ from ml.models.action_lstm import ActionLSTM, ActionLSTMConfig
 from ml.models.baselines import JointActionLSTM, MLPBaseline, NearestNeighbour, RNNBaseline
 from ml.plan_encoding import ModelSpec, encode_features, encode_plans, model_spec
 from ml.samples import PlanSample
+from ml.threads import torch_threads
 from ml.train_aog import train_aog_lstm
 from ml.training import TrainCallbacks, TrainResult, check_cancel, report_epoch
 
@@ -68,17 +68,6 @@ def build_model(
 def default_threads() -> int:
     """One thread (see the module docstring for why)."""
     return 1
-
-
-@contextlib.contextmanager
-def torch_threads(n: int | None) -> Iterator[int]:
-    before = torch.get_num_threads()
-    n = n or default_threads()
-    torch.set_num_threads(n)
-    try:
-        yield n
-    finally:
-        torch.set_num_threads(before)
 
 
 class EncodedSet:
@@ -206,7 +195,7 @@ def train_action_lstm(
     if not samples:
         raise ValueError("no training samples: need at least one annotated or generated sample")
     spec = model_spec(domain)
-    with torch_threads(threads) as n_threads:
+    with torch_threads(threads or default_threads()) as n_threads:
         torch.manual_seed(seed)
         model = build_model(kind, config, spec, domain)
         train_set = EncodedSet(domain, spec, samples)
