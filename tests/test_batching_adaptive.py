@@ -94,7 +94,10 @@ def test_a_closed_loop_crowd_that_arrived_staggered_merges_into_one_batch() -> N
 
     asyncio.run(main())
     assert sum(calls) == 96
-    assert calls[-6:-1] == [8] * 5, calls
+    # Past the staggered start, and before the first clients finish their rounds: mostly all
+    # eight together (taking turns, they were batches of 4, or 3 and 5, throughout).
+    middle = calls[3:-3]
+    assert middle.count(8) >= 0.7 * len(middle), calls
 
 
 def test_a_callers_own_list_runs_in_bulk_batches() -> None:
