@@ -24,6 +24,7 @@ What it does, on the benchmark of `ml.household.dataset.build_benchmark(seed)` (
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from dataclasses import replace
@@ -212,6 +213,7 @@ def time_epochs(domain: Any, data: dict, generated: list, repeats: int, quick: b
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # unwind: the scratch folder goes
     from ml.checkpoint import save_checkpoint
     from ml.household import load_household
 
