@@ -130,7 +130,13 @@ class Report:
             [
                 label,
                 _num(published),
-                *(_pct(self.value(key, c, "sequence_accuracy", split)) for c in ("paper", "ours")),
+                *(
+                    # a model of one configuration only (the joint softmax) has no other column
+                    _pct(self.value(key, c, "sequence_accuracy", split))
+                    if "{c}" in key or key.startswith(f"{c}/") or "/" not in key
+                    else "–"
+                    for c in ("paper", "ours")
+                ),
             ]
             for label, published, key, split in rows_spec
         ]

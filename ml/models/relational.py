@@ -15,6 +15,7 @@ import math
 from typing import TYPE_CHECKING, Any
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from ml.plan_encoding import ModelSpec
@@ -109,7 +110,15 @@ class CandidateScorer(nn.Module):
         static = self.static(
             torch.cat([emb.expand(batch, *emb.shape), rows, dist[..., -1:], read], dim=-1)
         )  # (batch, J, d)
-        return static, dist
+        # Per token, its part of context_row (which token is a candidate's graph context
+        # changes per step; the projection of each token does not): a gather per step.
+        tokens_k = features["rows"].shape[1]
+        ids = torch.arange(tokens_k).clamp(max=self.object_emb.num_embeddings - 1)
+        ctx_proj = self.context_row(
+            torch.cat([features["rows"], self.object_emb(ids).expand(batch, tokens_k, -1)], -1)
+        )  # (batch, K, d)
+        present = features["rows"][:, self.cand_object, 0] > 0  # (batch, J)
+        return static, dist, ctx_proj, present
 
     def forward(
         self,
@@ -125,33 +134,34 @@ class CandidateScorer(nn.Module):
         """h (batch, T, hidden), last_object/has_action (batch, T, n_actions), prev_rows
         (batch, T, row_dim), graph_context (batch, T, J) objects, allowed (batch, T, J) ->
         scores (batch, T, J)."""
-        static, dist = prepared
+        static, dist, ctx_proj, present = prepared
         batch, steps = h.shape[:2]
         n_cand, n_cols = dist.shape[1], dist.shape[2]
         dynamic = self.dynamic(torch.cat([h, has_action, prev_rows], dim=-1))  # (batch, T, d)
         index = last_object[:, :, None, :].expand(batch, steps, n_cand, self.n_actions)
         rel = dist[:, None].expand(batch, steps, n_cand, n_cols).gather(3, index)
         # The graph context's object: its row and its distances to where the plan has been.
-        distances, rows = features["distances"], features["rows"]  # (batch, K, K), (batch, K, r)
+        distances = features["distances"]  # (batch, K, K)
         flat = graph_context.reshape(batch, steps * n_cand)
         ctx_dist = distances.gather(1, flat[..., None].expand(*flat.shape, n_cols))
         ctx_dist = ctx_dist.view(batch, steps, n_cand, n_cols).gather(3, index)
-        ctx_rows = rows.gather(1, flat[..., None].expand(*flat.shape, rows.shape[2]))
-        ctx_rows = ctx_rows.view(batch, steps, n_cand, rows.shape[2])
-        ctx = torch.cat([ctx_rows, self.object_emb(graph_context)], dim=-1)
+        ctx_row = ctx_proj.gather(1, flat[..., None].expand(*flat.shape, ctx_proj.shape[2]))
         # Alternatives compete: each candidate's distances minus the smallest among the
         # allowed candidates whose object is in the scene (the nearer of two sources...).
-        present = features["rows"][:, self.cand_object, 0] > 0  # (batch, J)
         rivals = allowed & present[:, None, :]
         rivals = rivals | ~rivals.any(dim=-1, keepdim=True)  # nobody to compete with: all
         nearest = rel.masked_fill(~rivals[..., None], 1e3).amin(dim=2, keepdim=True)
+        # relation, context_relation and margin are bias-free linears of distance vectors:
+        # one product over their concatenation is the same sum, in one pass.
+        weight = torch.cat(
+            [self.relation.weight, self.context_relation.weight, self.margin.weight], dim=1
+        )
+        relations = F.linear(torch.cat([rel, ctx_dist, rel - nearest], dim=-1), weight)
         z = (
-            static[:, None]
+            relations
+            + ctx_row.view(batch, steps, n_cand, -1)
+            + static[:, None]
             + dynamic[:, :, None]
-            + self.relation(rel)
-            + self.context_relation(ctx_dist)
-            + self.context_row(ctx)
-            + self.margin(rel - nearest)
         )  # (batch, T, J, d)
         return self.out(z).squeeze(-1)
 
