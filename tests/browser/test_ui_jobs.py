@@ -26,17 +26,23 @@ def test_start_a_job_and_see_its_progress_bar_move_and_finish(page, server) -> N
     expect(page.locator("#detail-h")).to_contain_text("train aog lstm")
     bar = page.locator("#job-progress-bar")
     widths: list[float] = []
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
+
+    def read_width() -> None:
         style = bar.get_attribute("style") or ""
         width = float(style.split("width:")[1].split("%")[0]) if "width:" in style else 0.0
         if not widths or widths[-1] != width:
             widths.append(width)
-        if 0 < width < 100 and len(widths) == 2:
+
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        read_width()
+        if 0 < widths[-1] < 100 and len(widths) == 2:
             screenshot(page, "jobs-running")
         if bar.get_attribute("data-state") in ("succeeded", "failed", "cancelled"):
             break
         time.sleep(0.2)
+    # The state can turn between reading the width and reading the state: read it once more.
+    read_width()
     assert bar.get_attribute("data-state") == "succeeded", page.locator("#job-result").inner_text()
     assert widths[-1] == 100.0
     # It moved: at least one value strictly between empty and full was shown on the way.
