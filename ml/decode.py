@@ -299,6 +299,8 @@ def decode(
                 # unknown once off the grammar: everything, as in training (ml.train)
                 "allowed": automaton.allowed[rows] | ~on_grammar,
             }
+            if decoder == "constrained":  # a model may skip scoring what is not allowed
+                graph["restrict"] = torch.tensor(True)
         scores, state = model.step(state, prev_a, prev_o, graph)  # (batch, ids + 1)
         if decoder == "constrained":
             scores = scores.masked_fill(~automaton.allowed[state_ids], float("-inf"))

@@ -116,3 +116,24 @@ def test_fixed_seed_end_to_end_run_learns() -> None:
     assert metrics["valid_parse_rate"] == 1.0
     assert metrics["sequence_accuracy"] > nn_acc + 0.3, (metrics["sequence_accuracy"], nn_acc)
     assert metrics["success_rate"] > nn_acc + 0.3
+
+
+def test_scoring_only_allowed_candidates_changes_nothing(ours) -> None:  # type: ignore[no-untyped-def]
+    """Constrained decoding lets the model score only the allowed atomic actions; the plans
+    and their p must be those of scoring all of them."""
+    items = _items(16) + [(s.task, s.scene) for s in splits()["test_unseen"][:8]]
+    fast = Planner(domain(), action_model=ours).plan_batch(items)
+    step = ours.step
+
+    def full_step(state, a, o, graph=None):  # type: ignore[no-untyped-def]
+        graph = {k: v for k, v in (graph or {}).items() if k != "restrict"} or None
+        return step(state, a, o, graph)
+
+    ours.step = full_step
+    try:
+        slow = Planner(domain(), action_model=ours).plan_batch(items)
+    finally:
+        del ours.step
+    for a, b in zip(fast, slow, strict=True):
+        assert a.plan == b.plan
+        assert [p for _, p in a.steps] == pytest.approx([p for _, p in b.steps], abs=1e-5)

@@ -280,21 +280,41 @@ class ActionLSTM(nn.Module):
         prev_object: torch.Tensor,
         graph_context: torch.Tensor,
         allowed: torch.Tensor,
+        select: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """(batch, T, J): the candidate scores plus the two heads' logits of its parts."""
+        """(batch, T, J): the candidate scores plus the two heads' logits of its parts; with
+        `select` (batch, M) only those candidates, (batch, T, M)."""
         rows = context["rows"]
         prev_rows = rows.gather(1, prev_object[..., None].expand(*prev_object.shape, rows.shape[2]))
+        prepared = context["prepared"]
+        cand_action, cand_object = self.candidates.cand_action, self.candidates.cand_object
+        is_fail = self.fail_candidate
+        if select is not None:  # score only the selected candidates: per sample, gather
+            static, dist, ctx_proj, present = prepared
+            pick = lambda t: t.gather(1, select[..., None].expand(*select.shape, t.shape[2]))  # noqa: E731
+            prepared = (pick(static), pick(dist), ctx_proj, present.gather(1, select))
+            graph_context = graph_context.gather(
+                2, select[:, None].expand_as(graph_context[..., : select.shape[1]])
+            )
+            allowed = allowed.gather(2, select[:, None].expand_as(allowed[..., : select.shape[1]]))
+            cand_action, cand_object, is_fail = (
+                cand_action[select],
+                cand_object[select],
+                is_fail[select][:, None, :],  # (batch, 1, M)
+            )
         scores = self.candidates(
-            context["prepared"], out, last, has, prev_rows, graph_context, allowed, context
+            prepared, out, last, has, prev_rows, graph_context, allowed, context
         )
         scale, bias = self.fail_weight
         against = (bias - scale * context["feasible"])[:, None, None]  # (batch, 1, 1)
-        scores = scores + torch.where(self.fail_candidate, against, torch.zeros_like(against))
-        return (
-            scores
-            + logits[0][..., self.candidates.cand_action]
-            + logits[1][..., self.candidates.cand_object]
+        scores = scores + torch.where(is_fail, against, torch.zeros_like(against))
+        if select is None:
+            return scores + logits[0][..., cand_action] + logits[1][..., cand_object]
+        steps = logits[0].shape[1]
+        heads = logits[0].gather(2, cand_action[:, None].expand(-1, steps, -1)) + logits[1].gather(
+            2, cand_object[:, None].expand(-1, steps, -1)
         )
+        return scores + heads
 
     def _graph(
         self, graph: dict[str, torch.Tensor] | None, shape: tuple[int, ...]
@@ -371,9 +391,17 @@ class ActionLSTM(nn.Module):
         has = has.scatter(1, prev_action[:, None], 1.0)
         n_a = self.spec.n_actions
         cols = self.candidates.cand_table
+        restrict = False
         if graph is not None:  # the decoder's automaton rows are over atomic ids: take ours
-            graph = {k: v[:, cols] for k, v in graph.items()}
+            restrict = bool(graph.get("restrict", False))
+            graph = {k: v[:, cols] for k, v in graph.items() if k != "restrict"}
         graph_context, allowed = self._graph(graph, (prev_action.shape[0],))
+        select = None
+        if restrict:
+            # Constrained decoding takes an allowed candidate: score only those (a few of
+            # the J), the rest stay at NEG. The same numbers, a fraction of the work.
+            width = max(1, int(allowed.sum(dim=1).max()))
+            select = allowed.float().topk(width, dim=1).indices  # allowed ones first
         joint = self._candidate_logits(
             context,
             out,
@@ -383,7 +411,11 @@ class ActionLSTM(nn.Module):
             prev_object[:, None],
             graph_context[:, None],
             allowed[:, None],
-        )[:, 0]  # (batch, J)
+            select,
+        )[:, 0]  # (batch, J) or (batch, M)
+        if select is not None:
+            chosen = joint.masked_fill(~allowed.gather(1, select), NEG)
+            joint = joint.new_full(allowed.shape, NEG).scatter(1, select, chosen)
         table = joint.new_full((joint.shape[0], self.spec.n_actions * self.spec.n_objects + 1), NEG)
         table = table.index_copy(1, self.candidates.cand_table, F.log_softmax(joint, dim=-1))
         return table, (rnn_state, context, (last, has))

@@ -149,7 +149,8 @@ class CandidateScorer(nn.Module):
         # Alternatives compete: each candidate's distances minus the smallest among the
         # allowed candidates whose object is in the scene (the nearer of two sources...).
         rivals = allowed & present[:, None, :]
-        rivals = rivals | ~rivals.any(dim=-1, keepdim=True)  # nobody to compete with: all
+        # none of the allowed has its object in the scene: the allowed compete as they are
+        rivals = torch.where(rivals.any(dim=-1, keepdim=True), rivals, allowed)
         nearest = rel.masked_fill(~rivals[..., None], 1e3).amin(dim=2, keepdim=True)
         # relation, context_relation and margin are bias-free linears of distance vectors:
         # one product over their concatenation is the same sum, in one pass.
