@@ -13,8 +13,8 @@ is on val only; test and test_unseen are scored once, at the end.
 
 Writes DIR/bench.json, DIR/report.md, DIR/training_curves.png, DIR/learning_curve.png and the
 main models' checkpoints under DIR/models/. `--quick` runs the same code paths on a smaller
-schedule (15% of the pool, a quarter of test, a few epochs): minutes, for a smoke test, not
-for numbers.
+schedule (a fifth of the pool, a quarter of test, a few epochs): a couple of minutes, for a
+smoke test; its numbers are indicative only.
 """
 
 from __future__ import annotations
@@ -71,14 +71,14 @@ FULL = Schedule(
     curve_action_epochs=15,
 )
 QUICK = Schedule(
-    aog_epochs={"paper": 10, "ours": 15},
-    aog_aug_epochs={"paper": 2, "ours": 3},
-    action_epochs={"paper": 2, "ours": 3},
-    curriculum_k={"paper": 1, "ours": 1},
-    small_epochs=6,
-    pool=390,
+    aog_epochs={"paper": 10, "ours": 40},
+    aog_aug_epochs={"paper": 2, "ours": 6},
+    action_epochs={"paper": 3, "ours": 10},
+    curriculum_k={"paper": 1, "ours": 2},
+    small_epochs=20,
+    pool=520,
     curve_sizes=(50, 215),
-    curve_action_epochs=2,
+    curve_action_epochs=5,
     test_limit=240,
 )
 
