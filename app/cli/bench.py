@@ -4,8 +4,8 @@ Builds the benchmark splits for the seed (or reads them from --data, as `aogplan
 wrote them), trains the AOG-LSTM, generates the pool's samples, trains the Action-LSTM with
 the curriculum, every ablation and baseline, in the paper's configuration and in ours, and a
 learning curve; prints the report and writes DIR/bench.json, DIR/report.md and the figures.
-The full run takes about an hour on 2 cores; --quick runs the same code on a small schedule
-in minutes (a smoke test: its numbers mean little).
+The full run takes about 20 minutes on 2 cores (docs/benchmark.md is one); --quick runs the
+same code on a small schedule in about a minute and a half (a smoke test: indicative numbers).
 """
 
 from __future__ import annotations
