@@ -64,6 +64,11 @@ class Settings(BaseSettings):
     job_heartbeat_seconds: float = Field(default=5.0, gt=0)
     job_max_attempts: int = Field(default=3, ge=1)
     job_poll_seconds: float = Field(default=1.0, gt=0)
+    # Tests that watch a job's progress from outside (a browser polling once a second) need
+    # epochs that last long enough to be seen whatever the machine's speed.
+    job_min_epoch_seconds: float = Field(
+        default=0.0, ge=0, le=10, description="test only: the least wall time of one epoch"
+    )
 
     # The model registry.
     model_poll_seconds: float = Field(
@@ -86,6 +91,11 @@ class Settings(BaseSettings):
             from app.security.secret import check_production_secret
 
             check_production_secret(self.secret_key)
+        if self.job_min_epoch_seconds and self.environment != "test":
+            raise ValueError(
+                f"job_min_epoch_seconds ({self.job_min_epoch_seconds}) slows every training "
+                f"job down and is allowed only with environment=test, not {self.environment!r}"
+            )
         if self.job_heartbeat_seconds >= self.job_lease_seconds:
             raise ValueError(
                 f"job_heartbeat_seconds ({self.job_heartbeat_seconds}) must be shorter than "

@@ -203,6 +203,19 @@ def test_worker_trains_and_registers_a_model_with_progress_and_log(settings, dat
     assert any("registered aog_lstm v1 (active)" in line for line in logs(dataset, job_id))
 
 
+def test_paced_epochs_make_a_watched_job_last_and_are_refused_outside_tests(settings, dataset):
+    """job_min_epoch_seconds: each epoch's progress point is at least that far from the last."""
+    paced = settings.model_copy(update={"job_min_epoch_seconds": 0.2})
+    job_id = enqueue(dataset, "train_aog_lstm", {"config": {**TINY_AOG, "epochs": 4}})
+    assert Worker(paced, database=dataset).run_once()
+    done = job(dataset, job_id)
+    assert done.state == "succeeded", done.error
+    elapsed = [p["elapsed_s"] for p in done.progress["history"]]
+    assert all(b - a >= 0.19 for a, b in zip(elapsed, elapsed[1:], strict=False)), elapsed
+    with pytest.raises(ValueError, match="allowed only with environment=test"):
+        Settings(environment="development", data_dir=settings.data_dir, job_min_epoch_seconds=1)
+
+
 def test_a_job_without_data_fails_with_the_reason(settings, database, domain):
     job_id = enqueue(database, "train_aog_lstm")
     Worker(settings, database=database).run_once()

@@ -117,8 +117,13 @@ class JobContext:
 class _Callbacks:
     def __init__(self, ctx: JobContext, stage: str) -> None:
         self.ctx, self.stage = ctx, stage
+        self._epoch_started = time.monotonic()
 
     def on_epoch(self, epoch: int, total: int, loss: float, metrics: dict) -> None:
+        pace = self.ctx.settings.job_min_epoch_seconds
+        if pace:
+            time.sleep(max(0.0, self._epoch_started + pace - time.monotonic()))
+            self._epoch_started = time.monotonic()
         self.ctx.progress(
             epoch,
             total,

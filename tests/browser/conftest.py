@@ -71,6 +71,9 @@ def server(tmp_path_factory: pytest.TempPathFactory, chromium_present: None) -> 
         job_poll_seconds=0.2,
         job_heartbeat_seconds=0.5,
         job_lease_seconds=10.0,
+        # A training job of 100 epochs then runs at least 5 s: the jobs page, polling once a
+        # second, sees its progress bar between empty and full on any machine.
+        job_min_epoch_seconds=0.05,
     )
     prepare_database(settings)
     seed_small(settings)

@@ -12,7 +12,8 @@ from ui_helpers import screenshot
 
 pytestmark = pytest.mark.browser
 
-# A small AOG-LSTM on the seeded annotations: long enough (a few seconds) to be watched.
+# A small AOG-LSTM on the seeded annotations; the server paces epochs (job_min_epoch_seconds)
+# so that it lasts long enough to be watched.
 TINY = {
     "config": {"epochs": 100, "hidden": 16, "feature_hidden": 16, "val_every": 5, "ensemble": 1}
 }
