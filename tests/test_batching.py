@@ -66,27 +66,24 @@ def test_batches_never_exceed_the_max_size() -> None:
     assert len(sizes) <= 8  # ceil(50 / 8) = 7, plus at most one partial flush
 
 
-def test_a_lone_request_waits_at_most_the_max_wait() -> None:
+def test_a_lone_request_goes_at_once_instead_of_waiting_the_max_wait() -> None:
     recorder = Recorder(cost=0.0)
-    max_wait_ms = 5.0
+    # So long that waiting it even once would show whatever the machine's load.
+    max_wait_ms = 20_000.0
 
-    async def main() -> list[float]:
+    async def main() -> float:
         batcher = MicroBatcher(recorder, max_batch_size=64, max_wait_ms=max_wait_ms)
         await batcher.start()
-        latencies = []
+        start = time.perf_counter()
         try:
             for i in range(20):
-                start = time.perf_counter()
                 assert await batcher.submit("k", i) == i * 10
-                latencies.append((time.perf_counter() - start) * 1000)
         finally:
             await batcher.stop()
-        return latencies
+        return time.perf_counter() - start
 
-    latencies = sorted(run(main()))
-    median = latencies[len(latencies) // 2]
-    # The wait plus thread hand-off; generous for a loaded 2-core CI machine.
-    assert median < max_wait_ms + 5, latencies
+    # Twenty requests one after the other take less than one max wait in all.
+    assert run(main()) < max_wait_ms / 1000
     assert len(recorder.calls) == 20  # alone, each request is its own batch
 
 

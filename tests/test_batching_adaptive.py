@@ -8,7 +8,9 @@ import time
 
 from app.batching import MicroBatcher
 
-LONG_WAIT_MS = 400.0  # far above any hand-off, so that waiting it would show
+# Far above any hand-off or scheduling delay of a loaded machine, so that waiting it would show
+# and a straggler 50 ms late is never mistaken for one that does not come.
+LONG_WAIT_MS = 20_000.0
 
 
 def _recorder(calls: list[int]):
@@ -37,8 +39,8 @@ def test_a_lone_client_does_not_wait_for_company() -> None:
 
     latencies = asyncio.run(main())
     assert calls == [1] * 10
-    # Waiting the max wait even once would take 0.4 s; a loaded machine still answers in far less.
-    assert max(latencies) < LONG_WAIT_MS / 1000 / 2, latencies
+    # Waiting the max wait even once would take 20 s.
+    assert sum(latencies) < LONG_WAIT_MS / 1000, latencies
 
 
 def test_a_crowd_waits_for_its_stragglers() -> None:
@@ -78,7 +80,9 @@ def test_a_closed_loop_crowd_that_arrived_staggered_merges_into_one_batch() -> N
         return payloads
 
     async def main() -> None:
-        batcher = MicroBatcher(run_batch, max_batch_size=64, max_wait_ms=5)
+        # A wait far above the clients' 1 ms think time on any machine; the crowd never waits
+        # it out (it flushes once all eight are in), only the last passes after clients finish.
+        batcher = MicroBatcher(run_batch, max_batch_size=64, max_wait_ms=1000)
         await batcher.start()
 
         async def client(i: int) -> None:

@@ -380,11 +380,12 @@ def test_two_worker_processes_never_run_the_same_job(settings, dataset):
 
 def test_heartbeats_keep_a_long_job_alive_past_its_lease(settings, dataset):
     """A job that runs longer than its lease is not re-queued while its worker is alive."""
-    short = settings.model_copy(update={"job_lease_seconds": 1.0, "job_heartbeat_seconds": 0.2})
+    # A beat every 0.2 s against a 4 s lease: only a worker stalled for 4 s would lose it.
+    short = settings.model_copy(update={"job_lease_seconds": 4.0, "job_heartbeat_seconds": 0.2})
     job_id = enqueue(dataset, "train_aog_lstm", {"config": {**TINY_AOG, "epochs": 5000}})
     thread = _run_in_thread(Worker(short, database=dataset))
     wait_for(_started_training(dataset, job_id), 60, "training to start")
-    time.sleep(2.0)  # twice the lease
+    time.sleep(6.0)  # past the lease it was first given
     assert queue.claim(dataset, "intruder", lease_seconds=1) is None
     current = job(dataset, job_id)
     assert (current.state, current.attempts) == ("running", 1)

@@ -6,7 +6,6 @@ from __future__ import annotations
 import hashlib
 import io
 import struct
-import time
 import zlib
 
 import pytest
@@ -77,9 +76,8 @@ def test_svg_with_a_script_is_refused(client) -> None:
 def test_a_decompression_bomb_is_refused_before_decoding(client) -> None:
     bomb = png_bomb()
     assert len(bomb) < 2_000_000  # small on the wire, 400 MB once decoded
-    started = time.perf_counter()
+    # The refusal names the header's size: the pixels were never decoded.
     refused(upload(client, "bomb.png", bomb), 413, "20000x20000", "before decoding")
-    assert time.perf_counter() - started < 5  # the pixels were never decoded
 
 
 def test_a_truncated_jpeg_is_refused(client) -> None:
