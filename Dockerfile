@@ -14,13 +14,17 @@ WORKDIR /app
 ARG TORCH_INDEX=https://download.pytorch.org/whl/cpu
 RUN pip install --index-url "$TORCH_INDEX" torch==2.13.0
 
-COPY pyproject.toml README.md ./
+# A non-editable install: setup.py bundles templates/, static/ and migrations/ into the
+# package (app/_bundled/), so the installed service needs nothing from this folder; it is
+# removed afterwards to prove it.
+COPY pyproject.toml setup.py MANIFEST.in README.md ./
 COPY app ./app
 COPY ml ./ml
 COPY templates ./templates
 COPY static ./static
 COPY migrations ./migrations
-RUN pip install .
+RUN pip install . && cd / && rm -rf /app
+WORKDIR /data
 
 RUN useradd --create-home --uid 10001 aogplan \
     && mkdir -p /data && chown aogplan:aogplan /data

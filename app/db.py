@@ -136,7 +136,9 @@ def dispose_all() -> None:
 def _alembic_config(database: Database):  # type: ignore[no-untyped-def]
     from alembic.config import Config
 
-    config = Config(str(Path(__file__).resolve().parent.parent / "migrations" / "alembic.ini"))
+    from app.resources import MIGRATIONS_DIR
+
+    config = Config(str(MIGRATIONS_DIR / "alembic.ini"))
     config.set_main_option("sqlalchemy.url", database.url.replace("%", "%%"))
     return config
 
