@@ -13,6 +13,7 @@ import sys
 COMMAND_MODULES = [
     "app.cli.data",
     "app.cli.serve",
+    "app.cli.domain",
     "app.cli.db",
     "app.cli.jobs",
     "app.cli.models",
@@ -42,9 +43,11 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    from app.storage.errors import NotFound
+
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, PermissionError) as exc:
+    except (ValueError, FileNotFoundError, PermissionError, NotFound) as exc:
         # Errors a user can cause (bad files, bad values) end as one readable line.
         print(f"aogplan {args.command}: error: {exc}", file=sys.stderr)
         return 1

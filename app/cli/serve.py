@@ -1,14 +1,19 @@
-"""`aogplan serve [--host H] [--port P] [--demo]`: run the service (one uvicorn worker).
+"""`aogplan serve [--host H] [--port P] [--demo | --domain DIR]`: run the service (one uvicorn
+worker).
 
 `--demo` seeds the demo data (the household domain and the benchmark splits, images
-included) on first start, and lets POST /plan answer without an API key. Every other setting
-comes from the `AOGPLAN_*` environment (app/config.py).
+included) on first start, and lets POST /plan answer without an API key. `--domain DIR`
+installs that domain folder first (into an empty database on first start; later starts install
+it again, which changes nothing unless the files changed: see `aogplan domain install`).
+Without either, an empty database gets the bundled household domain. Every other setting comes
+from the `AOGPLAN_*` environment (app/config.py).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+from pathlib import Path
 from typing import Any
 
 
@@ -25,6 +30,12 @@ def register(subparsers: Any) -> None:
         "--demo",
         action="store_true",
         help="seed the demo data on first start; POST /plan needs no API key",
+    )
+    parser.add_argument(
+        "--domain",
+        type=Path,
+        metavar="DIR",
+        help="install this domain folder (vocabulary.json + *.aog) before serving",
     )
     parser.add_argument(
         "--log-level",
@@ -53,8 +64,14 @@ def run(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
     settings = Settings(plan_requires_key=False) if args.demo else Settings()
+    if args.demo and args.domain:
+        raise ValueError(
+            "--demo seeds the household domain; --domain DIR installs another: pick one"
+        )
     if args.demo:
         _seed_demo(settings)
+    if args.domain:
+        _install_domain(settings, args.domain)
     from app.security.bootstrap import login_notice
 
     print(login_notice(settings, f"http://{args.host}:{args.port}", demo=args.demo), flush=True)
@@ -69,3 +86,15 @@ def _seed_demo(settings: Any) -> None:
     from app.seed import seed_demo
 
     seed_demo(settings)
+
+
+def _install_domain(settings: Any, folder: Path) -> None:
+    from app.cli.domain import install_into
+    from app.db import get_database, upgrade
+
+    database = get_database(settings)
+    upgrade(database)
+    report = install_into(database, folder)
+    if report is None:
+        raise ValueError(f"--domain {folder}: the folder does not validate (problems above)")
+    print(report.summary(), flush=True)

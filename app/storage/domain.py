@@ -42,9 +42,17 @@ def _hash(data: Any) -> str:
     ).hexdigest()
 
 
-def install_domain(session: Session, domain: Domain) -> DomainRow:
-    """Store `domain` (idempotent): new tasks are added, a changed AOG becomes a new version."""
+def install_domain(
+    session: Session, domain: Domain, sources: dict[str, str] | None = None
+) -> DomainRow:
+    """Store `domain` (idempotent): new tasks are added, a changed AOG becomes a new version.
+
+    `sources` maps a task to its text in the AOG notation (its macros, then its statement),
+    kept on the version so that `aogplan domain export` writes back what was installed.
+    The checks that refuse an install (another domain, a missing task, a vocabulary entry in
+    use removed) are app.storage.domain_changes.install_checked's; this stores."""
     _memo(session).clear()
+    sources = sources or {}
     row = session.scalars(select(DomainRow).where(DomainRow.name == domain.name)).first()
     vocabulary = domain.vocabulary.to_dict()
     if row is None:
@@ -55,6 +63,8 @@ def install_domain(session: Session, domain: Domain) -> DomainRow:
         row.definition = dict(row.definition, vocabulary=vocabulary)
     existing = {t.name: t for t in session.scalars(select(Task).where(Task.domain_id == row.id))}
     for task_dict in domain.to_dict()["tasks"]:
+        if task_dict["name"] in sources:
+            task_dict["text"] = sources[task_dict["name"]]
         task = existing.get(task_dict["name"])
         if task is None:
             task = Task(
@@ -70,6 +80,14 @@ def install_domain(session: Session, domain: Domain) -> DomainRow:
         current = _current_version_row(session, task) if task.current_version else None
         if current is None or current.aog_hash != _hash(task_dict["aog"]):
             _add_version(session, task, task_dict, note="installed from the domain files")
+        else:
+            # The same graph with another title, seen flag or layout of its text: the version
+            # stays (annotations keep it); what it says about the task follows the files.
+            updated = dict(current.definition, title=task_dict["title"], seen=task_dict["seen"])
+            if "text" in task_dict:
+                updated["text"] = task_dict["text"]
+            if updated != current.definition:
+                current.definition = updated
         task.title, task.seen = task_dict["title"], task_dict["seen"]
     _refresh_definition(session, row)
     return row
@@ -136,7 +154,10 @@ def domain_row(session: Session) -> DomainRow:
         return memo["domain"]
     row = session.scalars(select(DomainRow).order_by(DomainRow.id).limit(1)).first()
     if row is None:
-        raise NotFound("domain", "installed; run `aogplan seed-demo` first")
+        raise NotFound(
+            "domain",
+            "installed: run `aogplan domain install DIR` (or `aogplan seed-demo` for the demo)",
+        )
     memo["domain"] = row
     return row
 

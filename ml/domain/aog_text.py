@@ -31,6 +31,9 @@ class _Tok:
     kind: str
     text: str
     line: int
+    column: int  # 1-based
+    start: int  # offsets in the text: a statement's source is text[start:end]
+    end: int
 
 
 @dataclass
@@ -39,6 +42,7 @@ class Expr:
     name: str = ""
     items: tuple[Expr, ...] = ()
     line: int = 0
+    column: int = 0
 
 
 @dataclass
@@ -47,6 +51,7 @@ class MacroDef:
     params: tuple[str, ...]
     body: Expr
     line: int
+    source: str = ""  # the statement as written
 
 
 @dataclass
@@ -57,24 +62,33 @@ class TaskDef:
     seen: bool
     body: Expr
     line: int
+    source: str = ""  # the statement as written
 
 
 def _tokenize(text: str, file: str) -> list[_Tok]:
-    tokens, pos, line = [], 0, 1
+    tokens, pos, line, line_start = [], 0, 1, 0
     while pos < len(text):
         m = _TOKEN.match(text, pos)
         if not m:
-            raise DomainError(f"line {line}: unexpected character {text[pos]!r}", file=file)
+            raise DomainError(
+                f"line {line}: unexpected character {text[pos]!r}",
+                file=file,
+                line=line,
+                column=pos - line_start + 1,
+            )
         if m.lastgroup:
-            tokens.append(_Tok(m.lastgroup, m.group(), line))
-        line += m.group().count("\n")
+            tokens.append(_Tok(m.lastgroup, m.group(), line, pos - line_start + 1, pos, m.end()))
+        newlines = m.group().count("\n")
+        if newlines:
+            line += newlines
+            line_start = pos + m.group().rindex("\n") + 1
         pos = m.end()
     return tokens
 
 
 class _Parser:
     def __init__(self, text: str, file: str) -> None:
-        self.file = file
+        self.file, self.text = file, text
         self.toks = _tokenize(text, file)
         self.i = 0
 
@@ -84,11 +98,16 @@ class _Parser:
 
     def error(self, problem: str) -> DomainError:
         tok = self.peek()
+        line, column = (tok.line, tok.column) if tok is not None else (0, 0)
         if tok is not None:
             where = f"line {tok.line}"
+        elif self.toks:
+            last = self.toks[-1]
+            line, column = last.line, last.column + len(last.text)
+            where = f"line {last.line} (end of file)"
         else:
-            where = f"line {self.toks[-1].line} (end of file)" if self.toks else "end of file"
-        return DomainError(f"{where}: {problem}", file=self.file)
+            where = "end of file"
+        return DomainError(f"{where}: {problem}", file=self.file, line=line, column=column)
 
     def take(self, text: str | None = None, kind: str | None = None) -> _Tok:
         tok = self.peek()
@@ -98,20 +117,38 @@ class _Parser:
         self.i += 1
         return tok
 
-    def statements(self) -> tuple[list[MacroDef], list[TaskDef]]:
+    def statements(
+        self, problems: list[DomainError] | None = None
+    ) -> tuple[list[MacroDef], list[TaskDef]]:
+        """Every statement; with `problems`, a bad one is recorded there and parsing goes on
+        at the next line that starts with a name in its first column (a statement's start)."""
         macros, tasks = [], []
         while self.peek() is not None:
             tok = self.peek()
-            if tok.kind == "name" and tok.text == "task":
-                tasks.append(self.task())
-            elif tok.kind == "name":
-                macros.append(self.macro())
-            else:
-                raise self.error(f"expected a macro or a task definition, found {tok.text!r}")
+            try:
+                if tok.kind == "name" and tok.text == "task":
+                    tasks.append(self.task())
+                elif tok.kind == "name":
+                    macros.append(self.macro())
+                else:
+                    raise self.error(f"expected a macro or a task definition, found {tok.text!r}")
+            except DomainError as exc:
+                if problems is None:
+                    raise
+                problems.append(exc)
+                self.i = max(self.i, self.toks.index(tok) + 1)
+                while self.peek() is not None and not (
+                    self.peek().column == 1 and self.peek().kind == "name"
+                ):
+                    self.i += 1
         return macros, tasks
 
+    def _source(self, first: _Tok) -> str:
+        return self.text[first.start : self.toks[self.i - 1].end]
+
     def task(self) -> TaskDef:
-        line = self.take("task").line
+        first = self.take("task")
+        line = first.line
         index = int(self.take(kind="int").text)
         name = self.take(kind="name").text
         title = self.take(kind="str").text.strip('"')
@@ -119,7 +156,8 @@ class _Parser:
         if seen_tok.text not in ("seen", "unseen"):
             raise self.error(f"expected 'seen' or 'unseen', found {seen_tok.text!r}")
         self.take("=")
-        return TaskDef(index, name, title, seen_tok.text == "seen", self.expr(), line)
+        body = self.expr()
+        return TaskDef(index, name, title, seen_tok.text == "seen", body, line, self._source(first))
 
     def macro(self) -> MacroDef:
         tok = self.take(kind="name")
@@ -132,27 +170,29 @@ class _Parser:
                 params.append(self.take(kind="name").text)
             self.take(")")
         self.take("=")
-        return MacroDef(tok.text, tuple(params), self.expr(), tok.line)
+        body = self.expr()
+        return MacroDef(tok.text, tuple(params), body, tok.line, self._source(tok))
 
     def expr(self) -> Expr:
         tok = self.peek()
         if tok is None:
             raise self.error("expected an expression")
         if tok.text == "A[":
-            return Expr("and", items=self.items("A[", "]", ","), line=tok.line)
+            return Expr("and", items=self.items("A[", "]", ","), line=tok.line, column=tok.column)
         if tok.text == "O{":
-            return Expr("or", items=self.items("O{", "}", "|"), line=tok.line)
+            return Expr("or", items=self.items("O{", "}", "|"), line=tok.line, column=tok.column)
         if tok.kind == "eps":
             self.take()
-            return Expr("and", line=tok.line)
+            return Expr("and", line=tok.line, column=tok.column)
         if tok.kind == "name":
             self.take()
             # A name directly followed by "(" is a call: a leaf or a macro use. A name on
             # the next line is a new statement, never a call.
             nxt = self.peek()
             if nxt is not None and nxt.text == "(" and nxt.line == tok.line:
-                return Expr("call", tok.text, self.items("(", ")", ","), line=tok.line)
-            return Expr("name", tok.text, line=tok.line)
+                items = self.items("(", ")", ",")
+                return Expr("call", tok.text, items, line=tok.line, column=tok.column)
+            return Expr("name", tok.text, line=tok.line, column=tok.column)
         raise self.error(f"expected an expression, found {tok.text!r}")
 
     def items(self, open_: str, close: str, sep: str) -> tuple[Expr, ...]:
@@ -169,14 +209,37 @@ class _Parser:
         return tuple(out)
 
 
-def parse_aog_text(text: str, file: str = "") -> tuple[list[MacroDef], list[TaskDef]]:
-    macros, tasks = _Parser(text, file).statements()
-    seen: set[str] = set()
+def parse_aog_text(
+    text: str, file: str = "", problems: list[DomainError] | None = None
+) -> tuple[list[MacroDef], list[TaskDef]]:
+    """Macros and tasks of one file. Without `problems` the first error is raised; with it,
+    every error is appended there and the statements that parsed are returned."""
+    try:
+        parser = _Parser(text, file)
+    except DomainError as exc:  # a character the notation does not have
+        if problems is None:
+            raise
+        problems.append(exc)
+        return [], []
+    macros, tasks = parser.statements(problems)
+    seen: dict[str, MacroDef] = {}
+    kept: list[MacroDef] = []
     for m in macros:
         if m.name in seen:
-            raise DomainError(f"line {m.line}: duplicate macro {m.name!r}", file=file)
-        seen.add(m.name)
-    return macros, tasks
+            error = DomainError(
+                f"line {m.line}: duplicate macro {m.name!r} (first defined on line "
+                f"{seen[m.name].line})",
+                file=file,
+                line=m.line,
+                column=1,
+            )
+            if problems is None:
+                raise error
+            problems.append(error)
+            continue
+        seen[m.name] = m
+        kept.append(m)
+    return kept, tasks
 
 
 def expand_task(task: TaskDef, macros: list[MacroDef], file: str = "") -> dict[str, Any]:
@@ -194,13 +257,21 @@ def expand_task(task: TaskDef, macros: list[MacroDef], file: str = "") -> dict[s
             macro = by_name[expr.name]
             if macro.name in stack:
                 chain = " -> ".join((*stack, macro.name))
-                raise DomainError(f"cycle in macros: {chain}", file=file, path=task.name)
+                raise DomainError(
+                    f"line {expr.line}: cycle in macros: {chain}",
+                    file=file,
+                    path=task.name,
+                    line=expr.line,
+                    column=expr.column,
+                )
             if len(expr.items) != len(macro.params):
                 raise DomainError(
                     f"line {expr.line}: macro {macro.name} takes {len(macro.params)} "
                     f"argument(s), got {len(expr.items)}",
                     file=file,
                     path=task.name,
+                    line=expr.line,
+                    column=expr.column,
                 )
             args = {p: _bind(a, env) for p, a in zip(macro.params, expr.items, strict=True)}
             shown = macro.name + (
@@ -209,7 +280,11 @@ def expand_task(task: TaskDef, macros: list[MacroDef], file: str = "") -> dict[s
             return emit(macro.body, args, node_id, (*stack, macro.name), label or shown)
         if expr.kind == "name":
             raise DomainError(
-                f"line {expr.line}: unknown macro {expr.name!r}", file=file, path=task.name
+                f"line {expr.line}: unknown macro {expr.name!r}",
+                file=file,
+                path=task.name,
+                line=expr.line,
+                column=expr.column,
             )
         if expr.kind == "call":
             if len(expr.items) != 1:
@@ -218,6 +293,8 @@ def expand_task(task: TaskDef, macros: list[MacroDef], file: str = "") -> dict[s
                     f"{len(expr.items)} arguments",
                     file=file,
                     path=task.name,
+                    line=expr.line,
+                    column=expr.column,
                 )
             obj, _ = _bind(expr.items[0], env)
             if obj.kind != "name":
@@ -225,6 +302,8 @@ def expand_task(task: TaskDef, macros: list[MacroDef], file: str = "") -> dict[s
                     f"line {expr.line}: the object of {expr.name}(...) must be a name",
                     file=file,
                     path=task.name,
+                    line=expr.line,
+                    column=expr.column,
                 )
             nodes.append({"id": node_id, "type": "leaf", "action": expr.name, "object": obj.name})
             return

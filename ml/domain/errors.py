@@ -10,8 +10,11 @@ from __future__ import annotations
 class DomainError(ValueError):
     """A domain or AOG file that does not validate: names the file, the node path, the problem."""
 
-    def __init__(self, problem: str, *, file: str = "", path: str = "") -> None:
+    def __init__(
+        self, problem: str, *, file: str = "", path: str = "", line: int = 0, column: int = 0
+    ) -> None:
         self.file, self.path, self.problem = file, path, problem
+        self.line, self.column = line, column  # 1-based where known, 0 where not
         where = ": ".join(p for p in (file, path) if p)
         super().__init__(f"{where}: {problem}" if where else problem)
 

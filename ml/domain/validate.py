@@ -1,0 +1,396 @@
+"""Checking a domain folder, a vocabulary or AOG text: every problem, with file, line and column.
+
+`load_domain` stops at the first problem; a person fixing a folder wants the whole list, each
+naming where it is and what is allowed. `check_domain_folder(DIR)` returns the built Domain
+when there is no problem, and every task's source text (the macros it uses, then its
+statement), which is what `aogplan domain export` writes back.
+
+    from ml.domain.validate import check_domain_folder
+    result = check_domain_folder("my-domain/")
+    for problem in result.problems:
+        print(problem)          # my-domain/tasks.aog:7:12: unknown action 'grab'; allowed: ...
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ml.domain.aog import AOG
+from ml.domain.aog_text import Expr, MacroDef, TaskDef, expand_task, parse_aog_text
+from ml.domain.domain import Domain, Task
+from ml.domain.errors import DomainError
+from ml.domain.vocabulary import TASK_FAIL, Vocabulary
+
+NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+VOCABULARY_KEYS = ("actions", "objects", "classes")
+
+
+@dataclass(frozen=True)
+class Problem:
+    file: str
+    line: int  # 1-based; 0 where the problem has no single line
+    column: int
+    message: str
+
+    def __str__(self) -> str:
+        where = self.file or "<input>"
+        if self.line:
+            where += f":{self.line}:{self.column or 1}"
+        return f"{where}: {self.message}"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "file": self.file,
+            "line": self.line,
+            "column": self.column,
+            "message": self.message,
+        }
+
+
+@dataclass
+class DomainCheck:
+    domain: Domain | None
+    problems: list[Problem] = field(default_factory=list)
+    sources: dict[str, str] = field(default_factory=dict)  # task name -> its text
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems and self.domain is not None
+
+
+def _from_error(exc: DomainError, file: str) -> Problem:
+    message = re.sub(r"^line \d+( \(end of file\))?: ", "", exc.problem)
+    if exc.path and exc.line == 0:
+        message = f"{exc.path}: {message}"
+    return Problem(exc.file or file, exc.line, exc.column, message)
+
+
+def _locate(text: str, needle: str, occurrence: int = 1) -> tuple[int, int]:
+    """Line and column of the n-th `"needle"` in a JSON text (0, 0 if absent)."""
+    pos = -1
+    for _ in range(occurrence):
+        pos = text.find(f'"{needle}"', pos + 1)
+        if pos < 0:
+            return 0, 0
+    line = text.count("\n", 0, pos) + 1
+    return line, pos - (text.rfind("\n", 0, pos) + 1) + 1
+
+
+# -- vocabulary ------------------------------------------------------------------------
+
+
+def check_vocabulary(
+    text: str, file: str = "vocabulary.json"
+) -> tuple[Vocabulary | None, Any, list[Problem]]:
+    """The vocabulary of a `vocabulary.json` text, its parsed JSON, and every problem."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        return None, None, [Problem(file, exc.lineno, exc.colno, f"not valid JSON: {exc.msg}")]
+    problems = check_vocabulary_data(data, file, text)
+    if problems:
+        return None, data, problems
+    return Vocabulary.from_dict(data, file=file), data, []
+
+
+def check_vocabulary_data(data: Any, file: str = "vocabulary", text: str = "") -> list[Problem]:
+    problems: list[Problem] = []
+
+    def add(message: str, needle: str = "", occurrence: int = 1) -> None:
+        line, column = _locate(text, needle, occurrence) if needle and text else (0, 0)
+        problems.append(Problem(file, line, column, message))
+
+    if not isinstance(data, dict):
+        add(f"the vocabulary is a JSON object with {', '.join(VOCABULARY_KEYS)}")
+        return problems
+    for key in VOCABULARY_KEYS:
+        if key not in data:
+            add(f"missing key {key!r}; a vocabulary has {', '.join(VOCABULARY_KEYS)}")
+    if "name" in data and not (isinstance(data["name"], str) and NAME.match(data["name"])):
+        add(f"name: {data['name']!r} is not a name (letters, digits, _)", "name")
+    names: dict[str, list[str]] = {}
+    for key, kind in (("actions", "action"), ("objects", "object")):
+        values = data.get(key)
+        if key not in data:
+            continue
+        if not isinstance(values, list):
+            add(f"{key}: a list of names, got {type(values).__name__}", key)
+            continue
+        count: dict[str, int] = {}
+        for value in values:
+            if not isinstance(value, str) or not NAME.match(value):
+                add(
+                    f"{key}: {value!r} is not a name (letters, digits, _; no digit first)",
+                    str(value) if isinstance(value, str) else key,
+                )
+                continue
+            count[value] = count.get(value, 0) + 1
+            if count[value] == 2:
+                add(f"{key}: duplicate {kind} {value!r}", value, 2)
+            if value == TASK_FAIL:
+                add(f"{key}: {TASK_FAIL!r} is reserved (every task may end in task_fail)", value)
+        names[key] = list(count)
+    classes = data.get("classes")
+    if "classes" in data and not isinstance(classes, dict):
+        add("classes: an object {class: {attribute: [values, default first]}}", "classes")
+    elif isinstance(classes, dict):
+        objects = names.get("objects", [])
+        for cls, attrs in classes.items():
+            if objects and cls not in objects:
+                add(
+                    f"classes: scene class {cls!r} is not one of the objects: {', '.join(objects)}",
+                    cls,
+                )
+            if attrs is None:
+                continue
+            if not isinstance(attrs, dict):
+                add(f"classes.{cls}: an object {{attribute: [values, default first]}}", cls)
+                continue
+            for attr, values in attrs.items():
+                if not NAME.match(attr):
+                    add(f"classes.{cls}: attribute {attr!r} is not a name", attr)
+                if not isinstance(values, list) or not values:
+                    add(
+                        f"classes.{cls}.{attr}: a non-empty list of values, the default first", attr
+                    )
+                    continue
+                bad = [v for v in values if not isinstance(v, str) or not v]
+                if bad:
+                    add(f"classes.{cls}.{attr}: values are non-empty strings, got {bad[0]!r}", attr)
+                elif len(set(values)) != len(values):
+                    dup = next(v for v in values if values.count(v) > 1)
+                    add(f"classes.{cls}.{attr}: duplicate value {dup!r}", attr)
+    return problems
+
+
+# -- AOG text ---------------------------------------------------------------------------
+
+
+def _leaf_problems(
+    expr: Expr,
+    vocabulary: Vocabulary,
+    macros: dict[str, MacroDef],
+    params: tuple[str, ...],
+    file: str,
+) -> list[Problem]:
+    """Unknown actions and objects in leaves, at their line and column."""
+    out: list[Problem] = []
+
+    def visit(e: Expr) -> None:
+        if e.kind == "call" and e.name not in macros:
+            if e.name == TASK_FAIL:
+                ok = (
+                    len(e.items) == 1 and e.items[0].kind == "name" and e.items[0].name == TASK_FAIL
+                )
+                if not ok:
+                    out.append(
+                        Problem(
+                            file, e.line, e.column, "the fail leaf is written task_fail(task_fail)"
+                        )
+                    )
+            elif e.name not in vocabulary.actions:
+                out.append(
+                    Problem(
+                        file,
+                        e.line,
+                        e.column,
+                        f"unknown action {e.name!r}; allowed: {', '.join(vocabulary.actions)}"
+                        f", {TASK_FAIL} (or a macro of this file)",
+                    )
+                )
+            if len(e.items) == 1 and e.items[0].kind == "name":
+                obj = e.items[0]
+                known = (
+                    obj.name in vocabulary.objects or obj.name in params or obj.name == TASK_FAIL
+                )
+                if not known and obj.name not in macros:
+                    out.append(
+                        Problem(
+                            file,
+                            obj.line,
+                            obj.column,
+                            f"unknown object {obj.name!r}; allowed: "
+                            f"{', '.join(vocabulary.objects)}",
+                        )
+                    )
+            for item in e.items:
+                if item.kind != "name":
+                    visit(item)
+            return
+        for item in e.items:
+            visit(item)
+
+    visit(expr)
+    return out
+
+
+def _macros_used(expr: Expr, macros: dict[str, MacroDef]) -> list[str]:
+    """Macro names `expr` uses, transitively, in first-use order (definitions before uses)."""
+    order: list[str] = []
+
+    def visit(e: Expr) -> None:
+        if e.kind in ("name", "call") and e.name in macros and e.name not in order:
+            order.append(e.name)
+            visit(macros[e.name].body)
+        for item in e.items:
+            visit(item)
+
+    visit(expr)
+    return order
+
+
+@dataclass
+class ParsedTask:
+    definition: TaskDef
+    aog: AOG | None
+    source: str
+
+
+def check_aog_text(
+    text: str, vocabulary: Vocabulary, file: str = ""
+) -> tuple[list[ParsedTask], list[Problem]]:
+    """Every task of one AOG text file, expanded and checked against `vocabulary`."""
+    errors: list[DomainError] = []
+    macros, tasks = parse_aog_text(text, file, errors)
+    problems = [_from_error(e, file) for e in errors]
+    by_name = {m.name: m for m in macros}
+    for m in macros:
+        if len(set(m.params)) != len(m.params):
+            problems.append(Problem(file, m.line, 1, f"macro {m.name}: a parameter is named twice"))
+        if m.name in vocabulary.actions and not m.params:
+            pass  # a parameterless macro named like an action is still a macro: allowed
+        problems.extend(_leaf_problems(m.body, vocabulary, by_name, m.params, file))
+    parsed: list[ParsedTask] = []
+    for t in tasks:
+        leaf_problems = _leaf_problems(t.body, vocabulary, by_name, (), file)
+        problems.extend(leaf_problems)
+        if t.index < 1:
+            problems.append(Problem(file, t.line, 1, f"task {t.name}: task numbers start at 1"))
+        aog = None
+        try:
+            aog = AOG.from_dict(
+                expand_task(t, macros, file=file), vocabulary, task=t.name, file=file
+            )
+            aog.parses()  # a graph with too many parses is refused here, not at training
+        except DomainError as exc:
+            if not leaf_problems:  # the leaf check already named these at their column
+                problem = _from_error(exc, file)
+                if not problem.line:
+                    problem = Problem(file, t.line, 1, f"task {t.name}: {problem.message}")
+                problems.append(problem)
+        except ValueError as exc:
+            problems.append(Problem(file, t.line, 1, f"task {t.name}: {exc}"))
+        used = sorted(_macros_used(t.body, by_name), key=lambda n: by_name[n].line)
+        source = "\n".join([*(by_name[n].source for n in used), t.source])
+        parsed.append(ParsedTask(t, aog, source))
+    return parsed, problems
+
+
+# -- a folder ---------------------------------------------------------------------------
+
+
+def check_domain_folder(folder: str | Path) -> DomainCheck:
+    folder = Path(folder)
+    result = DomainCheck(None)
+    if not folder.is_dir():
+        result.problems.append(Problem(str(folder), 0, 0, "not a folder"))
+        return result
+    vocab_file = folder / "vocabulary.json"
+    if not vocab_file.is_file():
+        result.problems.append(
+            Problem(str(folder), 0, 0, "missing vocabulary.json (actions, objects, classes)")
+        )
+        return result
+    try:
+        vocab_text = vocab_file.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        result.problems.append(Problem(str(vocab_file), 0, 0, "not UTF-8 text"))
+        return result
+    vocabulary, vocab_data, problems = check_vocabulary(vocab_text, str(vocab_file))
+    result.problems.extend(problems)
+    if vocabulary is None:
+        return result
+    aog_files = sorted(folder.glob("*.aog"))
+    json_tasks = folder / "tasks.json"
+    if not aog_files and not json_tasks.exists():
+        result.problems.append(
+            Problem(str(folder), 0, 0, "no tasks: expected one or more *.aog files")
+        )
+        return result
+    tasks: list[Task] = []
+    where: dict[str, tuple[str, int]] = {}
+    numbers: dict[int, tuple[str, str, int]] = {}
+    for path in aog_files:
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError:
+            result.problems.append(Problem(str(path), 0, 0, "not UTF-8 text"))
+            continue
+        parsed, problems = check_aog_text(text, vocabulary, str(path))
+        result.problems.extend(problems)
+        for p in parsed:
+            t = p.definition
+            if t.name in where:
+                first = where[t.name]
+                result.problems.append(
+                    Problem(
+                        str(path),
+                        t.line,
+                        1,
+                        f"duplicate task name {t.name!r} (also {first[0]}:{first[1]})",
+                    )
+                )
+                continue
+            if t.index in numbers:
+                other = numbers[t.index]
+                result.problems.append(
+                    Problem(
+                        str(path),
+                        t.line,
+                        1,
+                        f"task {t.name}: number {t.index} is already task {other[0]!r} "
+                        f"({other[1]}:{other[2]})",
+                    )
+                )
+                continue
+            where[t.name] = (str(path), t.line)
+            numbers[t.index] = (t.name, str(path), t.line)
+            result.sources[t.name] = p.source
+            if p.aog is not None:
+                tasks.append(Task(t.index, t.name, t.title, t.seen, p.aog))
+    if json_tasks.exists():
+        try:
+            data = json.loads(json_tasks.read_text(encoding="utf-8"))
+            data["vocabulary"] = vocab_data
+            for task in Domain.from_dict(data, file=str(json_tasks)).tasks.values():
+                if task.name in where or task.index in numbers:
+                    result.problems.append(
+                        Problem(
+                            str(json_tasks),
+                            0,
+                            0,
+                            f"task {task.name!r} (number {task.index}) is also in an .aog file",
+                        )
+                    )
+                    continue
+                where[task.name] = (str(json_tasks), 0)
+                numbers[task.index] = (task.name, str(json_tasks), 0)
+                tasks.append(task)
+        except json.JSONDecodeError as exc:
+            result.problems.append(
+                Problem(str(json_tasks), exc.lineno, exc.colno, f"not valid JSON: {exc.msg}")
+            )
+        except (DomainError, TypeError, AttributeError, KeyError) as exc:
+            result.problems.append(Problem(str(json_tasks), 0, 0, str(exc)))
+    if result.problems:
+        return result
+    name = vocab_data.get("name", folder.resolve().name)
+    try:
+        result.domain = Domain(name, vocabulary, tasks)
+    except DomainError as exc:
+        result.problems.append(_from_error(exc, str(folder)))
+    return result
