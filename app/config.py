@@ -58,6 +58,13 @@ class Settings(BaseSettings):
     # None = required (`aogplan serve --demo` passes False: the demo's /plan is open).
     plan_requires_key: bool | None = None
 
+    # How long a process trusts a valid API key or session cookie it has read from the
+    # database (app/security/credential_cache.py): the bound on how late a revocation made by
+    # another process takes effect here. 0 reads the database on every request.
+    auth_cache_seconds: float = Field(
+        default=1.0, ge=0, le=60, description="seconds a process trusts a checked credential"
+    )
+
     # The job queue (docs/service.md).
     worker_in_process: bool = Field(default=True, description="the service runs one worker")
     job_lease_seconds: float = Field(default=30.0, gt=0)

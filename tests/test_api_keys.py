@@ -7,6 +7,7 @@ import hashlib
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -181,6 +182,8 @@ def test_the_cli_prints_a_key_once_and_revokes_it(settings, tmp_path) -> None:
         assert client.post("/plan", json={}, headers=bearer(key)).status_code == 422
         key_id = listing.split()[0]
         subprocess.run([*run, "keys", "revoke", key_id], env=env, capture_output=True, check=True)
+        # Revoked by another process: this one trusts what it checked for at most the bound.
+        time.sleep(settings.auth_cache_seconds + 0.2)
         assert client.post("/plan", json={}, headers=bearer(key)).status_code == 401
     bad = subprocess.run(
         [*run, "keys", "create", "--scope", "root"], env=env, capture_output=True, text=True

@@ -13,6 +13,7 @@ field) -> 403. Key clients need no CSRF token: a browser never attaches a bearer
 
 from __future__ import annotations
 
+import time
 from typing import Any
 from urllib.parse import quote
 
@@ -22,6 +23,7 @@ from starlette.concurrency import run_in_threadpool
 from app.deps import Principal
 from app.errors import ApiError
 from app.security import accounts, tokens
+from app.security.credential_cache import CredentialCache, local_changes
 from app.security.permissions import ROLE_PERMISSIONS, SCOPE_PERMISSIONS
 from app.security.secret import session_secret
 
@@ -96,42 +98,76 @@ def secret_of(request: Request) -> str:
     return secret
 
 
-def _lookup(request: Request) -> Caller:
-    """Resolve the caller from the request's credentials (runs in a worker thread)."""
-    database = request.app.state.database
+def credential_cache(request: Request) -> CredentialCache:
+    state = request.app.state
+    cache = getattr(state, "credential_cache", None)
+    if cache is None:
+        cache = state.credential_cache = CredentialCache(state.settings.auth_cache_seconds)
+    return cache
+
+
+def _credential(request: Request) -> tuple[str, str | None] | None:
+    """(sha256 of the credential, the session token or None for a key); None: anonymous.
+
+    No I/O: a malformed Authorization header is a 401 here, a forged cookie is anonymous."""
     authorization = request.headers.get("authorization")
     if authorization is not None:
         scheme, _, raw = authorization.partition(" ")
         if scheme.lower() != "bearer" or not raw.strip():
             raise _unauthorized("the Authorization header must be 'Bearer <API key>'")
-        key = accounts.lookup_api_key(database, raw.strip())
-        if key is None:
-            raise _unauthorized("invalid or revoked API key")
-        key_id, prefix, scope = key
-        return Caller(prefix, kind="key", key_id=key_id, scope=scope)
+        return tokens.digest(raw.strip()), None
     cookie = request.cookies.get(SESSION_COOKIE)
     if cookie:
         token = tokens.unsign_session(secret_of(request), cookie)
         if token is not None:
-            with database.transaction(readonly=True) as session:
-                row = accounts.find_session(session, token)
-                if row is not None:
-                    return Caller(
-                        row.user.username,
-                        row.user.role,
-                        kind="user",
-                        user_id=row.user.id,
-                        session_token=token,
-                    )
-    return ANONYMOUS
+            return tokens.digest(token), token
+    return None
+
+
+def _lookup(request: Request, digest: str, session_token: str | None) -> Caller:
+    """Resolve the caller from the database, and cache it when valid (runs in a worker thread)."""
+    database = request.app.state.database
+    cache = credential_cache(request)
+    # The cache trusts an entry from the moment this read begins: a change committed after
+    # the read's snapshot is at most `seconds` older than the entry's end.
+    changes_before, read_started = local_changes(), time.monotonic()
+    if session_token is None:
+        raw = request.headers["authorization"].partition(" ")[2].strip()
+        key = accounts.lookup_api_key(database, raw)
+        if key is None:
+            raise _unauthorized("invalid or revoked API key")
+        key_id, prefix, scope = key
+        caller = Caller(prefix, kind="key", key_id=key_id, scope=scope)
+        cache.put(digest, caller, read_started, changes_before)
+        return caller
+    with database.transaction(readonly=True) as session:
+        row = accounts.find_session(session, session_token)
+        if row is None:
+            return ANONYMOUS
+        caller = Caller(
+            row.user.username,
+            row.user.role,
+            kind="user",
+            user_id=row.user.id,
+            session_token=session_token,
+        )
+        cache.put(digest, caller, read_started, changes_before, row.expires_at)
+        return caller
 
 
 async def caller_of(request: Request) -> Caller:
-    """The request's caller, resolved once per request."""
+    """The request's caller, resolved once per request (from the cache when it can be)."""
     caller = getattr(request.state, "principal", None)
     if isinstance(caller, Caller):
         return caller
-    caller = await run_in_threadpool(_lookup, request)
+    credential = _credential(request)
+    if credential is None:
+        caller = ANONYMOUS
+    else:
+        digest, session_token = credential
+        caller = credential_cache(request).get(digest)
+        if caller is None:
+            caller = await run_in_threadpool(_lookup, request, digest, session_token)
     request.state.principal = caller
     if caller.kind == "user":
         # What the templates show and send back (app/templating.py reads these).
