@@ -32,6 +32,7 @@ ROUTERS = [
     "app.routes.health",
     "app.routes.plan",
     "app.routes.tasks",
+    "app.routes.domain",
     "app.routes.scenes",
     "app.routes.annotations",
     "app.routes.samples",
@@ -123,7 +124,8 @@ def _start_services(app: FastAPI, settings: Settings) -> list[Any]:
     from app.jobs.worker import start_in_process_worker
     from app.storage import domain as stored_domain
     from app.storage.errors import NotFound
-    from ml.household import load_household
+    from ml.domain.validate import load_domain_with_sources
+    from ml.household import DOMAIN_DIR as HOUSEHOLD_DIR
 
     database = get_database(settings)
     if settings.migrate_on_start:
@@ -133,7 +135,7 @@ def _start_services(app: FastAPI, settings: Settings) -> list[Any]:
             domain = stored_domain.current_domain(session)
         except NotFound:
             # A fresh database serves the bundled household domain (`seed-demo` adds data).
-            stored_domain.install_domain(session, load_household())
+            stored_domain.install_domain(session, *load_domain_with_sources(HOUSEHOLD_DIR))
             domain = stored_domain.current_domain(session)
     registry.clean_stray_files(database, settings)
     models = registry.ModelCache(database, settings, domain)

@@ -53,12 +53,13 @@ def seed_demo(
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Load the household domain and the benchmark; returns what each split's import did."""
-    from ml.household import load_household
+    from ml.domain.validate import load_domain_with_sources
+    from ml.household import DOMAIN_DIR as HOUSEHOLD_DIR
 
     database = get_database(settings)
     upgrade(database)
     with database.transaction() as session:
-        install_domain(session, load_household())
+        install_domain(session, *load_domain_with_sources(HOUSEHOLD_DIR))
     folder = Path(benchmark_dir) if benchmark_dir else settings.benchmark_dir
     if not (folder / "stats.json").exists():
         from ml.household.dataset import build_benchmark

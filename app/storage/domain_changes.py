@@ -45,7 +45,8 @@ from app.storage.domain import (
 from app.storage.errors import Conflict, InvalidInput, NotFound
 from ml.domain.aog import AOG
 from ml.domain.domain import Domain
-from ml.domain.validate import Problem, check_aog_text, check_vocabulary_data
+from ml.domain.domain import Task as MlTask
+from ml.domain.validate import Problem, check_task_text, check_vocabulary_data, macro_library
 from ml.domain.vocabulary import Vocabulary
 
 
@@ -335,96 +336,105 @@ def replace_vocabulary(session: Session, data: Any) -> dict[str, Any]:
 # -- tasks ------------------------------------------------------------------------------
 
 
-def parse_task_text(
-    session: Session, text: str, *, name: str | None = None
-) -> tuple[Any, list[Problem]]:
-    """The one task an AOG text defines (macros allowed), checked against the vocabulary."""
-    vocabulary = current_domain(session).vocabulary
-    parsed, problems = check_aog_text(text, vocabulary, "aog")
-    if problems:
-        return None, problems
-    if len(parsed) != 1:
-        return None, [
-            Problem("aog", 0, 0, f"the text defines {len(parsed)} tasks; give exactly one")
-        ]
-    task = parsed[0]
-    if name is not None and task.definition.name != name:
-        return None, [
-            Problem(
-                "aog",
-                task.definition.line,
-                1,
-                f"the text defines task {task.definition.name!r}, not {name!r}",
-            )
-        ]
-    return task, []
+def stored_macros(session: Session) -> list[Any]:
+    """The macros of the stored tasks' texts: a new or edited task may use them as they are."""
+    texts = []
+    for task in session.scalars(select(Task).order_by(Task.index)):
+        text = _current(session, task).definition.get("text")
+        if text:
+            texts.append(text)
+    return macro_library(texts)
 
 
-def create_task(session: Session, text: str) -> TaskVersion:
-    """Add the task an AOG text defines (`task N name "title" seen = ...`)."""
-    task, problems = parse_task_text(session, text)
+def create_task(
+    session: Session, *, name: str, title: str, seen: bool, text: str, index: int | None = None
+) -> TaskVersion:
+    """Add a task from its AOG text (macros, then its graph); TaskTextInvalid, Conflict."""
+    row = domain_row(session)
+    tasks = list(session.scalars(select(Task).where(Task.domain_id == row.id)))
+    if any(t.name == name for t in tasks):
+        raise Conflict(f"task {name!r} exists; a new AOG for it is PUT /api/tasks/{name}")
+    if index is None:
+        index = max((t.index for t in tasks), default=0) + 1
+    other = next((t for t in tasks if t.index == index), None)
+    if other is not None:
+        raise Conflict(f"task number {index} is taken by {other.name!r}")
+    domain = current_domain(session)
+    parsed, problems = check_task_text(
+        text,
+        domain.vocabulary,
+        name=name,
+        index=index,
+        title=title,
+        seen=seen,
+        library=stored_macros(session),
+    )
     if problems:
         raise TaskTextInvalid(problems)
-    t = task.definition
-    row = domain_row(session)
-    if session.scalars(select(Task).where(Task.domain_id == row.id, Task.name == t.name)).first():
-        raise Conflict(f"task {t.name!r} exists; edit it with PUT /api/tasks/{t.name}")
-    other = session.scalars(
-        select(Task).where(Task.domain_id == row.id, Task.index == t.index)
-    ).first()
-    if other is not None:
-        raise Conflict(f"task number {t.index} is taken by {other.name!r}")
-    domain = current_domain(session)
-    vocabulary = domain.vocabulary
-    from ml.domain.domain import Task as MlTask
-
-    built = Domain(
-        domain.name,
-        vocabulary,
-        [*domain.tasks.values(), MlTask(t.index, t.name, t.title, t.seen, task.aog)],
+    t = parsed.definition
+    new_task = MlTask(t.index, t.name, t.title, t.seen, parsed.aog)
+    install_domain(
+        session,
+        Domain(domain.name, domain.vocabulary, [*domain.tasks.values(), new_task]),
+        {t.name: parsed.source},
     )
-    install_domain(session, built, {t.name: task.source})
     _memo(session).clear()
-    stored = get_task(session, t.name)
+    return _current(session, get_task(session, name))
+
+
+def _current(session: Session, task: Task) -> TaskVersion:
     return session.scalars(
         select(TaskVersion).where(
-            TaskVersion.task_id == stored.id, TaskVersion.version == stored.current_version
+            TaskVersion.task_id == task.id, TaskVersion.version == task.current_version
         )
     ).one()
 
 
 def edit_task(
-    session: Session, name: str, text: str, version: int | None
+    session: Session,
+    name: str,
+    text: str,
+    version: int,
+    *,
+    title: str | None = None,
+    seen: bool | None = None,
 ) -> tuple[TaskVersion, bool]:
-    """A new AOG version of `name` from its text; Conflict if `version` is not the current one.
-    Returns the current version and whether it is new (an unchanged AOG adds none)."""
+    """A new AOG version of `name` from its text; Conflict when `version` is not the current
+    one (someone saved meanwhile). Returns the current version and whether it is new (an
+    unchanged graph adds none)."""
     stored = get_task(session, name)
-    if version is not None and version != stored.current_version:
+    if version != stored.current_version:
         raise Conflict(
-            f"task {name!r} is at version {stored.current_version}, not {version}: someone "
-            "saved it meanwhile; reload and edit again",
+            f"task {name!r} is at version {stored.current_version}, not {version}: it was "
+            "saved meanwhile; reload it and edit again",
             {"version": stored.current_version},
         )
-    task, problems = parse_task_text(session, text, name=name)
+    title = stored.title if title is None else title
+    seen = stored.seen if seen is None else seen
+    parsed, problems = check_task_text(
+        text,
+        current_domain(session).vocabulary,
+        name=name,
+        index=stored.index,
+        title=title,
+        seen=seen,
+        library=stored_macros(session),
+    )
     if problems:
         raise TaskTextInvalid(problems)
-    t = task.definition
+    t = parsed.definition
     if t.index != stored.index:
         raise TaskTextInvalid(
             [Problem("aog", t.line, 1, f"task {name} keeps its number {stored.index}")]
         )
-    current = session.scalars(
-        select(TaskVersion).where(
-            TaskVersion.task_id == stored.id, TaskVersion.version == stored.current_version
-        )
-    ).one()
+    current = _current(session, stored)
     task_dict = {
         "index": t.index,
         "name": t.name,
         "title": t.title,
         "seen": t.seen,
-        "aog": task.aog.to_dict(),
-        "text": task.source,
+        "aog": parsed.aog.to_dict(),
+        "text": parsed.source,
     }
     stored.title, stored.seen = t.title, t.seen
     if current.aog_hash == _hash(task_dict["aog"]):

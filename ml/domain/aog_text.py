@@ -91,6 +91,10 @@ class _Parser:
         self.file, self.text = file, text
         self.toks = _tokenize(text, file)
         self.i = 0
+        # A task edited on its own (the API, the editor): macros, then its graph, no header.
+        self.allow_body = False
+        self.body: Expr | None = None
+        self.body_source = ""
 
     def peek(self, offset: int = 0) -> _Tok | None:
         j = self.i + offset
@@ -128,6 +132,11 @@ class _Parser:
             try:
                 if tok.kind == "name" and tok.text == "task":
                     tasks.append(self.task())
+                elif self.allow_body and not self._is_definition():
+                    if self.body is not None:
+                        raise self.error("a second graph: the text holds one task's graph")
+                    self.body = self.expr()
+                    self.body_source = self._source(tok)
                 elif tok.kind == "name":
                     macros.append(self.macro())
                 else:
@@ -142,6 +151,22 @@ class _Parser:
                 ):
                     self.i += 1
         return macros, tasks
+
+    def _is_definition(self) -> bool:
+        """Whether a macro definition starts here (`Name =` or `Name(P, ...) =`)."""
+        tok, nxt = self.peek(), self.peek(1)
+        if tok is None or tok.kind != "name" or nxt is None:
+            return False
+        if nxt.text == "=":
+            return True
+        if nxt.text != "(":
+            return False
+        j = self.i + 2
+        while j < len(self.toks) and self.toks[j].text != ")":
+            if self.toks[j].kind not in ("name",) and self.toks[j].text != ",":
+                return False
+            j += 1
+        return j + 1 < len(self.toks) and self.toks[j + 1].text == "="
 
     def _source(self, first: _Tok) -> str:
         return self.text[first.start : self.toks[self.i - 1].end]
@@ -222,6 +247,12 @@ def parse_aog_text(
         problems.append(exc)
         return [], []
     macros, tasks = parser.statements(problems)
+    return _distinct_macros(macros, file, problems), tasks
+
+
+def _distinct_macros(
+    macros: list[MacroDef], file: str, problems: list[DomainError] | None
+) -> list[MacroDef]:
     seen: dict[str, MacroDef] = {}
     kept: list[MacroDef] = []
     for m in macros:
@@ -239,7 +270,25 @@ def parse_aog_text(
             continue
         seen[m.name] = m
         kept.append(m)
-    return kept, tasks
+    return kept
+
+
+def parse_task_graph(
+    text: str, file: str = "", problems: list[DomainError] | None = None
+) -> tuple[list[MacroDef], list[TaskDef], Expr | None, str]:
+    """Macros and either task statements or one bare graph expression (what an editor holds
+    for one task: `Reach(X) = O{ move_to(X) | ε }` lines, then `Task(A[ ... ])`). Returns
+    (macros, tasks, body, the body's source)."""
+    try:
+        parser = _Parser(text, file)
+    except DomainError as exc:
+        if problems is None:
+            raise
+        problems.append(exc)
+        return [], [], None, ""
+    parser.allow_body = True
+    macros, tasks = parser.statements(problems)
+    return _distinct_macros(macros, file, problems), tasks, parser.body, parser.body_source
 
 
 def expand_task(task: TaskDef, macros: list[MacroDef], file: str = "") -> dict[str, Any]:

@@ -20,7 +20,14 @@ from pathlib import Path
 from typing import Any
 
 from ml.domain.aog import AOG
-from ml.domain.aog_text import Expr, MacroDef, TaskDef, expand_task, parse_aog_text
+from ml.domain.aog_text import (
+    Expr,
+    MacroDef,
+    TaskDef,
+    expand_task,
+    parse_aog_text,
+    parse_task_graph,
+)
 from ml.domain.domain import Domain, Task
 from ml.domain.errors import DomainError
 from ml.domain.vocabulary import TASK_FAIL, Vocabulary
@@ -257,7 +264,83 @@ def check_aog_text(
     errors: list[DomainError] = []
     macros, tasks = parse_aog_text(text, file, errors)
     problems = [_from_error(e, file) for e in errors]
-    by_name = {m.name: m for m in macros}
+    return _check_tasks(macros, tasks, vocabulary, file, problems), problems
+
+
+def check_task_text(
+    text: str,
+    vocabulary: Vocabulary,
+    *,
+    name: str,
+    index: int,
+    title: str,
+    seen: bool,
+    file: str = "aog",
+    library: list[MacroDef] = (),  # type: ignore[assignment]
+) -> tuple[ParsedTask | None, list[Problem]]:
+    """One task from an editor's text: macros, then either its graph (`Task(A[ ... ])`) or a
+    `task N name "title" seen = ...` statement for `name`. The task as parsed, or problems.
+
+    `library`: macros the text may use without defining them (those of the stored tasks); a
+    macro the text defines wins over the library's of the same name."""
+    errors: list[DomainError] = []
+    macros, tasks, body, body_source = parse_task_graph(text, file, errors)
+    problems = [_from_error(e, file) for e in errors]
+    own = {m.name for m in macros}
+    borrowed = [m for m in library if m.name not in own]
+    if body is not None:
+        if tasks:
+            problems.append(
+                Problem(file, tasks[0].line, 1, "give the graph or a task statement, not both")
+            )
+        header = f'task {index} {name} "{title}" {"seen" if seen else "unseen"} =\n    '
+        tasks = [TaskDef(index, name, title, seen, body, body.line, header + body_source)]
+    elif len(tasks) > 1:
+        problems.append(Problem(file, tasks[1].line, 1, "the text holds one task; found more"))
+    elif not tasks:
+        if not problems:
+            problems.append(
+                Problem(
+                    file, 0, 0, "no graph: end the text with the task's graph, e.g. Task(A[ ... ])"
+                )
+            )
+        return None, problems
+    elif tasks[0].name != name:
+        problems.append(
+            Problem(
+                file, tasks[0].line, 1, f"the statement is for task {tasks[0].name!r}, not {name!r}"
+            )
+        )
+    if problems:
+        return None, problems
+    parsed = _check_tasks(macros, tasks, vocabulary, file, problems, borrowed)
+    if problems:
+        return None, problems
+    return parsed[0], []
+
+
+def macro_library(texts: list[str]) -> list[MacroDef]:
+    """The macros of stored task texts, the first definition of each name."""
+    out: dict[str, MacroDef] = {}
+    for text in texts:
+        try:
+            macros, _ = parse_aog_text(text)
+        except DomainError:
+            continue
+        for m in macros:
+            out.setdefault(m.name, m)
+    return list(out.values())
+
+
+def _check_tasks(
+    macros: list[MacroDef],
+    tasks: list[TaskDef],
+    vocabulary: Vocabulary,
+    file: str,
+    problems: list[Problem],
+    borrowed: list[MacroDef] = (),  # type: ignore[assignment]
+) -> list[ParsedTask]:
+    by_name = {m.name: m for m in [*macros, *borrowed]}
     for m in macros:
         if len(set(m.params)) != len(m.params):
             problems.append(Problem(file, m.line, 1, f"macro {m.name}: a parameter is named twice"))
@@ -273,7 +356,10 @@ def check_aog_text(
         aog = None
         try:
             aog = AOG.from_dict(
-                expand_task(t, macros, file=file), vocabulary, task=t.name, file=file
+                expand_task(t, list(by_name.values()), file=file),
+                vocabulary,
+                task=t.name,
+                file=file,
             )
             aog.parses()  # a graph with too many parses is refused here, not at training
         except DomainError as exc:
@@ -284,10 +370,11 @@ def check_aog_text(
                 problems.append(problem)
         except ValueError as exc:
             problems.append(Problem(file, t.line, 1, f"task {t.name}: {exc}"))
-        used = sorted(_macros_used(t.body, by_name), key=lambda n: by_name[n].line)
+        own_order = {m.name: i for i, m in enumerate([*macros, *borrowed])}
+        used = sorted(_macros_used(t.body, by_name), key=lambda n: own_order[n])
         source = "\n".join([*(by_name[n].source for n in used), t.source])
         parsed.append(ParsedTask(t, aog, source))
-    return parsed, problems
+    return parsed
 
 
 # -- a folder ---------------------------------------------------------------------------
@@ -394,3 +481,11 @@ def check_domain_folder(folder: str | Path) -> DomainCheck:
     except DomainError as exc:
         result.problems.append(_from_error(exc, str(folder)))
     return result
+
+
+def load_domain_with_sources(folder: str | Path) -> tuple[Domain, dict[str, str]]:
+    """The domain of a folder and its tasks' texts; DomainError naming every problem."""
+    result = check_domain_folder(folder)
+    if result.problems or result.domain is None:
+        raise DomainError("; ".join(str(p) for p in result.problems), file=str(folder))
+    return result.domain, result.sources
