@@ -27,7 +27,7 @@ MAX_EXAMPLES = 10
 # The spec is the app's own; building the app does not start it (no database is touched).
 _SPEC_APP = create_app(make_settings(Path(tempfile.mkdtemp(prefix="aogplan-spec-"))))
 schema = schemathesis.openapi.from_dict(_SPEC_APP.openapi())
-ADMIN_PATHS = ("/api/users", "/api/keys")
+ADMIN_PATHS = ("/api/users", "/api/keys", "/api/domain")
 CHECKS = [
     st_checks.not_a_server_error,
     st_checks.status_code_conformance,
@@ -61,7 +61,9 @@ def server(tmp_path_factory):
 )
 def test_the_api_keeps_its_own_contract(case, server) -> None:
     base, key_headers, admin_headers = server
-    admin = case.path.startswith(ADMIN_PATHS)
+    admin = case.path.startswith(ADMIN_PATHS) or (
+        case.path.startswith("/api/tasks") and case.method.upper() != "GET"
+    )
     headers = dict(admin_headers if admin else key_headers)
     response = case.call(base_url=base, headers=headers, timeout=30)
     checks = CHECKS

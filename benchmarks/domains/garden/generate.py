@@ -14,8 +14,9 @@ pool.jsonl (unlabeled, `choices: null`, 260 per task, unseen tasks included), te
   one nearest to the agent now;
 - the root O{ plan | task_fail }: the plan iff it executes.
 
-A scene whose closest call is within MIN_MARGIN of going the other way is drawn again, as in
-the household benchmark: a label that a hair's breadth decides is noise, not knowledge.
+A scene whose closest call is within MIN_MARGIN of going the other way is drawn again, and a
+task's scenes follow the household benchmark's balance rules (15% infeasible; every branch of
+every or-node in at least 10% of the scenes that reach it), redrawn until they do.
 """
 
 from __future__ import annotations
@@ -58,6 +59,9 @@ P_OTHER = {
 P_MISSING = 0.07  # each object a task names is left out of its scene this often
 P_NEAR = 0.45  # an object is placed within R of the one before it on the task's route
 P_DISTRACTOR = 0.25
+FAIL_SHARE = 0.15  # of a task's scenes, infeasible ones
+MIN_BALANCED = 10  # smaller sets are not balance-checked
+MIN_BRANCH_SHARE = 0.1
 
 
 class Failed(Exception):
@@ -267,6 +271,40 @@ def draw_scene(rng: random.Random, domain: Domain, task: str) -> dict[str, Any]:
     return {"objects": objects, "agent": {"x": agent[0], "y": agent[1]}}
 
 
+def _draw_task(domain: Domain, task: Any, n: int, stream: int) -> list[tuple[Any, Any, Any]]:
+    """n labeled scenes for one task: FAIL_SHARE of them infeasible, and (from MIN_BALANCED
+    scenes on) every branch of every or-node chosen in at least MIN_BRANCH_SHARE of the
+    scenes that reach it: the balance rules of the household benchmark (spec §6)."""
+    k = round(FAIL_SHARE * n) if n >= MIN_BALANCED else None
+    for attempt in range(200):
+        rng = random.Random(stream * 7919 + attempt)
+        feasible: list[tuple[Any, Any, Any]] = []
+        infeasible: list[tuple[Any, Any, Any]] = []
+        while len(feasible) + len(infeasible) < n:
+            scene = draw_scene(rng, domain, task.name)
+            choices, plan, margin = label(task.aog, scene)
+            if margin < MIN_MARGIN:
+                continue
+            bucket = infeasible if plan == [TASK_FAIL_ACTION] else feasible
+            if k is not None and len(bucket) >= (k if bucket is infeasible else n - k):
+                continue
+            bucket.append((scene, choices, plan))
+        drawn = feasible + infeasible
+        rng.shuffle(drawn)
+        if k is None or _balanced(task.aog, [c for _, c, _ in drawn]):
+            return drawn
+    raise RuntimeError(f"{task.name}: no balanced draw of {n} scenes")
+
+
+def _balanced(aog: AOG, labels: list[list[int]]) -> bool:
+    counts: dict[int, list[int]] = {}
+    for choices in labels:
+        walk = aog.walk(choices)
+        for or_node, branch in zip(walk.or_nodes, choices, strict=True):
+            counts.setdefault(or_node, [0] * aog.n_branches(or_node))[branch] += 1
+    return all(c >= MIN_BRANCH_SHARE * sum(row) for row in counts.values() for c in row)
+
+
 def build(seed: int, domain: Domain | None = None, sizes: dict[str, int] | None = None):
     """split -> rows (dicts in the import format)."""
     domain = domain or load_domain(FOLDER)
@@ -282,14 +320,8 @@ def build(seed: int, domain: Domain | None = None, sizes: dict[str, int] | None 
             )
             if not wanted:
                 continue
-            rng = random.Random(seed * 1_000_003 + SPLIT_CODES[split] * 1_009 + task.index)
-            n = 0
-            while n < per_task:
-                scene = draw_scene(rng, domain, task.name)
-                choices, plan, margin = label(task.aog, scene)
-                if margin < MIN_MARGIN:
-                    continue
-                n += 1
+            stream = seed * 1_000_003 + SPLIT_CODES[split] * 1_009 + task.index
+            for scene, choices, plan in _draw_task(domain, task, per_task, stream):
                 labeled = split != "pool"
                 rows.append(
                     {
