@@ -24,7 +24,8 @@ class Settings(BaseSettings):
 
     environment: Environment = "development"
     data_dir: Path = Field(
-        default=Path("var"), description="images, checkpoints, the SQLite file, benchmark files"
+        default=Path("var"),
+        description="the SQLite file, benchmark files, a cache of stored images and checkpoints",
     )
     database_url: str = Field(
         default="",
@@ -80,6 +81,13 @@ class Settings(BaseSettings):
     # The model registry.
     model_poll_seconds: float = Field(
         default=2.0, ge=0, description="how often a serving process looks for a new active model"
+    )
+
+    # The shared artifact store (app/storage/blobs.py).
+    blob_grace_seconds: float = Field(
+        default=3600.0,
+        ge=0,
+        description="how long unreferenced checkpoint/image bytes stay before they are deleted",
     )
 
     @field_validator("data_dir")

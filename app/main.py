@@ -122,6 +122,7 @@ def _start_services(app: FastAPI, settings: Settings) -> list[Any]:
     from app import registry
     from app.db import upgrade
     from app.jobs.worker import start_in_process_worker
+    from app.storage import blobs
     from app.storage import domain as stored_domain
     from app.storage.errors import NotFound
     from ml.domain.validate import load_domain_with_sources
@@ -138,6 +139,7 @@ def _start_services(app: FastAPI, settings: Settings) -> list[Any]:
             stored_domain.install_domain(session, *load_domain_with_sources(HOUSEHOLD_DIR))
             domain = stored_domain.current_domain(session)
     registry.clean_stray_files(database, settings)
+    blobs.collect_garbage(database, grace_seconds=settings.blob_grace_seconds)
     models = registry.ModelCache(database, settings, domain)
     try:
         models.refresh()

@@ -22,6 +22,7 @@ from sqlalchemy import (
     ForeignKey,
     Index,
     Integer,
+    LargeBinary,
     MetaData,
     String,
     Text,
@@ -37,6 +38,7 @@ REVIEW_STATES = ("pending", "accepted", "corrected", "rejected")
 JOB_STATES = ("queued", "running", "succeeded", "failed", "cancelled")
 JOB_ACTIVE_STATES = ("queued", "running")
 MODEL_KINDS = ("aog_lstm", "action_lstm")
+BLOB_KINDS = ("checkpoint", "image")
 
 
 def utcnow() -> dt.datetime:
@@ -333,6 +335,22 @@ class ModelVersion(Base):
     active: Mapped[bool] = mapped_column(Boolean, default=False)
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
     activated_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime)
+
+
+class Blob(Base):
+    """Bytes every process sharing the database can read: model checkpoints and scene images,
+    stored once under their sha256 (app/storage/blobs.py). Local files are only a cache."""
+
+    __tablename__ = "blobs"
+
+    sha256: Mapped[str] = mapped_column(String(64), primary_key=True)
+    kind: Mapped[str] = mapped_column(String(20))  # BLOB_KINDS
+    size_bytes: Mapped[int] = mapped_column(Integer)
+    data: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)  # BLOB / bytea
+    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
+    # The last write that referred to these bytes; unreferenced blobs are deleted only once
+    # this is older than the grace period (a writer may be about to refer to them).
+    touched_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
 
 
 # The security layer's tables (users, login sessions, API keys, login attempts) live in their

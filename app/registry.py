@@ -1,11 +1,14 @@
 """The model registry: every trained model is a numbered version of its kind; one is active.
 
-Writing a version is two steps, in this order, so the registry never points at a missing or
-partial file:
+A checkpoint's bytes live in the shared store (app/storage/blobs.py: the database every
+server and worker shares); `<data_dir>/models/<kind>/` is only this machine's cache of them.
+Writing a version:
 1. the checkpoint is written by `ml.checkpoint.save_checkpoint` (temp name, fsync, rename)
-   under `<data_dir>/models/<kind>/`, and its sha256 is returned;
-2. one transaction inserts the version row (and, if asked, makes it the active one).
-A crash after 1 and before 2 leaves an unreferenced file and no row; `clean_stray_files()`
+   into the local cache, and its sha256 is returned;
+2. one transaction checks the job's lease (a worker whose lease ended registers nothing),
+   stores the bytes, inserts the version row and, if asked, makes it the active one. A version
+   row therefore never exists without its bytes, and a lost lease changes nothing.
+A crash after 1 and before 2 leaves an unreferenced cache file and no row; `clean_stray_files()`
 (run when the service or a worker starts) removes such files and temp files.
 
 `ModelCache` is what a serving process holds: the loaded active model of each kind. A poller
@@ -23,7 +26,7 @@ import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sqlalchemy import func, select, text, update
 from sqlalchemy.orm import Session
@@ -31,7 +34,11 @@ from sqlalchemy.orm import Session
 from app.config import Settings
 from app.db import Database
 from app.models import MODEL_KINDS, ModelVersion, utcnow
+from app.storage import blobs
 from app.storage.errors import Conflict, InvalidInput, NotFound
+
+if TYPE_CHECKING:
+    from app.jobs.queue import Claim
 
 log = logging.getLogger(__name__)
 
@@ -155,11 +162,14 @@ def save_model(
     job_id: int | None = None,
     activate: bool = False,
     step: int = 0,
+    lease: Claim | None = None,
     before_record: Callable[[Path], None] | None = None,
 ) -> ModelVersion:
-    """Write the checkpoint, then record the version (see the module docstring).
+    """Write the checkpoint, then store and record the version (see the module docstring).
 
-    `before_record` runs between the two steps (tests use it to crash right there).
+    `lease`: the job's claim; the version is recorded only while it still holds (LeaseLost
+    otherwise, and nothing is recorded). `before_record` runs between the two steps (tests use
+    it to crash, or to lose the lease, right there).
     """
     relative, checksum, size = write_checkpoint(
         settings, kind, model, domain=domain, step=step, metrics=metrics.get("val", metrics)
@@ -168,6 +178,15 @@ def save_model(
         before_record(settings.data_dir / relative)
     try:
         with database.transaction() as session:
+            if lease is not None:
+                from app.jobs.queue import check_lease
+
+                # In this transaction, before any write: on PostgreSQL the job row stays
+                # locked until the commit, so the lease cannot be taken over in between.
+                check_lease(session, lease)
+            blobs.put_file(
+                session, settings.data_dir / relative, kind="checkpoint", expected_sha256=checksum
+            )
             version = record_version(
                 session,
                 kind=kind,
@@ -240,21 +259,44 @@ def _make_active(session: Session, version: ModelVersion) -> None:
     session.flush()
 
 
-def activate(session: Session, settings: Settings, kind: str, version: int) -> ModelVersion:
-    """Make `version` the active one of its kind, after checking its file is whole."""
-    row = get_version(session, kind, version)
+def ensure_stored(session: Session, settings: Settings, row: ModelVersion) -> None:
+    """Conflict unless the version's checkpoint is whole in the shared store.
+
+    A version from before the store (its file only in this data directory) is stored now,
+    once its file matches the checksum: what `aogplan db migrate-artifacts` does for all.
+    """
+    label = f"{row.kind} version {row.version}"
+    if blobs.exists(session, row.checksum):
+        try:
+            blobs.read(session, row.checksum)
+        except ValueError:
+            raise Conflict(
+                f"{label}: its checkpoint in the shared store does not match the stored checksum "
+                "(corrupt); refusing to activate it",
+                version_public(row),
+            ) from None
+        blobs.touch(session, row.checksum)
+        return
     path = settings.data_dir / row.checkpoint
     if not path.is_file():
         raise Conflict(
-            f"{kind} version {version}: its checkpoint {row.checkpoint} is missing",
+            f"{label}: its checkpoint {row.checkpoint} is missing (neither in the shared store "
+            "nor in this data directory)",
             version_public(row),
         )
     if sha256_of(path) != row.checksum:
         raise Conflict(
-            f"{kind} version {version}: its checkpoint {row.checkpoint} does not match the stored "
-            "checksum (corrupt or replaced); refusing to activate it",
+            f"{label}: its checkpoint {row.checkpoint} does not match the stored checksum "
+            "(corrupt or replaced); refusing to activate it",
             version_public(row),
         )
+    blobs.put_file(session, path, kind="checkpoint", expected_sha256=row.checksum)
+
+
+def activate(session: Session, settings: Settings, kind: str, version: int) -> ModelVersion:
+    """Make `version` the active one of its kind, after checking its checkpoint is whole."""
+    row = get_version(session, kind, version)
+    ensure_stored(session, settings, row)
     if not row.active:
         _make_active(session, row)
     return row
@@ -318,12 +360,19 @@ class LoadedModel:
 
 
 def load_version_file(settings: Settings, row: ModelVersion, domain: Any) -> Any:
-    """Load a version's checkpoint after checking its checksum."""
+    """Load a version's checkpoint: from the local cache when it matches the checksum, else
+    fetched from the shared store into the cache first."""
+    from app.db import get_database
     from ml.checkpoint import load_checkpoint
 
     path = settings.data_dir / row.checkpoint
-    if sha256_of(path) != row.checksum:
-        raise ValueError(f"{row.kind} v{row.version}: {row.checkpoint} does not match its checksum")
+    try:
+        blobs.cached_file_from(get_database(settings), row.checksum, path)
+    except blobs.MissingBlob:
+        raise ValueError(
+            f"{row.kind} v{row.version}: its checkpoint is neither in the shared store nor in "
+            "this data directory (run `aogplan db migrate-artifacts` where the file is)"
+        ) from None
     return load_checkpoint(path, domain)
 
 

@@ -72,12 +72,14 @@ def test_activate_and_roll_back(settings) -> None:
 
 
 def test_a_corrupt_checkpoint_is_not_activated(settings) -> None:
+    from app.models import Blob
+
     register_model(settings, "action_lstm")
-    register_model(settings, "action_lstm", activate=False)
-    with get_database(settings).transaction(readonly=True) as session:
+    register_model(settings, "action_lstm", activate=False, seed=1)
+    with get_database(settings).transaction() as session:
         row = session.query(ModelVersion).filter_by(kind="action_lstm", version=2).one()
-        path = settings.data_dir / row.checkpoint
-    path.write_bytes(b"not a checkpoint")
+        # Damaged where every machine reads it (the local file is only a cache).
+        session.query(Blob).filter_by(sha256=row.checksum).update({"data": b"not a checkpoint"})
     with api_client(settings) as client:
         response = client.post("/api/models/action_lstm/2/activate")
         assert response.status_code == 409

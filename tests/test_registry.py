@@ -32,6 +32,15 @@ def tiny_model():  # type: ignore[no-untyped-def]
     return build_aog_lstm(config, load_household(), seed=0)
 
 
+def other_model(seed: int):  # type: ignore[no-untyped-def]
+    from ml.household import load_household
+    from ml.models.aog_lstm import AOGLSTMConfig, build_aog_lstm
+
+    return build_aog_lstm(
+        AOGLSTMConfig(hidden=8, feature_hidden=8, scorer_hidden=8), load_household(), seed=seed
+    )
+
+
 def save(database: Database, settings: Settings, model, *, activate: bool = True, **kw):  # type: ignore[no-untyped-def]
     from ml.household import load_household
 
@@ -98,12 +107,24 @@ def test_the_database_refuses_two_active_versions_of_a_kind(settings, database, 
             session.execute(sa.update(ModelVersion).values(active=True))
 
 
+def _corrupt_stored(database: Database, checksum: str) -> None:
+    from app.models import Blob
+
+    with database.transaction() as session:
+        session.execute(sa.update(Blob).where(Blob.sha256 == checksum).values(data=b"garbage"))
+
+
 def test_activation_refuses_a_missing_or_damaged_checkpoint(settings, database, tiny_model):
+    from app.models import Blob
+
     good = save(database, settings, tiny_model)
-    damaged = save(database, settings, tiny_model, activate=False)
-    missing = save(database, settings, tiny_model, activate=False)
-    with (settings.data_dir / damaged.checkpoint).open("r+b") as f:
-        f.write(b"garbage")
+    # Other weights: the store keeps identical checkpoints once, and these must differ.
+    damaged = save(database, settings, other_model(1), activate=False)
+    missing = save(database, settings, other_model(2), activate=False)
+    # The shared store is what counts; the local files are only this machine's cache.
+    _corrupt_stored(database, damaged.checksum)
+    with database.transaction() as session:
+        session.execute(sa.delete(Blob).where(Blob.sha256 == missing.checksum))
     (settings.data_dir / missing.checkpoint).unlink()
     with database.transaction() as session, pytest.raises(Conflict, match="checksum"):
         registry.activate(session, settings, "aog_lstm", damaged.version)
@@ -228,8 +249,9 @@ def test_model_cache_keeps_serving_when_a_new_version_fails_to_load(settings, da
     cache = registry.ModelCache(database, settings, load_household())
     save(database, settings, tiny_model)
     cache.refresh()
-    broken = save(database, settings, tiny_model, activate=False)
+    broken = save(database, settings, other_model(3), activate=False)
     (settings.data_dir / broken.checkpoint).write_bytes(b"not a checkpoint")
+    _corrupt_stored(database, broken.checksum)  # no good copy anywhere
     with database.transaction() as session:
         # Activated behind the registry's back (a bad disk, a hand edit): the cache must cope.
         session.execute(sa.update(ModelVersion).values(active=False))

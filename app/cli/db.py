@@ -1,7 +1,9 @@
-"""`aogplan db upgrade [REVISION]` / `aogplan db downgrade REVISION` / `aogplan db current`.
+"""`aogplan db upgrade [REVISION]` / `downgrade REVISION` / `current` / `migrate-artifacts`.
 
 Migrates the database named by AOGPLAN_DATABASE_URL (default: the SQLite file in the data
 directory) with the Alembic revisions in migrations/. The service upgrades on start by itself.
+`migrate-artifacts` moves the checkpoints and scene images of this machine's data directory
+into the shared store in the database (idempotent; it reports what it moved).
 """
 
 from __future__ import annotations
@@ -21,6 +23,11 @@ def register(subparsers: Any) -> None:
     down.set_defaults(func=run_downgrade)
     current = commands.add_parser("current", help="print the revision the database is at")
     current.set_defaults(func=run_current)
+    artifacts = commands.add_parser(
+        "migrate-artifacts",
+        help="move local checkpoints and scene images into the shared store (idempotent)",
+    )
+    artifacts.set_defaults(func=run_migrate_artifacts)
 
 
 def _database():  # type: ignore[no-untyped-def]
@@ -55,6 +62,22 @@ def run_current(args: argparse.Namespace) -> int:
     current = current_revision(database)
     state = "up to date" if current == head_revision() else f"newest is {head_revision()}"
     print(f"{current or 'base (empty)'} - {state} ({_where(database)})")
+    return 0
+
+
+def run_migrate_artifacts(args: argparse.Namespace) -> int:
+    from app.config import get_settings
+    from app.db import upgrade
+    from app.storage.artifact_migration import migrate_artifacts
+
+    settings = get_settings()
+    database = _database()
+    if settings.migrate_on_start:
+        upgrade(database)
+    report = migrate_artifacts(database, settings)
+    print(f"migrate-artifacts from {settings.data_dir} into {_where(database)}:")
+    for line in report.lines():
+        print(line)
     return 0
 
 

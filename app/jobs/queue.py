@@ -270,6 +270,13 @@ def _held(session: Session, held: Claim) -> Job:
     return job
 
 
+def check_lease(session: Session, held: Claim) -> Job:
+    """For a write outside this module that belongs to a job attempt (registering its model):
+    LeaseLost unless the claim still holds; on PostgreSQL the job row stays locked until the
+    transaction ends, so no other worker can take the job over before it commits."""
+    return _held(session, held)
+
+
 def heartbeat(database: Database, held: Claim, *, lease_seconds: float) -> Heartbeat:
     """Renew the lease; tells the worker whether someone asked to cancel."""
     with database.transaction() as session:

@@ -70,6 +70,7 @@ def run(ctx: JobContext, params: Params) -> dict[str, Any]:
         metrics={"val": result.metrics},
         history=result.history,
         job_id=ctx.job_id,
+        lease=ctx.held,
         activate=params.activate,
         step=config.epochs,
     )

@@ -20,6 +20,7 @@ import logging
 import os
 import socket
 import threading
+import time
 import traceback
 import uuid
 
@@ -27,9 +28,13 @@ from app.config import Settings
 from app.db import Database, get_database
 from app.jobs import kind_module, queue
 from app.jobs.context import JobCancelled, JobContext
+from app.storage import blobs
 from ml.training import TrainingCancelled
 
 log = logging.getLogger(__name__)
+
+# How often an idle worker deletes unreferenced blobs (at most; sooner with a short grace).
+GC_INTERVAL_S = 600.0
 
 
 def default_worker_id() -> str:
@@ -53,6 +58,7 @@ class Worker:
         self.kinds = kinds
         self.stop_event = threading.Event()
         self.current: JobContext | None = None
+        self._next_collection = 0.0
 
     def stop(self) -> None:
         """Ask the loop to end; a running job stops at its next check and is re-queued."""
@@ -91,8 +97,20 @@ class Worker:
                 continue
             if exit_when_idle:
                 break
+            self._collect_garbage_if_due()
             self.stop_event.wait(self.settings.job_poll_seconds)
         return done
+
+    def _collect_garbage_if_due(self) -> None:
+        """When idle, now and then: delete stored bytes nothing refers to any more."""
+        now = time.monotonic()
+        if now < self._next_collection:
+            return
+        self._next_collection = now + min(GC_INTERVAL_S, self.settings.blob_grace_seconds)
+        try:
+            blobs.collect_garbage(self.database, grace_seconds=self.settings.blob_grace_seconds)
+        except Exception:
+            log.exception("worker %s: collecting unreferenced blobs failed", self.worker_id)
 
     def _run(self, held: queue.Claim) -> None:
         ctx = JobContext(self.database, self.settings, held)

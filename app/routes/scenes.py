@@ -33,6 +33,7 @@ from app.schemas import (
     Split,
     VersionQuery,
 )
+from app.storage import blobs
 from app.storage import scenes as stored
 from app.storage.errors import NotFound
 from ml.domain.errors import SceneError
@@ -118,6 +119,8 @@ def upload_scene(
         objects = [o.model_dump(by_alias=True) for o in parsed.objects]
         agent = parsed.agent.model_dump() if parsed.agent else None
     path, width, height = store_image(settings.data_dir, settings.images_dir, image)
+    # In this request's transaction: the scene never refers to bytes the shared store lacks.
+    blobs.put_file(session, settings.data_dir / path, kind="image")
     row = stored.create_scene(
         session,
         domain,
@@ -202,7 +205,16 @@ def get_scene_image(scene_id: IdPath, session: ReadSessionDep, settings: Setting
         raise NotFound("image of scene", scene_id)
     root = settings.data_dir.resolve()
     path = (root / scene.image).resolve()
-    if root not in path.parents or not path.is_file():
+    key = blobs.image_key(scene.image)
+    if root not in path.parents:
+        raise NotFound("image file of scene", scene_id)
+    if key is not None:
+        # This machine's copy is a cache of the shared store: filled (or repaired) here.
+        try:
+            blobs.cached_file(session, key, path)
+        except blobs.MissingBlob:
+            raise NotFound("image file of scene", scene_id) from None
+    if not path.is_file():
         raise NotFound("image file of scene", scene_id)
     media = uploads.content_type_for(path)
     return FileResponse(

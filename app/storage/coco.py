@@ -183,6 +183,7 @@ def import_coco(
                 annotator="",
                 comment="",
                 image=stored,
+                image_file=settings.data_dir / stored[0] if stored else None,
             )
         )
     with database.transaction() as session:

@@ -19,6 +19,7 @@ imported, in chunks of one transaction each so an import never holds the write l
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -35,6 +36,7 @@ from sqlalchemy.orm import Session
 from app.config import Settings
 from app.db import Database
 from app.models import SPLITS, Annotation, Scene
+from app.storage import blobs
 from app.storage.annotations import find_annotation, plan_of, save_annotation
 from app.storage.domain import aog_for_version, current_domain, current_version, get_task
 from app.storage.errors import InvalidInput
@@ -145,6 +147,8 @@ class SceneRow:
     annotator: str
     comment: str
     image: tuple[str, int, int] | None
+    # The local file of `image`: its bytes go into the shared store with the row.
+    image_file: Path | None = None
 
 
 def _parse_row(
@@ -216,10 +220,16 @@ def _parse_row(
         annotator=str(row.get("annotator") or ""),
         comment=str(row.get("comment") or ""),
         image=image,
+        image_file=settings.data_dir / image[0] if image else None,
     )
 
 
 def apply_row(session: Session, domain: Domain, row: SceneRow, report: ImportReport) -> None:
+    if row.image is not None:
+        if row.image_file is None:
+            raise RuntimeError(f"row {row.line}: an image without its local file")
+        # In the row's transaction: the scene never refers to bytes the store lacks.
+        blobs.put_file(session, row.image_file, kind="image")
     scene = None
     if row.external_id is not None:
         scene = session.scalars(select(Scene).where(Scene.external_id == row.external_id)).first()
@@ -401,6 +411,10 @@ def export_jsonl(
             source = settings.data_dir / row["image"]
             target = images_to / "images" / source.name
             target.parent.mkdir(parents=True, exist_ok=True)
+            key = blobs.image_key(row["image"])
+            if key is not None and not target.exists():
+                with contextlib.suppress(blobs.MissingBlob):
+                    blobs.cached_file(session, key, source)
             if source.is_file() and not target.exists():
                 target.write_bytes(source.read_bytes())
             row["image"] = f"images/{source.name}"
