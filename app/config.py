@@ -68,6 +68,11 @@ class Settings(BaseSettings):
 
     # The job queue (docs/service.md).
     worker_in_process: bool = Field(default=True, description="the service runs one worker")
+    # On for `aogplan serve --demo` only: a server that trains by itself is a surprise anywhere
+    # else (and would make every test server start a pipeline).
+    auto_pipeline: bool = Field(
+        default=False, description="enqueue the pipeline on the first start of an empty registry"
+    )
     job_lease_seconds: float = Field(default=30.0, gt=0)
     job_heartbeat_seconds: float = Field(default=5.0, gt=0)
     job_max_attempts: int = Field(default=3, ge=1)

@@ -148,6 +148,10 @@ def _start_services(app: FastAPI, settings: Settings) -> list[Any]:
     models.start()
     app.state.database, app.state.domain, app.state.models = database, domain, models
     stoppable: list[Any] = [models]
+    if settings.auto_pipeline:
+        from app.jobs.autostart import enqueue_first_pipeline
+
+        enqueue_first_pipeline(database)
     worker = start_in_process_worker(settings, database)
     if worker is not None:
         stoppable.append(worker)

@@ -216,7 +216,8 @@ class Annotation(Base):
 
 
 class GeneratedSample(Base):
-    """An AOG-LSTM parse of a pool scene, ranked by uncertainty, waiting for review."""
+    """An AOG-LSTM parse of a pool scene, waiting for review; ranked for the queue by the
+    scores of ml.review_ranking (computed when it is generated and after each training)."""
 
     __tablename__ = "generated_samples"
     __table_args__ = (
@@ -224,6 +225,7 @@ class GeneratedSample(Base):
         Index(None, "task_id", "uncertainty"),
         Index(None, "model_version_id", "uncertainty"),
         Index(None, "uncertainty"),
+        Index(None, "review_state", "priority"),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
@@ -239,6 +241,11 @@ class GeneratedSample(Base):
     plan: Mapped[list[str]] = mapped_column(JSONType)
     feasible: Mapped[bool] = mapped_column(Boolean)
     uncertainty: Mapped[float] = mapped_column(Float)
+    # The review queue's other signals (ml.review_ranking) and why, in words.
+    disagreement: Mapped[float] = mapped_column(Float, default=0.0, server_default="0")
+    coverage: Mapped[float] = mapped_column(Float, default=0.0, server_default="0")
+    priority: Mapped[float] = mapped_column(Float, default=0.0, server_default="0")
+    reasons: Mapped[list[str]] = mapped_column(JSONType, default=list)
     review_state: Mapped[str] = mapped_column(String(20), default="pending")
     reviewer: Mapped[str | None] = mapped_column(String(200))
     reviewed_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime)

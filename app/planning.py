@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from app.batching import MicroBatcher
+from app.decoder_choice import DecoderChoice, choose_decoder
 from app.errors import ApiError, invalid, scene_error
 from app.schemas import PlanRequest
 from ml.domain.errors import SceneError
@@ -34,6 +35,7 @@ PRODUCING_JOB = {"action_lstm": "train_action_lstm", "aog_lstm": "train_aog_lstm
 class LoadedModel(Protocol):
     model: Any
     version: int
+    metrics: dict
 
 
 class ModelSource(Protocol):
@@ -113,6 +115,22 @@ class PlanService:
         except SceneError as exc:
             raise scene_error(exc, loc + ["scene"]) from None
         return PlanItem(request.task, scene)
+
+    def decoder_choice(self) -> DecoderChoice:
+        """What `auto` serves now, from the loaded models' val accuracy."""
+        action = self.models.get("action_lstm")
+        aog = self.models.get("aog_lstm")
+        return choose_decoder(
+            action.metrics if action is not None else None,
+            aog.metrics if aog is not None else None,
+        )
+
+    def resolve(self, decoder: str) -> str:
+        """The decoder that answers a request for `decoder` (`auto` picks one)."""
+        if decoder != "auto":
+            return decoder
+        # With no model at all, the Action-LSTM's 503 names the pipeline to run.
+        return self.decoder_choice().decoder or "constrained"
 
     def require_model(self, decoder: str) -> LoadedModel:
         kind = DECODER_MODEL[decoder]

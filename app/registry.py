@@ -24,7 +24,7 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -357,6 +357,9 @@ class LoadedModel:
     version_id: int
     checksum: str
     model: Any
+    # The version's stored metrics (val accuracy picks the `auto` decoder); refreshed when
+    # a job records new ones for the loaded version.
+    metrics: dict = field(default_factory=dict)
 
 
 def load_version_file(settings: Settings, row: ModelVersion, domain: Any) -> Any:
@@ -426,6 +429,8 @@ class ModelCache:
                     # missing model is worse for clients than a slightly older one.
                     continue
                 if loaded is not None and loaded.version_id == row.id:
+                    if loaded.metrics != row.metrics:
+                        self._loaded[kind] = replace(loaded, metrics=dict(row.metrics))
                     continue
                 if kind in self._failed and self._failed[kind][0] == row.id:
                     continue
@@ -437,7 +442,9 @@ class ModelCache:
                     log.error("model cache: %s", reason)
                     continue
                 # One assignment: a request sees the old model or the new one, never half.
-                self._loaded[kind] = LoadedModel(kind, row.version, row.id, row.checksum, model)
+                self._loaded[kind] = LoadedModel(
+                    kind, row.version, row.id, row.checksum, model, dict(row.metrics)
+                )
                 self._failed.pop(kind, None)
                 log.info("model cache: now serving %s v%s", kind, row.version)
             return {k: (v.version if v else None) for k, v in self._loaded.items()}

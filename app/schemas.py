@@ -31,6 +31,8 @@ Name = Annotated[str, Field(min_length=1, max_length=MAX_NAME)]
 IdPath = Annotated[int, Path(ge=1, le=MAX_INT, description="The row's id.")]
 VersionPath = Annotated[int, Path(ge=1, le=MAX_INT, description="The version number.")]
 Decoder = Literal["constrained", "greedy", "aog"]
+# What a request may ask for: a decoder, or `auto` (the one better on val, app/decoder_choice.py).
+RequestDecoder = Literal["auto", "constrained", "greedy", "aog"]
 ModelKind = Literal["aog_lstm", "action_lstm"]
 
 
@@ -57,7 +59,7 @@ PLAN_EXAMPLE: dict[str, Any] = {
         ],
         "agent": {"x": 0.5, "y": 1.0},
     },
-    "decoder": "constrained",
+    "decoder": "auto",
 }
 
 
@@ -89,9 +91,11 @@ class PlanRequest(Strict):
 
     task: Name = Field(description="A task name, e.g. `pour_water` (GET /api/tasks lists them).")
     scene: SceneIn
-    decoder: Decoder = Field(
-        default="constrained",
-        description="`constrained` (Action-LSTM, AOG-constrained; always a valid parse), "
+    decoder: RequestDecoder = Field(
+        default="auto",
+        description="`auto` (the default: `constrained` or `aog`, whichever model is better "
+        "on val, ties to the Action-LSTM; the response names the one that answered), "
+        "`constrained` (Action-LSTM, AOG-constrained; always a valid parse), "
         "`greedy` (Action-LSTM, the paper's decoding) or `aog` (the AOG-LSTM's parse).",
     )
 
@@ -127,7 +131,7 @@ class PlanResponse(BaseModel):
     feasible: bool = Field(description="False: the plan is `[task_fail(task_fail)]`.")
     plan: list[PlanStep]
     valid_parse: bool = Field(description="Whether the plan is a parse of the task's AOG.")
-    decoder: Decoder
+    decoder: Decoder = Field(description="The decoder that answered (`auto` resolved).")
     model: ModelRef
 
 
@@ -226,7 +230,14 @@ VersionQuery = Annotated[
 
 # --- jobs --------------------------------------------------------------------------------------
 
-JobKind = Literal["train_aog_lstm", "generate_samples", "train_action_lstm", "evaluate", "pipeline"]
+JobKind = Literal[
+    "train_aog_lstm",
+    "generate_samples",
+    "train_action_lstm",
+    "score_samples",
+    "evaluate",
+    "pipeline",
+]
 JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 
 
@@ -458,6 +469,16 @@ class AnnotationsPublic(BaseModel):
 # --- generated samples -------------------------------------------------------------------------
 
 ReviewState = Literal["pending", "accepted", "corrected", "rejected"]
+Ranking = Literal["priority", "uncertainty", "disagreement", "coverage", "random"]
+
+
+class SampleScores(BaseModel):
+    priority: float = Field(description="disagreement + coverage + uncertainty / the largest.")
+    uncertainty: float
+    disagreement: float = Field(description="1: the Action-LSTM plans the scene otherwise.")
+    coverage: float = Field(
+        description="1: a fact no annotation of the task holds; 0.5: a new combination of two."
+    )
 
 
 class SamplePublic(BaseModel):
@@ -471,6 +492,8 @@ class SamplePublic(BaseModel):
     plan: list[str]
     feasible: bool
     uncertainty: float = Field(description="Mean entropy (nats) of its or-node distributions.")
+    scores: SampleScores
+    reasons: list[str] = Field(description="Why it is in the queue, in words.")
     review_state: ReviewState
     reviewer: str | None
     reviewed_at: datetime | None

@@ -64,6 +64,9 @@ function renderQueue() {
             el("span", { class: "unc-bar", style: `width:${Math.min(100, (100 * s.uncertainty) / Math.LN2)}%` }),
           ),
           el("span", { class: "unc-text small" }, fmt(s.uncertainty)),
+          s.reasons && s.reasons.length > 1
+            ? el("span", { class: "queue-reason muted small" }, s.reasons[0])
+            : null,
         ),
       ),
     ),
@@ -82,6 +85,7 @@ function show() {
     replace($("#sample-meta"), total ? "" : "No sample left with these filters.");
     replace($("#parse"));
     replace($("#review-plan"));
+    replace($("#sample-reasons"));
     if (view) view.setScene([], { x: 0.5, y: 1 });
     return;
   }
@@ -90,6 +94,10 @@ function show() {
     $("#sample-meta"),
     `uncertainty ${fmt(s.uncertainty)} nats · ${s.review_state}`,
     s.model ? ` · ${s.model.kind} v${s.model.version}` : "",
+  );
+  replace(
+    $("#sample-reasons"),
+    ...(s.reasons || []).map((r) => el("li", {}, r)),
   );
   renderParse(s);
   const sc = data.scenes[s.scene_id];

@@ -97,7 +97,14 @@ def tiny_aog_lstm(domain: Any, *, seed: int = 0) -> Any:
     return build_aog_lstm(AOGLSTMConfig(**tiny_aog_config()), domain, seed=seed)
 
 
-def register_model(settings: Settings, kind: str, *, activate: bool = True, **build: Any) -> int:
+def register_model(
+    settings: Settings,
+    kind: str,
+    *,
+    activate: bool = True,
+    metrics: dict[str, Any] | None = None,
+    **build: Any,
+) -> int:
     """Build a tiny model of `kind`, save it in the registry; returns its version number."""
     database = get_database(settings)
     with database.transaction(readonly=True) as session:
@@ -111,7 +118,7 @@ def register_model(settings: Settings, kind: str, *, activate: bool = True, **bu
         domain=domain,
         config=model.config.to_dict(),
         data_ids={},
-        metrics={"val": {"sequence_accuracy": 0.5}, "test": {"sequence_accuracy": 0.4}},
+        metrics=metrics or {"val": {"sequence_accuracy": 0.5}, "test": {"sequence_accuracy": 0.4}},
         history=[{"epoch": 1, "loss": 1.0}],
         activate=activate,
     )

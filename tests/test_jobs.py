@@ -464,6 +464,7 @@ def test_the_pipeline_resumes_after_its_finished_stages(settings, dataset):
             "aog_config": {**TINY_AOG, "epochs": 2},
             "action_config": {**TINY_ACTION, "epochs": 4},
             "evaluate_splits": ["val", "test"],
+            "committee": 1,
         },
     )
     with dataset.transaction() as session:  # what the dead attempt had saved
@@ -477,7 +478,13 @@ def test_the_pipeline_resumes_after_its_finished_stages(settings, dataset):
         "generate_samples",
         "train_action_lstm",
         "evaluate:val",
+        "evaluate:aog_lstm:val",
+        "score_samples",
     }
+    assert done.result["stages"]["score_samples"]["samples"] == 12
+    assert done.result["stages"]["score_samples"]["committee"] == 1
+    assert set(done.result["loop"]) == {"before", "after"}
+    assert done.result["loop"]["after"]["decoder"] in ("constrained", "aog")
     assert done.result["stages"]["generate_samples"]["samples"] == 12  # the pool's pairs
     assert done.result["models"] == {
         "aog_lstm": stage_one["model"],

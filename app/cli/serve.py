@@ -2,7 +2,9 @@
 worker).
 
 `--demo` seeds the demo data (the household domain and the benchmark splits, images
-included) on first start, and lets POST /plan answer without an API key. `--domain DIR`
+included) on first start, enqueues the pipeline when no model exists yet (so POST /plan
+answers within minutes; the dashboard shows its progress), and lets POST /plan answer without
+an API key. `--domain DIR`
 installs that domain folder first (into an empty database on first start; later starts install
 it again, which changes nothing unless the files changed: see `aogplan domain install`).
 Without either, an empty database gets the bundled household domain. Every other setting comes
@@ -29,7 +31,7 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--demo",
         action="store_true",
-        help="seed the demo data on first start; POST /plan needs no API key",
+        help="seed the demo data and start the pipeline on first start; /plan needs no API key",
     )
     parser.add_argument(
         "--domain",
@@ -59,11 +61,10 @@ def _port(text: str) -> int:
 def run(args: argparse.Namespace) -> int:
     import uvicorn
 
-    from app.config import Settings
     from app.main import create_app
 
     logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
-    settings = Settings(plan_requires_key=False) if args.demo else Settings()
+    settings = demo_settings(demo=args.demo)
     if args.demo and args.domain:
         raise ValueError(
             "--demo seeds the household domain; --domain DIR installs another: pick one"
@@ -79,6 +80,13 @@ def run(args: argparse.Namespace) -> int:
     print(f"aogplan: serving on http://{args.host}:{args.port} (API docs at /docs)", flush=True)
     uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, workers=1)
     return 0
+
+
+def demo_settings(*, demo: bool) -> Any:
+    """The environment's settings; the demo's open /plan and first-start pipeline on top."""
+    from app.config import Settings
+
+    return Settings(plan_requires_key=False, auto_pipeline=True) if demo else Settings()
 
 
 def _seed_demo(settings: Any) -> None:

@@ -19,6 +19,7 @@ JOB_KINDS: dict[str, str] = {
     "train_aog_lstm": "app.jobs.train_aog_lstm",
     "generate_samples": "app.jobs.generate_samples",
     "train_action_lstm": "app.jobs.train_action_lstm",
+    "score_samples": "app.jobs.score_samples",
     "evaluate": "app.jobs.evaluate",
     "pipeline": "app.jobs.pipeline",
 }

@@ -1,8 +1,8 @@
 """What the jobs train and evaluate on, read from the database.
 
 - AOG-LSTM: annotations of train and pool scenes (human, imported, oracle, and corrections
-  made in review), plus generated samples a reviewer accepted; validation = annotations of
-  val scenes.
+  made in review), plus generated samples a reviewer accepted; reviewed ones (accepted or
+  corrected) count REVIEW_WEIGHT times; validation = annotations of val scenes.
 - Action-LSTM: the same annotated plans (always in the curriculum), plus pending generated
   samples with their uncertainty (admitted by the curriculum); rejected ones never.
 - Evaluation: the annotations of one split.
@@ -27,6 +27,11 @@ from ml.domain.domain import Domain
 from ml.samples import AnnotatedSample, PlanSample, PoolItem
 
 TRAIN_SPLITS = ("train", "pool")
+# A reviewed sample (accepted, or corrected: an annotation of source "review") counts this
+# many times in both models' training sets. The review queue puts the teacher's likely
+# mistakes first, so a reviewed sample is one the models got wrong or nearly so; one copy
+# among ~2,600 generated ones barely moves them.
+REVIEW_WEIGHT = 3
 
 
 @dataclass
@@ -95,8 +100,9 @@ def training_data(session: Session, domain: Domain, *, use_generated: bool = Tru
     for a, scene in _annotations(session, TRAIN_SPLITS):
         pair = annotated(a, scene)
         if pair is not None:
-            data.annotated.append(pair[0])
-            data.annotated_plans.append(pair[1])
+            copies = REVIEW_WEIGHT if a.source == "review" else 1
+            data.annotated.extend([pair[0]] * copies)
+            data.annotated_plans.extend([pair[1]] * copies)
             data.ids["annotations"].append(a.id)
     for a, scene in _annotations(session, ("val",)):
         pair = annotated(a, scene)
@@ -120,12 +126,14 @@ def training_data(session: Session, domain: Domain, *, use_generated: bool = Tru
         ml_scene = to_ml_scene(scene, domain)
         sample_id = f"sample:{sample.id}"
         if sample.review_state == "accepted":
-            # A reviewer vouched for it: it counts as an annotation.
-            data.annotated.append(
-                AnnotatedSample(task.name, ml_scene, tuple(sample.choices), sample_id)
+            # A reviewer vouched for it: it counts as an annotation, with the review weight.
+            data.annotated.extend(
+                [AnnotatedSample(task.name, ml_scene, tuple(sample.choices), sample_id)]
+                * REVIEW_WEIGHT
             )
-            data.annotated_plans.append(
-                PlanSample(task.name, ml_scene, _plan(sample.plan), None, sample_id)
+            data.annotated_plans.extend(
+                [PlanSample(task.name, ml_scene, _plan(sample.plan), None, sample_id)]
+                * REVIEW_WEIGHT
             )
         else:
             data.generated_plans.append(

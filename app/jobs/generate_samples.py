@@ -2,8 +2,9 @@
 
 Every (scene, task) pair of the pool (app/jobs/data.py: pool_pairs) gets the model's greedy
 parse, every or-node's distribution and the uncertainty (mean entropy); a pair's older
-*pending* sample is replaced, reviewed ones are kept. The review list is ordered by
-uncertainty, most uncertain first.
+*pending* sample is replaced, reviewed ones are kept. Then the pending samples are ranked
+for review (app/jobs/score_samples.py) unless `score=false` (the pipeline ranks them once its
+Action-LSTM is trained, with its committee of bootstrap AOG-LSTMs).
     aogplan jobs run generate_samples --wait [--param version=3] [--param tasks='["make_tea"]']
 """
 
@@ -15,6 +16,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from app.jobs import score_samples
 from app.jobs.common import load_model, model_ref
 from app.jobs.context import JobContext
 from app.jobs.data import pool_pairs
@@ -33,6 +35,9 @@ class Params(BaseModel):
     tasks: list[str] | None = Field(default=None, description="only these tasks")
     batch_size: int = Field(default=512, ge=1, le=8192)
     limit: int | None = Field(default=None, ge=1, description="at most this many pairs")
+    score: bool = Field(
+        default=True, description="rank the pending samples for review (score_samples) after"
+    )
 
 
 def run(ctx: JobContext, params: Params) -> dict[str, Any]:
@@ -82,7 +87,9 @@ def run(ctx: JobContext, params: Params) -> dict[str, Any]:
     seconds = time.perf_counter() - started
     n = sum(by_task.values())
     ctx.log(f"stored {n} samples in {seconds:.1f}s")
+    scored = score_samples.run(ctx, score_samples.Params(committee=0)) if params.score else None
     return {
+        "scored": scored,
         "model": model_ref(row),
         "samples": n,
         "by_task": dict(by_task),

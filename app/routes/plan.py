@@ -41,8 +41,9 @@ ERRORS: dict[int | str, dict[str, Any]] = {
 async def plan(body: PlanRequest, planner: PlannerDep) -> dict[str, Any]:
     """Plan one task in one scene with the active model."""
     item = planner.validate(body)
-    planner.require_model(body.decoder)  # 503 naming the job to run
-    return await planner.plan(body.decoder, item)
+    decoder = planner.resolve(body.decoder)
+    planner.require_model(decoder)  # 503 naming the job to run
+    return await planner.plan(decoder, item)
 
 
 class PlanValidResponse(BaseModel):
@@ -90,7 +91,7 @@ async def plan_batch(
         except ApiError as exc:
             results[index] = _item_error(index, exc)
             continue
-        by_decoder.setdefault(request.decoder, []).append((index, item))
+        by_decoder.setdefault(planner.resolve(request.decoder), []).append((index, item))
     for decoder, entries in by_decoder.items():
         try:
             planner.require_model(decoder)

@@ -1,5 +1,7 @@
-"""/api/samples: what the AOG-LSTM generated for pool scenes, most uncertain first, and their
-review (accept; correct with the right choices, which become an annotation; reject).
+"""/api/samples: what the AOG-LSTM generated for pool scenes, in the review queue's order
+(`rank`: priority by default, uncertainty, disagreement, coverage, random), each with the
+reasons it is there, and their review (accept; correct with the right choices, which become
+an annotation; reject).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from app.schemas import (
     IdPath,
     Limit,
     Offset,
+    Ranking,
     ReviewState,
     SampleReview,
     SampleReviewed,
@@ -42,10 +45,18 @@ def list_samples(
         int | None,
         Query(ge=1, le=MAX_INT, description="The aog_lstm version that generated them."),
     ] = None,
+    rank: Annotated[
+        Ranking,
+        Query(
+            description="The queue's order: `priority` (disagreement + coverage + relative "
+            "uncertainty), `uncertainty`, `disagreement` (the Action-LSTM plans otherwise), "
+            "`coverage` (a fact no annotation of the task holds), `random`."
+        ),
+    ] = "priority",
     limit: Limit = 50,
     offset: Offset = 0,
 ) -> dict[str, Any]:
-    """Generated samples ordered by uncertainty, descending; filters: task, state, model."""
+    """Generated samples in the review queue's order (`rank`); filters: task, state, model."""
     if task is not None and task not in domain.tasks:
         raise invalid(["query", "task"], f"unknown task {task!r}", list(domain.task_names))
     model_version_id = None
@@ -56,6 +67,7 @@ def list_samples(
         task=task,
         review_state=review_state,
         model_version_id=model_version_id,
+        rank=rank,
         limit=limit,
         offset=offset,
     )

@@ -1,5 +1,9 @@
-"""Generated samples: what the AOG-LSTM proposed for pool scenes, ranked by uncertainty, and
+"""Generated samples: what the AOG-LSTM proposed for pool scenes, ranked for review, and
 their review.
+
+Rankings (ml.review_ranking, scores stored by the score_samples job): `priority` (the
+default: disagreement + coverage + relative uncertainty), `uncertainty`, `disagreement`,
+`coverage`, `random` (a fixed shuffle by id).
 
 Review actions (the paper's human-in-the-loop step):
 - `accept`: the parse is right; the sample counts as an annotation for training.
@@ -22,6 +26,25 @@ from app.storage.domain import get_task
 from app.storage.errors import Conflict, InvalidInput, NotFound
 
 ReviewAction = Literal["accept", "correct", "reject"]
+RANKINGS = ("priority", "uncertainty", "disagreement", "coverage", "random")
+DEFAULT_RANKING = "priority"
+# A fixed shuffle: a multiplicative hash of the id modulo a prime (portable SQL).
+_SHUFFLE_MULTIPLIER, _SHUFFLE_MODULUS = 2654435761, 4294967291
+
+
+def rank_order(ranking: str) -> list[Any]:
+    """ORDER BY clauses of a ranking, highest first; ties by uncertainty, then id."""
+    if ranking not in RANKINGS:
+        raise InvalidInput(
+            "rank", f"unknown ranking {ranking!r}; allowed: {', '.join(RANKINGS)}", list(RANKINGS)
+        )
+    if ranking == "random":
+        shuffle = (GeneratedSample.id * _SHUFFLE_MULTIPLIER) % _SHUFFLE_MODULUS
+        return [shuffle, GeneratedSample.id]
+    column = getattr(GeneratedSample, ranking)
+    return [column.desc(), GeneratedSample.uncertainty.desc(), GeneratedSample.id]
+
+
 REVIEW_ACTIONS = {"accept": "accepted", "correct": "corrected", "reject": "rejected"}
 
 
@@ -37,6 +60,13 @@ def sample_public(sample: GeneratedSample) -> dict[str, Any]:
         "plan": list(sample.plan),
         "feasible": sample.feasible,
         "uncertainty": sample.uncertainty,
+        "scores": {
+            "priority": sample.priority,
+            "uncertainty": sample.uncertainty,
+            "disagreement": sample.disagreement,
+            "coverage": sample.coverage,
+        },
+        "reasons": list(sample.reasons or []),
         "review_state": sample.review_state,
         "reviewer": sample.reviewer,
         "reviewed_at": sample.reviewed_at.isoformat() if sample.reviewed_at else None,
@@ -62,10 +92,12 @@ def list_samples(
     task: str | None = None,
     review_state: str | None = None,
     model_version_id: int | None = None,
+    rank: str = DEFAULT_RANKING,
     limit: int = 50,
     offset: int = 0,
 ) -> tuple[list[GeneratedSample], int]:
-    """Samples, most uncertain first (what a reviewer should look at first), and the count."""
+    """Samples in the order of `rank` (what a reviewer should look at first), and the count."""
+    order = rank_order(rank)
     query = select(GeneratedSample)
     if task is not None:
         query = query.where(GeneratedSample.task_id == get_task(session, task).id)
@@ -80,11 +112,7 @@ def list_samples(
     if model_version_id is not None:
         query = query.where(GeneratedSample.model_version_id == model_version_id)
     total = session.scalar(select(func.count()).select_from(query.subquery())) or 0
-    page = session.scalars(
-        query.order_by(GeneratedSample.uncertainty.desc(), GeneratedSample.id)
-        .limit(limit)
-        .offset(offset)
-    )
+    page = session.scalars(query.order_by(*order).limit(limit).offset(offset))
     return list(page), total
 
 

@@ -9,6 +9,7 @@ from fastapi.responses import HTMLResponse
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
+from app.decoder_choice import choose_decoder
 from app.deps import DomainDep, ReadSessionDep
 from app.jobs.data import TRAIN_SPLITS
 from app.models import (
@@ -87,6 +88,7 @@ def dashboard(request: Request, session: ReadSessionDep) -> HTMLResponse:
         select(func.count()).select_from(Job).where(Job.state.in_(("queued", "running")))
     )
     hints = next_steps(rows, n_scenes, aog_model, action_model, running or 0)
+    loop = loop_summary(session)
     totals = {
         key: sum(r[key] for r in rows)
         for key in (
@@ -117,8 +119,26 @@ def dashboard(request: Request, session: ReadSessionDep) -> HTMLResponse:
                 aog_model.metrics if aog_model else None, "test", "sequence_accuracy"
             ),
             "running_jobs": running or 0,
+            "loop": loop,
         },
     )
+
+
+def loop_summary(session: Session) -> dict[str, Any]:
+    """The dashboard's teaching-loop card: a pipeline under way, the last one's before ->
+    after on val (its result's `loop`), and the reviews made since it started."""
+    pipelines = select(Job).where(Job.kind == "pipeline").order_by(Job.id.desc())
+    running = session.scalars(pipelines.where(Job.state.in_(("queued", "running")))).first()
+    last = session.scalars(pipelines.where(Job.state == "succeeded")).first()
+    reviewed = select(func.count()).select_from(GeneratedSample)
+    reviewed = reviewed.where(GeneratedSample.review_state != "pending")
+    if last is not None and last.started_at is not None:
+        reviewed = reviewed.where(GeneratedSample.reviewed_at >= last.started_at)
+    return {
+        "running": running,
+        "last": (last.result or {}).get("loop") if last is not None else None,
+        "reviews_since": session.scalar(reviewed) or 0,
+    }
 
 
 def _annotation_counts(session: Session, splits: tuple[str, ...]) -> dict[int, int]:
@@ -216,11 +236,17 @@ def models_page(request: Request, session: ReadSessionDep, domain: DomainDep) ->
     for m in versions:
         by_kind.setdefault(m.kind, []).append(m)
     tasks = tasks_of(session)
+    active = {m.kind: m for m in versions if m.active}
+    choice = choose_decoder(
+        active["action_lstm"].metrics if "action_lstm" in active else None,
+        active["aog_lstm"].metrics if "aog_lstm" in active else None,
+    )
     return render(
         request,
         "models.html",
         {
             "active_nav": "models",
+            "choice": choice,
             "by_kind": by_kind,
             "tasks": tasks,
             "metric": metric,

@@ -1,4 +1,5 @@
-"""The review page: generated samples, most uncertain first, to accept, correct or reject."""
+"""The review page: generated samples in the queue's order (priority by default, or another
+ranking), each with the reasons it is there, to accept, correct or reject."""
 
 from __future__ import annotations
 
@@ -24,10 +25,18 @@ from app.routes.pages.common import (
     tasks_of,
     vocabulary_json,
 )
+from app.storage.samples import DEFAULT_RANKING, RANKINGS, rank_order
 from app.templating import render
 
 router = APIRouter(include_in_schema=False)
 REVIEW_BATCH = 60
+RANKING_LABELS = (
+    ("priority", "priority: disputed or new first"),
+    ("uncertainty", "most uncertain first"),
+    ("disagreement", "the Action-LSTM disagrees"),
+    ("coverage", "unlike every annotation"),
+    ("random", "random"),
+)
 
 
 @router.get("/review", response_class=HTMLResponse, dependencies=ReadPage)
@@ -39,10 +48,14 @@ def review_page(
     state: Annotated[str, Query(max_length=20)] = "pending",
     min_uncertainty: Annotated[float | None, Query(ge=0, le=100, allow_inf_nan=False)] = None,
     max_uncertainty: Annotated[float | None, Query(ge=0, le=100, allow_inf_nan=False)] = None,
+    rank: Annotated[str, Query(max_length=20)] = DEFAULT_RANKING,
 ) -> HTMLResponse:
-    """Generated samples, most uncertain first: accept, correct or reject each."""
+    """Generated samples in the queue's order: accept, correct or reject each."""
     tasks = tasks_of(session)
     problems = []
+    if rank not in RANKINGS:
+        problems.append(f"unknown order {rank!r}; allowed: {', '.join(RANKINGS)}")
+        rank = DEFAULT_RANKING
     if state not in REVIEW_STATES:
         problems.append(f"unknown review state {state!r}; allowed: {', '.join(REVIEW_STATES)}")
         state = "pending"
@@ -72,10 +85,7 @@ def review_page(
     matching = session.scalar(select(func.count()).select_from(GeneratedSample).where(*where))
     batch = list(
         session.scalars(
-            select(GeneratedSample)
-            .where(*where)
-            .order_by(GeneratedSample.uncertainty.desc(), GeneratedSample.id)
-            .limit(REVIEW_BATCH)
+            select(GeneratedSample).where(*where).order_by(*rank_order(rank)).limit(REVIEW_BATCH)
         )
     )
     models = {
@@ -102,6 +112,7 @@ def review_page(
             "plan": s.plan,
             "feasible": s.feasible,
             "uncertainty": s.uncertainty,
+            "reasons": list(s.reasons or []),
             "review_state": s.review_state,
             "reviewer": s.reviewer,
             "version": s.version,
@@ -115,6 +126,7 @@ def review_page(
         "state": state,
         "min_uncertainty": min_uncertainty,
         "max_uncertainty": max_uncertainty,
+        "rank": rank,
     }
     used_tasks = {q["task"] for q in queue}
     return render(
@@ -124,6 +136,7 @@ def review_page(
             "active_nav": "review",
             "tasks": tasks,
             "states": REVIEW_STATES,
+            "rankings": RANKING_LABELS,
             "counts": counts,
             "problems": problems,
             "filters": filters,
