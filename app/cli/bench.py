@@ -6,6 +6,11 @@ the curriculum, every ablation and baseline, in the paper's configuration and in
 learning curve; prints the report and writes DIR/bench.json, DIR/report.md and the figures.
 The full run takes about 20 minutes on 2 cores (docs/benchmark.md is one); --quick runs the
 same code on a small schedule in about a minute and a half (a smoke test: indicative numbers).
+
+`aogplan bench loop [--quick] [--seeds 0,1] [--k 50,100]`: the teaching loop instead
+(ml/bench_loop.py): rankings of the review queue, a simulated oracle reviewer, retraining,
+accuracy on test, test_unseen and a shifted test set, recall of wrong labels, calibration;
+writes DIR/loop.json and DIR/loop.md. About 25 minutes per seed for k = 50, 100 on 2 cores.
 """
 
 from __future__ import annotations
@@ -32,7 +37,20 @@ def register(subparsers: Any) -> None:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    bench.add_argument(
+        "what",
+        nargs="?",
+        choices=["paper", "loop"],
+        default="paper",
+        help="paper: the paper's tables (default); loop: the teaching loop",
+    )
     bench.add_argument("--quick", action="store_true", help="a small schedule (minutes)")
+    bench.add_argument(
+        "--seeds", type=_seeds, default=None, help="loop: comma-separated seeds (default: --seed)"
+    )
+    bench.add_argument(
+        "--k", type=_ks, default=(50, 100), help="loop: reviews per run, comma-separated (50,100)"
+    )
     bench.add_argument("--seed", type=_seed, default=0, help="the seed (default 0)")
     bench.add_argument("--out", default="bench-out", help="output folder (default bench-out)")
     bench.add_argument(
@@ -41,7 +59,23 @@ def register(subparsers: Any) -> None:
     bench.set_defaults(func=_run)
 
 
+def _seeds(text: str) -> tuple[int, ...]:
+    return tuple(_seed(part) for part in text.split(","))
+
+
+def _ks(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"k: comma-separated integers, got {text!r}") from None
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"every k must be >= 1, got {text!r}")
+    return values
+
+
 def _run(args: argparse.Namespace) -> int:
+    if args.what == "loop":
+        return _run_loop(args)
     from ml.bench import run_bench
 
     def log(line: str) -> None:
@@ -53,4 +87,19 @@ def _run(args: argparse.Namespace) -> int:
         f"wrote {args.out}/bench.json, report.md, training_curves.png, learning_curve.png "
         f"({results['wall_seconds'] / 60:.1f} min)"
     )
+    return 0
+
+
+def _run_loop(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from ml.bench_loop import run_loop_bench
+
+    def log(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    seeds = args.seeds or (args.seed,)
+    results = run_loop_bench(seeds, args.k, quick=args.quick, out=args.out, log=log)
+    print((Path(args.out) / "loop.md").read_text(encoding="utf-8"))
+    log(f"wrote {args.out}/loop.json, loop.md ({results['wall_seconds'] / 60:.1f} min)")
     return 0

@@ -46,7 +46,22 @@ DEFAULT_SEED = 0  # the seed of the recorded benchmark (docs, demo data)
 SPLITS = ("train", "val", "pool", "test", "test_unseen")
 LABELED_SPLITS = ("train", "val", "test", "test_unseen")
 # Stable numbers for the seed streams: (seed, split code, task number, attempt).
-_SPLIT_CODES = {"train": 1, "val": 2, "pool": 3, "test": 4, "test_unseen": 5, "extra": 6}
+_SPLIT_CODES = {
+    "train": 1,
+    "val": 2,
+    "pool": 3,
+    "test": 4,
+    "test_unseen": 5,
+    "extra": 6,
+    "shifted": 7,
+}
+# The shifted test set: the same rules and tasks, scenes from another distribution. The agent
+# always starts away from the default, in the far half of the room (top of the image), and
+# every box is 35% larger than the benchmark's: what a robot meets in a room the annotators
+# never saw. Robustness is measured on it, not assumed.
+SHIFTED_CONFIG = GeneratorConfig(
+    p_default_agent=0.0, agent_x=(0.05, 0.95), agent_y=(0.05, 0.45), box_scale=1.35
+)
 FAIL_RATE = 0.15  # the share of infeasible samples per task aimed at (spec §6: 8-20%)
 MAX_ATTEMPTS = 100
 # Below this many samples per task the 10% rules cannot hold (one sample is already > 10%
@@ -309,6 +324,28 @@ def extra_train(
         rng = np.random.default_rng([seed, _SPLIT_CODES["extra"], task.index, k // len(tasks)])
         scene, label = generate(task, rng, feasible=rng.random() >= FAIL_RATE, config=config)
         samples.append(_sample(f"extra-{k + 1:05d}", spec, task, scene, label))
+    return samples
+
+
+def shifted_test(
+    per_task: int = 60,
+    seed: int = DEFAULT_SEED,
+    *,
+    domain: Domain | None = None,
+    config: GeneratorConfig = SHIFTED_CONFIG,
+) -> list[Sample]:
+    """`per_task` oracle-labeled scenes for every task (seen and unseen) from the shifted
+    distribution, balanced like test (§6); its own seed stream (split code 7)."""
+    domain = domain or load_household()
+    spec = SplitSpec("shifted", seen=True, unseen_too=True)
+    samples: list[Sample] = []
+    for task in domain.tasks.values():
+        stream = (seed, _SPLIT_CODES["shifted"], task.index)
+        drawn = _draw_task_samples(
+            task, per_task, stream, config, balanced=per_task >= MIN_BALANCED
+        )
+        for scene, label in drawn:
+            samples.append(_sample(f"shifted-{len(samples) + 1:05d}", spec, task, scene, label))
     return samples
 
 

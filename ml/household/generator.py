@@ -98,6 +98,11 @@ class GeneratorConfig:
     p_other_source_absent: float = 0.3  # ... or is not in the scene at all
     buffer: float = 0.03  # placement keeps distances this far from R (above MIN_MARGIN)
     max_tries: int = 200
+    # Where a non-default agent starts, and a factor on every class's box size: the
+    # benchmark's shifted test set (dataset.shifted_test) moves these, not the rules.
+    agent_x: tuple[float, float] = (0.05, 0.95)
+    agent_y: tuple[float, float] = (0.05, 1.0)
+    box_scale: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("p_near", "p_default_agent", "p_distractor", "p_other_source_usable"):
@@ -108,6 +113,14 @@ class GeneratorConfig:
             raise ValueError("GeneratorConfig: p_other_source_usable + _absent must be <= 1")
         if self.buffer < MIN_MARGIN:
             raise ValueError(f"GeneratorConfig.buffer must be >= MIN_MARGIN = {MIN_MARGIN}")
+        for name in ("agent_x", "agent_y"):
+            lo, hi = getattr(self, name)
+            if not 0.0 <= lo <= hi <= 1.0:
+                raise ValueError(f"GeneratorConfig.{name} must be 0 <= lo <= hi <= 1, got {lo, hi}")
+        if not 0.25 <= self.box_scale <= 2.0:
+            raise ValueError(
+                f"GeneratorConfig.box_scale must be in [0.25, 2], got {self.box_scale}"
+            )
 
 
 class _Layout:
@@ -119,7 +132,9 @@ class _Layout:
 
     def size(self, cls: str) -> tuple[float, float]:
         (w0, w1), (h0, h1) = BOX_SIZES[cls]
-        return round(float(self.rng.uniform(w0, w1)), 4), round(float(self.rng.uniform(h0, h1)), 4)
+        k = self.config.box_scale
+        w, h = float(self.rng.uniform(w0, w1)) * k, float(self.rng.uniform(h0, h1)) * k
+        return round(w, 4), round(h, 4)
 
     def _overlap(self, box: tuple[float, float, float, float]) -> float:
         x, y, w, h = box
@@ -224,7 +239,8 @@ def draw_scene(
     if rng.random() < config.p_default_agent:
         agent = DEFAULT_AGENT
     else:
-        agent = (round(float(rng.uniform(0.05, 0.95)), 4), round(float(rng.uniform(0.05, 1.0)), 4))
+        x, y = rng.uniform(*config.agent_x), rng.uniform(*config.agent_y)
+        agent = (round(float(x), 4), round(float(y), 4))
     layout.boxes["__agent__"] = (agent[0] - 0.02, agent[1] - 0.02, 0.04, 0.04)
 
     near_hi, far_lo = R - config.buffer, R + config.buffer

@@ -1,0 +1,402 @@
+"""`aogplan bench loop`: the teaching loop measured on the household benchmark.
+
+For each seed: the pipeline on the 215 annotations (AOG-LSTM, generation on the pool,
+Action-LSTM with the curriculum), scored before any review on test, test_unseen and a
+shifted test set (ml.household.dataset.shifted_test: other agent positions and box sizes,
+the same rules). Then the review queue is ranked by each ranking of ml.review_ranking (the
+signals computed as the service computes them: coverage of the annotations, the Action-LSTM's
+plans, a committee of bootstrap AOG-LSTMs); a simulated reviewer that always knows the answer
+(the household oracle) reviews the first k samples: each becomes an annotation (accepted if
+the generated label was right, corrected otherwise) weighing REVIEW_WEIGHT; the pipeline runs
+again on the rest of the pool, and everything is scored again.
+
+Reported per ranking and k: sequence accuracy of the Action-LSTM (constrained), of the
+AOG-LSTM's parse (aog), and of what `decoder: "auto"` serves (the better on val), on each set;
+feasibility errors (a feasible plan for an infeasible scene or the other way round); the
+recall of the pool's wrong generated labels within the first k; the calibration of the
+AOG-LSTM's or-node probabilities on test (ECE, reliability bins; teacher-forced).
+
+    aogplan bench loop [--quick] [--seeds 0,1] [--k 50,100] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from ml.domain.aog import TASK_FAIL_ACTION
+from ml.generate import generate_samples
+from ml.models.action_lstm import ActionLSTMConfig
+from ml.models.aog_lstm import AOGLSTMConfig, encode_batch
+from ml.planner import Planner
+from ml.review_ranking import Coverage, rank, score_samples
+from ml.samples import AnnotatedSample, PlanSample, PoolItem
+from ml.train import train_action_lstm, train_aog_lstm
+
+RANKINGS = ("random", "uncertainty", "priority")
+# What the service's training data does with a reviewed sample (app/jobs/data.py).
+REVIEW_WEIGHT = 3
+SETS = ("test", "test_unseen", "shifted_seen", "shifted_unseen")
+
+
+@dataclass(frozen=True)
+class LoopSchedule:
+    aog_epochs: int
+    action_epochs: int
+    curriculum_k: int
+    committee: int
+    pool: int | None  # pool items used (None: all 2,600)
+    shifted_per_task: int
+    test_limit: int | None = None
+
+
+# The Action-LSTM's 30 epochs of the service are cut to 15 (the curriculum still admits every
+# sample by epoch 12): seven trainings per seed must fit a loaded 2-core machine.
+FULL = LoopSchedule(
+    aog_epochs=150, action_epochs=15, curriculum_k=3, committee=4, pool=None, shifted_per_task=60
+)
+QUICK = LoopSchedule(
+    aog_epochs=30,
+    action_epochs=4,
+    curriculum_k=1,
+    committee=2,
+    pool=520,
+    shifted_per_task=10,
+    test_limit=240,
+)
+
+
+def _subset(samples: Sequence[Any], n: int | None) -> list[Any]:
+    """The first n, round-robin over tasks (every task keeps its share); all when None."""
+    if n is None:
+        return list(samples)
+    by_task: dict[str, list[Any]] = {}
+    for s in samples:
+        by_task.setdefault(s.task, []).append(s)
+    out: list[Any] = []
+    queues = list(by_task.values())
+    while len(out) < n and any(queues):
+        for q in queues:
+            if q and len(out) < n:
+                out.append(q.pop(0))
+    return out
+
+
+def _annotated(domain: Any, plans: Sequence[PlanSample]) -> list[AnnotatedSample]:
+    return [
+        AnnotatedSample(s.task, s.scene, tuple(domain.task(s.task).aog.choices_for_plan(s.plan)))
+        for s in plans
+    ]
+
+
+def _plans(domain: Any, annotated: Sequence[AnnotatedSample]) -> list[PlanSample]:
+    return [
+        PlanSample(a.task, a.scene, tuple(domain.task(a.task).aog.plan(a.choices)))
+        for a in annotated
+    ]
+
+
+def expected_calibration_error(
+    model: Any, samples: Sequence[AnnotatedSample], bins: int = 10
+) -> dict[str, Any]:
+    """ECE of the AOG-LSTM's or-node probabilities (teacher-forced along the annotated parse):
+    per or-node, confidence = the top branch's probability, correct = it is the annotated one."""
+    was_training = model.training
+    model.eval()
+    with torch.inference_mode():
+        batch, targets = encode_batch(
+            model.codec, [s.task for s in samples], [s.scene for s in samples],
+            [s.choices for s in samples],
+        )  # fmt: skip
+        logits, _ = model(batch, targets)
+    model.train(was_training)
+    probs = logits.softmax(-1)  # (B, T, n_b)
+    conf, guess = probs.max(-1)
+    mask = batch.mask
+    conf, correct = conf[mask], (guess == targets)[mask].float()
+    edges = torch.linspace(0, 1, bins + 1)
+    table, ece = [], 0.0
+    for b in range(bins):
+        inside = (conf > edges[b]) & (conf <= edges[b + 1])
+        n = int(inside.sum())
+        if n:
+            c, a = float(conf[inside].mean()), float(correct[inside].mean())
+            ece += n / len(conf) * abs(c - a)
+            table.append({"bin": [float(edges[b]), float(edges[b + 1])], "n": n, "conf": c,
+                          "acc": a})  # fmt: skip
+    return {"ece": ece, "or_nodes": int(len(conf)), "bins": table}
+
+
+class LoopBench:
+    def __init__(self, domain: Any, seed: int, schedule: LoopSchedule, log: Callable) -> None:
+        self.domain, self.seed, self.schedule, self.log = domain, seed, schedule, log
+        self.started = time.perf_counter()
+
+    def say(self, text: str) -> None:
+        self.log(f"[seed {self.seed} {time.perf_counter() - self.started:7.1f}s] {text}")
+
+    # -- data ------------------------------------------------------------------------------
+
+    def load(self) -> None:
+        from ml.household.dataset import build_samples, shifted_test
+        from ml.household.oracle import annotate
+
+        s = self.schedule
+        rows = build_samples(self.seed, domain=self.domain)
+        self.train = [r.plan_sample() for r in rows["train"]]
+        self.val = [r.plan_sample() for r in rows["val"]]
+        self.sets = {
+            "test": _subset([r.plan_sample() for r in rows["test"]], s.test_limit),
+            "test_unseen": [r.plan_sample() for r in rows["test_unseen"]],
+        }
+        shifted = [r.plan_sample() for r in shifted_test(s.shifted_per_task, self.seed)]
+        self.sets["shifted_seen"] = [p for p in shifted if self.domain.task(p.task).seen]
+        self.sets["shifted_unseen"] = [p for p in shifted if not self.domain.task(p.task).seen]
+        self.pool = _subset([r.pool_item() for r in rows["pool"]], s.pool)
+        # The oracle's label of every pool pair: what the simulated reviewer answers.
+        self.truth = {
+            (p.sample_id, p.task): tuple(annotate(self.domain.task(p.task), p.scene).choices)
+            for p in self.pool
+        }
+
+    # -- one run of the pipeline -------------------------------------------------------------
+
+    def pipeline(self, reviews: Sequence[AnnotatedSample], pool: Sequence[PoolItem]) -> dict:
+        s = self.schedule
+        annotated = _annotated(self.domain, self.train) + [
+            r for r in reviews for _ in range(REVIEW_WEIGHT)
+        ]
+        val = _annotated(self.domain, self.val)
+        aog = train_aog_lstm(
+            self.domain, annotated, val, AOGLSTMConfig(epochs=s.aog_epochs), seed=self.seed
+        ).model
+        generated = generate_samples(aog, self.domain, list(pool))
+        plans = [PlanSample(g.task, g.scene, g.plan, g.uncertainty) for g in generated]
+        config = ActionLSTMConfig(epochs=s.action_epochs, curriculum_k=s.curriculum_k)
+        action = train_action_lstm(
+            self.domain, _plans(self.domain, annotated), plans, self.val, config, seed=self.seed
+        ).model
+        return {"aog": aog, "action": action, "generated": generated, "annotated": annotated}
+
+    def measure(self, run: dict) -> dict[str, Any]:
+        planner = Planner(self.domain, action_model=run["action"], aog_model=run["aog"])
+        out: dict[str, Any] = {}
+        val_acc = {}
+        for decoder in ("constrained", "aog"):
+            plans = planner.plan_batch([(p.task, p.scene) for p in self.val], decoder)
+            val_acc[decoder] = sum(
+                tuple(r.plan) == tuple(p.plan) for r, p in zip(plans, self.val, strict=True)
+            ) / len(self.val)
+        auto = "aog" if val_acc["aog"] > val_acc["constrained"] else "constrained"
+        out["val"] = val_acc
+        out["auto"] = auto
+        for name, samples in self.sets.items():
+            entry = {}
+            for decoder in ("constrained", "aog"):
+                results = planner.plan_batch([(p.task, p.scene) for p in samples], decoder)
+                right = feas_err = 0
+                for r, p in zip(results, samples, strict=True):
+                    right += tuple(r.plan) == tuple(p.plan)
+                    feas_err += (not r.feasible) != (tuple(p.plan) == (TASK_FAIL_ACTION,))
+                entry[decoder] = {
+                    "accuracy": right / len(samples),
+                    "feasibility_errors": feas_err,
+                    "n": len(samples),
+                }
+            entry["auto"] = entry[auto]
+            out[name] = entry
+        out["calibration"] = expected_calibration_error(
+            run["aog"], _annotated(self.domain, self.sets["test"])
+        )
+        return out
+
+    # -- the queue ---------------------------------------------------------------------------
+
+    def queue_scores(self, run: dict) -> list[Any]:
+        generated = run["generated"]
+        coverage = Coverage.of(self.domain, [(a.task, a.scene) for a in run["annotated"]])
+        planner = Planner(self.domain, action_model=run["action"])
+        student = [r.plan for r in planner.plan_batch([(g.task, g.scene) for g in generated])]
+        train = _annotated(self.domain, self.train)
+        val = _annotated(self.domain, self.val)
+        items = [PoolItem(g.task, g.scene, str(i)) for i, g in enumerate(generated)]
+        committee = []
+        for k in range(self.schedule.committee):
+            rng = random.Random(self.seed * 1000 + k)
+            resample = [train[rng.randrange(len(train))] for _ in train]
+            member = train_aog_lstm(
+                self.domain,
+                resample,
+                val,
+                AOGLSTMConfig(epochs=self.schedule.aog_epochs),
+                seed=self.seed + 101 + k,
+            ).model
+            parsed = {
+                int(g.sample_id): g.choices for g in generate_samples(member, self.domain, items)
+            }
+            committee.append([parsed[i] for i in range(len(items))])
+        return score_samples(self.domain, generated, coverage, student, committee)
+
+    def run(self, ks: Sequence[int]) -> dict[str, Any]:
+        self.load()
+        self.say(f"data: {len(self.pool)} pool pairs, " + ", ".join(
+            f"{k} {len(v)}" for k, v in self.sets.items()))  # fmt: skip
+        base = self.pipeline([], self.pool)
+        before = self.measure(base)
+        self.say(f"before: {_line(before)}")
+        generated = base["generated"]
+        wrong = [tuple(g.choices) != self.truth[(g.sample_id, g.task)] for g in generated]
+        scores = self.queue_scores(base)
+        self.say(f"queue scored ({sum(wrong)} wrong generated labels of {len(wrong)})")
+        result: dict[str, Any] = {
+            "seed": self.seed,
+            "wrong_labels": sum(wrong),
+            "generated": len(wrong),
+            "before": before,
+            "recall": {},
+            "after": {},
+        }
+        for ranking in RANKINGS:
+            order = rank(scores, ranking, seed=self.seed)
+            result["recall"][ranking] = {
+                str(k): sum(wrong[i] for i in order[:k]) / max(sum(wrong), 1)
+                for k in (25, 50, 100, 200)
+            }
+            for k in ks:
+                picked = set(order[:k])
+                reviews = [
+                    AnnotatedSample(g.task, g.scene, self.truth[(g.sample_id, g.task)])
+                    for i, g in enumerate(generated)
+                    if i in picked
+                ]
+                reviewed_ids = {(generated[i].sample_id, generated[i].task) for i in picked}
+                rest = [p for p in self.pool if (p.sample_id, p.task) not in reviewed_ids]
+                after = self.measure(self.pipeline(reviews, rest))
+                result["after"].setdefault(ranking, {})[str(k)] = after
+                self.say(f"{ranking} k={k}: {_line(after)}")
+        return result
+
+
+def _line(m: dict[str, Any]) -> str:
+    return (
+        ", ".join(
+            f"{name} {100 * m[name]['constrained']['accuracy']:.1f}"
+            f"/{100 * m[name]['aog']['accuracy']:.1f}"
+            for name in SETS
+        )
+        + f" (constrained/aog; auto={m['auto']}; ECE {m['calibration']['ece']:.3f})"
+    )
+
+
+def run_loop_bench(
+    seeds: Sequence[int],
+    ks: Sequence[int],
+    *,
+    quick: bool = False,
+    out: str | Path = "bench-loop",
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    from ml.household import load_household
+
+    schedule = QUICK if quick else FULL
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    domain = load_household()
+    started = time.perf_counter()
+    log(f"bench loop: seeds {list(seeds)}, k {list(ks)}, schedule {asdict(schedule)}")
+    runs = [LoopBench(domain, seed, schedule, log).run(ks) for seed in seeds]
+    results = {
+        "seeds": list(seeds),
+        "k": list(ks),
+        "schedule": asdict(schedule),
+        "quick": quick,
+        "runs": runs,
+        "wall_seconds": time.perf_counter() - started,
+        "load_average": os.getloadavg(),
+    }
+    (out / "loop.json").write_text(json.dumps(results, indent=1), encoding="utf-8")
+    (out / "loop.md").write_text(report(results), encoding="utf-8")
+    _plot(results, out)
+    return results
+
+
+def _mean(values: Sequence[float]) -> float:
+    return sum(values) / len(values) if values else float("nan")
+
+
+def report(results: dict[str, Any]) -> str:
+    """Markdown tables: before, then per ranking and k (means over seeds)."""
+    runs = results["runs"]
+
+    def cells(getter: Callable[[dict], dict]) -> list[str]:
+        row = []
+        for name in SETS:
+            acc = _mean([getter(r)[name]["auto"]["accuracy"] for r in runs])
+            con = _mean([getter(r)[name]["constrained"]["accuracy"] for r in runs])
+            aog = _mean([getter(r)[name]["aog"]["accuracy"] for r in runs])
+            err = _mean([getter(r)[name]["auto"]["feasibility_errors"] for r in runs])
+            row.append(f"{100 * acc:.1f} ({100 * con:.1f} / {100 * aog:.1f}) · {err:.0f}")
+        ece = _mean([getter(r)["calibration"]["ece"] for r in runs])
+        return row + [f"{ece:.3f}"]
+
+    head = "| | k | recall of wrong labels in the first k | " + " | ".join(SETS) + " | ECE |"
+    lines = [
+        f"Seeds {results['seeds']}; means over seeds. Cells: `auto` sequence accuracy % "
+        "(constrained / aog) · feasibility errors of `auto`.",
+        "",
+        head,
+        "|" + "---|" * (len(SETS) + 4),
+        "| before any review | 0 | | " + " | ".join(cells(lambda r: r["before"])) + " |",
+    ]
+    for ranking in RANKINGS:
+        for k in results["k"]:
+            recall = _mean([r["recall"][ranking].get(str(k), float("nan")) for r in runs])
+            rec = f"{100 * recall:.0f}%" if recall == recall else "—"
+            row = cells(lambda r, ranking=ranking, k=k: r["after"][ranking][str(k)])
+            lines.append(f"| {ranking} | {k} | {rec} | " + " | ".join(row) + " |")
+    lines += ["", "Recall of the pool's wrong generated labels within the first k:", ""]
+    lines.append("| ranking | " + " | ".join(f"k={k}" for k in (25, 50, 100, 200)) + " |")
+    lines.append("|---|---|---|---|---|")
+    for ranking in RANKINGS:
+        vals = [_mean([r["recall"][ranking][str(k)] for r in runs]) for k in (25, 50, 100, 200)]
+        lines.append(f"| {ranking} | " + " | ".join(f"{100 * v:.0f}%" for v in vals) + " |")
+    wrong = [f"{r['wrong_labels']} of {r['generated']}" for r in runs]
+    lines += ["", f"Wrong generated labels per seed: {', '.join(wrong)}.", ""]
+    bins = runs[0]["before"]["calibration"]["bins"]
+    lines += ["Reliability of the AOG-LSTM's or-node probabilities on test (before, first "
+              "seed):", "", "| confidence bin | or-nodes | mean confidence | accuracy |",
+              "|---|---|---|---|"]  # fmt: skip
+    for b in bins:
+        lines.append(
+            f"| {b['bin'][0]:.1f}–{b['bin'][1]:.1f} | {b['n']} | {b['conf']:.3f} | {b['acc']:.3f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _plot(results: dict[str, Any], out: Path) -> None:
+    """The reliability diagram, where matplotlib is installed (it is optional here)."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    bins = results["runs"][0]["before"]["calibration"]["bins"]
+    fig, ax = plt.subplots(figsize=(4, 4))
+    ax.plot([0, 1], [0, 1], "--", color="grey")
+    ax.plot([b["conf"] for b in bins], [b["acc"] for b in bins], "o-")
+    ax.set_xlabel("confidence")
+    ax.set_ylabel("accuracy")
+    ax.set_title("AOG-LSTM or-nodes on test")
+    fig.tight_layout()
+    fig.savefig(out / "loop_reliability.png", dpi=100)
+    plt.close(fig)
