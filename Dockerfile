@@ -1,5 +1,6 @@
-# aogplan service: one container, SQLite in the /data volume by default
-# (set AOGPLAN_DATABASE_URL=postgresql+psycopg://... to use PostgreSQL).
+# aogplan service: one container with SQLite in /data by default, or, with
+# AOGPLAN_DATABASE_URL=postgresql+psycopg://..., any number of `aogplan serve` and
+# `aogplan worker` containers sharing one PostgreSQL (deploy/compose.yaml, docs/deploy.md).
 FROM python:3.11-slim
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
@@ -26,10 +27,13 @@ COPY migrations ./migrations
 RUN pip install . && cd / && rm -rf /app
 WORKDIR /data
 
+# /data: the SQLite file of a single-container install (mount a volume there:
+# `docker run -v aogplan-data:/data ...`), or only a disposable cache of checkpoints and images
+# when AOGPLAN_DATABASE_URL names PostgreSQL (deploy/compose.yaml). No VOLUME here, so that
+# the cache-only containers of a PostgreSQL deployment get no anonymous volumes.
 RUN useradd --create-home --uid 10001 aogplan \
     && mkdir -p /data && chown aogplan:aogplan /data
 USER aogplan
-VOLUME ["/data"]
 EXPOSE 8000
 
 HEALTHCHECK --interval=30s --timeout=5s --start-period=60s --retries=3 \
