@@ -315,3 +315,22 @@ def test_migrate_artifacts_command(tmp_path, capsys) -> None:
             get_settings.cache_clear()
     assert "checkpoints: moved 1 (" in first and "images: moved 0" in first
     assert "checkpoints: moved 0 (0 bytes), already in the store 1" in second
+
+
+def test_backup_and_restore_carry_the_stored_checkpoints(tmp_path) -> None:
+    from app.cli.backup import backup, restore
+    from app.storage.domain import current_domain
+
+    settings = make_settings(tmp_path / "original")
+    prepare_database(settings)
+    version = register_model(settings, "action_lstm")
+    manifest = backup(settings, tmp_path / "bk")
+    assert not any(name.startswith("data/models/") for name in manifest["files"])
+    target = make_settings(tmp_path / "restored")  # a new machine: an empty data directory
+    restore(target, tmp_path / "bk")
+    database = get_database(target)
+    with database.transaction(readonly=True) as session:
+        domain = current_domain(session)
+    cache = registry.ModelCache(database, target, domain)
+    cache.refresh()
+    assert cache.status()["action_lstm"] == {"version": version, "error": None}

@@ -62,7 +62,9 @@ def test_a_round_trip_brings_everything_back(original, tmp_path) -> None:
     settings, key, scene_id, image = original
     manifest = backup(settings, tmp_path / "bk")
     assert manifest["revision"] and "aogplan.db" in manifest["files"]
-    assert any(name.startswith("data/images/") for name in manifest["files"])
+    # The image's bytes are in the database copy; its cached file is not copied twice.
+    assert not any(name.startswith("data/images/") for name in manifest["files"])
+    assert manifest["cache_files_left_out"] == 1
     assert not any(name.endswith(("-wal", "-shm")) for name in manifest["files"])
     # A new machine: an empty data directory.
     target = make_settings(tmp_path / "restored")
@@ -111,8 +113,8 @@ def test_a_damaged_or_hostile_backup_is_refused(original, tmp_path) -> None:
     settings, _, _, _ = original
     backup(settings, tmp_path / "bk")
     target = make_settings(tmp_path / "restored")
-    image = next((tmp_path / "bk" / "data" / "images").iterdir())
-    image.write_bytes(image.read_bytes() + b"tampered")
+    copy = tmp_path / "bk" / "aogplan.db"  # (it holds the images too)
+    copy.write_bytes(copy.read_bytes() + b"tampered")
     with pytest.raises(ValueError, match="damaged"):
         restore(target, tmp_path / "bk")
     manifest_path = tmp_path / "bk" / "manifest.json"

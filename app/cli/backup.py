@@ -3,9 +3,9 @@
 `backup` writes a directory OUT with
 - `aogplan.db`: a consistent copy of the SQLite database made with SQLite's online backup API
   (safe while the service and workers write: it copies one committed state, WAL included);
-- `data/`: the data directory's files (images, checkpoints, benchmark files), copied after the
-  database, so every file a row of the copy refers to is in it (files are written before
-  their rows commit);
+- `data/`: the data directory's files (benchmark files; images and checkpoints only where their
+  bytes are not in the database: the local cache of the shared store is left out, the copy of
+  the database holds those bytes), copied after the database;
 - `manifest.json`: when, from which schema revision, and the sha256 of every file.
 Stop the service before `restore`: it verifies every checksum first, then replaces the database
 (online backup API again) and copies the files back. Backups hold password hashes and the
@@ -87,6 +87,17 @@ def _data_files(data_dir: Path, skip: set[Path]) -> list[Path]:
     return files
 
 
+def _stored_blobs(db_path: Path) -> set[str]:
+    """The sha256 of every blob in a database copy (none before the artifact store)."""
+    connection = sqlite3.connect(f"file:{db_path}?mode=ro", uri=True, timeout=30)
+    try:
+        return {row[0] for row in connection.execute("SELECT sha256 FROM blobs")}
+    except sqlite3.OperationalError:
+        return set()
+    finally:
+        connection.close()
+
+
 def _copy_database(source: Path, target: Path) -> None:
     """SQLite's online backup: one consistent committed state, even under concurrent writes."""
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -115,8 +126,14 @@ def backup(settings: Any, out: Path) -> dict[str, Any]:
     skip = {db_path, Path(f"{db_path}-wal"), Path(f"{db_path}-shm"), Path(f"{db_path}-journal")}
     files: dict[str, str] = {DB_NAME: _sha256(out / DB_NAME)}
     data_dir = settings.data_dir
+    stored = _stored_blobs(out / DB_NAME)
+    caches = {settings.images_dir.resolve(), settings.models_dir.resolve()}
+    cached = 0
     for path in _data_files(data_dir, skip):
         relative = path.relative_to(data_dir).as_posix()
+        if caches & set(path.resolve().parents) and _sha256(path) in stored:
+            cached += 1  # the database copy holds these bytes
+            continue
         target = out / "data" / relative
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(path, target)
@@ -126,6 +143,7 @@ def backup(settings: Any, out: Path) -> dict[str, Any]:
         "created_at": dt.datetime.now(dt.UTC).isoformat(),
         "revision": revision,
         "files": files,
+        "cache_files_left_out": cached,
     }
     (out / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
     return manifest
@@ -196,7 +214,11 @@ def run_backup(args: argparse.Namespace) -> int:
     manifest = backup(get_settings(), args.out)
     n = len(manifest["files"]) - 1
     revision = manifest["revision"]
-    print(f"backup written to {args.out}: the database (revision {revision}) and {n} files")
+    cached = manifest["cache_files_left_out"]
+    print(
+        f"backup written to {args.out}: the database (revision {revision}, with the stored "
+        f"checkpoints and images) and {n} files ({cached} cached copies left out)"
+    )
     return 0
 
 
