@@ -98,3 +98,37 @@ def test_an_annotator_may_not_review_and_is_told_why(new_context, server) -> Non
     expect(page.locator(".toast-error")).to_contain_text("review")
     assert counts(page) == before
     expect(page.locator("#queue .queue-item")).to_have_count(1)
+
+
+def test_the_queue_says_why_each_sample_is_in_it(page, server) -> None:  # type: ignore[no-untyped-def]
+    """After the score_samples job, the queue comes in priority order and the sample shown
+    lists its reasons; the paper's order is one select away."""
+    from api_helpers import wait_until
+
+    from app.db import get_database
+    from app.jobs import queue as jobs
+
+    task = "make_tea"
+    scenes = [add_scene(server.settings, task=task, seed=s, split="pool") for s in (41, 42)]
+    add_generated_samples(server.settings, scenes, task)
+    database = get_database(server.settings)
+    with database.transaction() as session:
+        job_id = jobs.enqueue(session, "score_samples", {"committee": 0}, allow_parallel=True).id
+
+    def finished() -> bool:
+        with database.transaction(readonly=True) as session:
+            return jobs.get_job(session, job_id).state == "succeeded"
+
+    wait_until(finished, timeout=60)
+    page.goto(f"/review?task={task}")
+    expect(page.locator("#queue .queue-item")).to_have_count(2)
+    reasons = page.locator("#sample-reasons li")
+    expect(reasons.last).to_contain_text("uncertainty")
+    # Any other reason is a coverage one: no Action-LSTM or committee took part here.
+    for text in reasons.all_inner_texts()[:-1]:
+        assert text.startswith("no annotation of "), text
+    page.select_option("#r-rank", "uncertainty")
+    page.locator("#review-filters button[type=submit]").click()
+    page.wait_for_url(re.compile(r"rank=uncertainty"))
+    shown = [float(t) for t in page.locator("#queue .unc-text").all_inner_texts()]
+    assert shown == sorted(shown, reverse=True)
