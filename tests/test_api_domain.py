@@ -33,6 +33,12 @@ def admin(settings):
         yield client
 
 
+def _dashboard_row(client, task: str) -> str:
+    page = client.get("/").text
+    start = page.index(f'<tr data-task="{task}">')
+    return page[start : page.index("</tr>", start)]
+
+
 def test_only_admins_see_or_change_the_domain(settings):
     with TestClient(create_app(settings)) as client:
         assert client.get("/api/domain").status_code == 401
@@ -92,12 +98,17 @@ def test_a_new_task_is_stored_annotated_and_edited_with_versions(admin):
     assert reuse.status_code == 201, reuse.text
     assert reuse.json()["parses"] == 5  # Reach(cup), Reach(bowl), or task_fail
 
+    # The dashboard says how it is learnt: from its AOG alone, until someone annotates it.
+    row = _dashboard_row(admin, "serve_bowl")
+    assert "learnt from its AOG alone" in row and "unseen" in row
+
     # The running service knows the task at once: a scene can be annotated for it.
     scene = admin.post("/api/scenes", json={"objects": CUP_AND_POT["objects"]}).json()
     annotation = admin.post(
         "/api/annotations", json={"scene_id": scene["id"], "task": "serve_bowl", "choices": [1]}
     )
     assert annotation.status_code == 201, annotation.text
+    assert "learnt from its AOG alone" not in _dashboard_row(admin, "serve_bowl")
 
     assert (
         admin.post(

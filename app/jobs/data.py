@@ -15,6 +15,7 @@ annotation is left out and counted, never silently re-interpreted.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -24,6 +25,7 @@ from app.storage.domain import current_version
 from app.storage.scenes import to_ml_scene
 from ml.domain.aog import AtomicAction
 from ml.domain.domain import Domain
+from ml.domain.vocabulary import TASK_FAIL
 from ml.samples import AnnotatedSample, PlanSample, PoolItem
 
 TRAIN_SPLITS = ("train", "pool")
@@ -170,9 +172,24 @@ class PoolPair:
     item: PoolItem
 
 
+def required_objects(aog: Any, vocabulary: Any) -> frozenset[str]:
+    """The scene classes every feasible plan of `aog` acts on (alternatives excluded)."""
+    classes = set(vocabulary.class_names)
+    needed: set[str] | None = None
+    for plan in aog.parse_plans():
+        if any(step.action == TASK_FAIL for step in plan):
+            continue
+        objects = {step.object for step in plan} & classes
+        needed = objects if needed is None else needed & objects
+    return frozenset(needed or ())
+
+
 def pool_pairs(session: Session, domain: Domain, tasks: list[str] | None = None) -> list[PoolPair]:
     """(scene, task) pairs of the pool to label: a pool scene collected for a task is paired
-    with it, one without with every task. Pairs someone annotated or reviewed are skipped."""
+    with it, one without with every task; a task no pool scene was collected for is paired
+    with every pool scene holding the objects all its plans need (`required_objects`), so a
+    task added later is learnt from its AOG alone. Pairs someone annotated or reviewed are
+    skipped."""
     all_tasks = list(session.scalars(select(Task).order_by(Task.index)))
     if tasks:
         unknown = sorted(set(tasks) - {t.name for t in all_tasks})
@@ -194,9 +211,23 @@ def pool_pairs(session: Session, domain: Domain, tasks: list[str] | None = None)
             )
         ).all()
     )
+    pool = list(session.scalars(select(Scene).where(Scene.split == "pool").order_by(Scene.id)))
+    # A task no pool scene was collected for (one added after the data, with no annotation)
+    # still gets pool items: every pool scene holding the objects all its plans need.
+    own = {scene.task_id for scene in pool}
+    needs = {
+        t.id: required_objects(domain.task(t.name).aog, domain.vocabulary)
+        for t in all_tasks
+        if t.id not in own
+    }
     pairs = []
-    for scene in session.scalars(select(Scene).where(Scene.split == "pool").order_by(Scene.id)):
-        candidates = [t for t in all_tasks if scene.task_id in (None, t.id)]
+    for scene in pool:
+        present = {o.class_name for o in scene.objects}
+        candidates = [
+            t
+            for t in all_tasks
+            if scene.task_id in (None, t.id) or (t.id in needs and needs[t.id] <= present)
+        ]
         if not candidates:
             continue
         ml_scene = to_ml_scene(scene, domain)
