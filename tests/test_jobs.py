@@ -481,11 +481,19 @@ def test_the_pipeline_resumes_after_its_finished_stages(settings, dataset):
         "evaluate:aog_lstm:val",
         "score_samples",
     }
-    assert done.result["stages"]["score_samples"]["samples"] == 12
+    # The pool's pairs: its 12 scenes with their own tasks, and the tasks with no annotation
+    # and no pool scene paired with the scenes holding their objects.
+    with dataset.transaction(readonly=True) as session:
+        from app.jobs.data import pool_pairs
+        from app.storage.domain import current_domain
+
+        pairs = pool_pairs(session, current_domain(session))
+    assert len({p.scene_id for p in pairs}) == 12 and len(pairs) > 12
+    assert done.result["stages"]["generate_samples"]["samples"] == len(pairs)
+    assert done.result["stages"]["score_samples"]["samples"] == len(pairs)
     assert done.result["stages"]["score_samples"]["committee"] == 1
     assert set(done.result["loop"]) == {"before", "after"}
     assert done.result["loop"]["after"]["decoder"] in ("constrained", "aog")
-    assert done.result["stages"]["generate_samples"]["samples"] == 12  # the pool's pairs
     assert done.result["models"] == {
         "aog_lstm": stage_one["model"],
         "action_lstm": {"kind": "action_lstm", "version": 1, "id": 2},

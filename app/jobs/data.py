@@ -186,10 +186,10 @@ def required_objects(aog: Any, vocabulary: Any) -> frozenset[str]:
 
 def pool_pairs(session: Session, domain: Domain, tasks: list[str] | None = None) -> list[PoolPair]:
     """(scene, task) pairs of the pool to label: a pool scene collected for a task is paired
-    with it, one without with every task; a task no pool scene was collected for is paired
-    with every pool scene holding the objects all its plans need (`required_objects`), so a
-    task added later is learnt from its AOG alone. Pairs someone annotated or reviewed are
-    skipped."""
+    with it, one without with every task; a task with no annotation and no pool scene of its
+    own is paired with every pool scene holding the objects all its plans need
+    (`required_objects`), so a task added later is learnt from its AOG alone. Pairs someone
+    annotated or reviewed are skipped."""
     all_tasks = list(session.scalars(select(Task).order_by(Task.index)))
     if tasks:
         unknown = sorted(set(tasks) - {t.name for t in all_tasks})
@@ -212,13 +212,21 @@ def pool_pairs(session: Session, domain: Domain, tasks: list[str] | None = None)
         ).all()
     )
     pool = list(session.scalars(select(Scene).where(Scene.split == "pool").order_by(Scene.id)))
-    # A task no pool scene was collected for (one added after the data, with no annotation)
+    # A task with neither annotations nor pool scenes of its own (one added after the data)
     # still gets pool items: every pool scene holding the objects all its plans need.
     own = {scene.task_id for scene in pool}
+    annotated = set(
+        session.scalars(
+            select(Annotation.task_id)
+            .join(Scene, Scene.id == Annotation.scene_id)
+            .where(Scene.split.in_(TRAIN_SPLITS))
+            .distinct()
+        )
+    )
     needs = {
         t.id: required_objects(domain.task(t.name).aog, domain.vocabulary)
         for t in all_tasks
-        if t.id not in own
+        if t.id not in own and t.id not in annotated
     }
     pairs = []
     for scene in pool:
