@@ -10,7 +10,7 @@ one fills up, so under load batches grow by themselves and a lone request waits 
 `max_wait_ms`, usually not at all.
 
 `enabled=False` is the naive mode (one forward pass per request, still off the event loop),
-kept selectable so that the comparison of issue 7 can be re-run.
+kept selectable so that the serving benchmark can compare the two (docs/benchmarks.md).
 
 The batcher knows nothing about models: it calls `run_batch(key, payloads)`, where `key`
 groups payloads that may share one call (for /plan: the decoder) and the call returns one

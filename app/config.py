@@ -14,6 +14,8 @@ from typing import Literal
 from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from app.security.secret import check_production_secret
+
 Environment = Literal["development", "production", "test"]
 
 
@@ -42,17 +44,17 @@ class Settings(BaseSettings):
     migrate_on_start: bool = Field(default=True, description="alembic upgrade head on start")
     sqlite_busy_timeout_ms: int = Field(default=30_000, ge=0)
 
-    # POST /plan micro-batching (issue 7).
+    # POST /plan micro-batching (app.batching; measured in docs/benchmarks.md).
     plan_batch_max_size: int = Field(default=64, ge=1, le=4096)
     # 5 ms: in a closed loop a client answered by one batch needs a few ms to come back; with
-    # 2 ms eight clients split into two groups of four, each paying a forward pass (issue 7).
+    # 2 ms eight clients split into two groups of four, each paying a forward pass.
     plan_batch_max_wait_ms: float = Field(default=5.0, ge=0, le=1000)
     plan_batching: bool = Field(
         default=True, description="False = one forward pass per request (the naive baseline)"
     )
     plan_batch_limit: int = Field(default=1000, ge=1, description="items per POST /plan/batch")
     # One: on a 2-core machine the event loop needs the other core, and under load two
-    # intra-op threads made a forward pass 8x costlier (issue 7, docs/benchmarks.md).
+    # intra-op threads made a forward pass 8x costlier (docs/benchmarks.md).
     plan_torch_threads: int = Field(
         default=1, ge=1, le=256, description="torch intra-op threads of a /plan forward pass"
     )
@@ -108,8 +110,6 @@ class Settings(BaseSettings):
         if self.plan_requires_key is None:
             self.plan_requires_key = True
         if self.environment == "production":
-            from app.security.secret import check_production_secret
-
             check_production_secret(self.secret_key)
         if self.job_min_epoch_seconds and self.environment != "test":
             raise ValueError(

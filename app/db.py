@@ -125,15 +125,9 @@ def get_database(settings: Settings | None = None) -> Database:
         return database
 
 
-def dispose_all() -> None:
-    """Close every cached engine (tests; process shutdown)."""
-    with _lock:
-        for database in _databases.values():
-            database.dispose()
-        _databases.clear()
-
-
 def _alembic_config(database: Database):  # type: ignore[no-untyped-def]
+    # Alembic is imported inside these functions: it takes about as long to import as
+    # SQLAlchemy, and only migrating needs it.
     from alembic.config import Config
 
     from app.resources import MIGRATIONS_DIR
@@ -145,7 +139,7 @@ def _alembic_config(database: Database):  # type: ignore[no-untyped-def]
 
 def upgrade(database: Database, revision: str = "head") -> None:
     """Migrate the schema up to `revision` (Alembic); what the service does on start."""
-    from alembic import command
+    from alembic import command  # deferred: see _alembic_config
 
     config = _alembic_config(database)
     with database.engine.connect() as connection:
@@ -156,7 +150,7 @@ def upgrade(database: Database, revision: str = "head") -> None:
 
 def downgrade(database: Database, revision: str = "base") -> None:
     """Migrate the schema down to `revision` ("base" drops every table)."""
-    from alembic import command
+    from alembic import command  # deferred: see _alembic_config
 
     config = _alembic_config(database)
     with database.engine.connect() as connection:
@@ -167,7 +161,7 @@ def downgrade(database: Database, revision: str = "base") -> None:
 
 def current_revision(database: Database) -> str | None:
     """The schema revision the database is at (None: never migrated)."""
-    from alembic.migration import MigrationContext
+    from alembic.migration import MigrationContext  # deferred: see _alembic_config
 
     with database.engine.connect() as connection:
         return MigrationContext.configure(connection).get_current_revision()
@@ -175,7 +169,7 @@ def current_revision(database: Database) -> str | None:
 
 def head_revision() -> str:
     """The newest revision in migrations/versions."""
-    from alembic.script import ScriptDirectory
+    from alembic.script import ScriptDirectory  # deferred: see _alembic_config
 
     config = _alembic_config(Database("sqlite://"))
     head = ScriptDirectory.from_config(config).get_current_head()

@@ -1,8 +1,8 @@
 """Dependencies of the route handlers, as `Annotated` aliases (handlers never reach for globals).
 
 Everything a handler needs lives on `app.state`, set up by `app.main.create_app()`:
-`settings`, `database`, `domain`, `models` (the registry's ModelCache), `planner` (the
-PlanService behind the micro-batcher).
+`settings`, `database`, `domain`, `models` (app.model_cache.ModelCache), `planner` (the
+PlanService behind the micro-batcher). Handlers take these aliases; none reads app.state.
 
 Permissions: every route declares what it needs with `require(permission)` (the REST API and
 the pages) or `require_scope(scope)` (API-key clients such as POST /plan). These two factories
@@ -13,25 +13,27 @@ API keys, roles; the matrix is app.security.permissions) without any route knowi
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from typing import TYPE_CHECKING, Annotated, Any, Literal
+from typing import Annotated, Literal
 
 from fastapi import Depends, Request
 from sqlalchemy.orm import Session
 
 from app.config import Settings
 from app.db import Database
+from app.model_cache import ModelCache
+from app.planning import PlanService
+from app.security.enforce import authorize, authorize_scope
+from app.security.principal import Principal
+from ml.domain.domain import Domain
 
-if TYPE_CHECKING:
-    from app.planning import PlanService
-
-# What a person's role may do (the security issue maps roles to these).
+# What a person's role may do (app.security.permissions maps roles to these).
 Permission = Literal["read", "annotate", "review", "jobs", "models", "domain", "admin"]
 # What an API key may do: `plan` = POST /plan only; `api` = the REST API.
 Scope = Literal["plan", "api"]
 
 
 # The getters below only read app.state, so they are `async def`: FastAPI runs a plain `def`
-# dependency in its thread pool, a thread hop per request per dependency for nothing (issue 7).
+# dependency in its thread pool, a thread hop per request per dependency for nothing.
 # The sessions stay `def`: opening one may block on the database.
 
 
@@ -55,7 +57,7 @@ def get_read_session(request: Request) -> Iterator[Session]:
         yield session
 
 
-async def get_domain(request: Request) -> Any:
+async def get_domain(request: Request) -> Domain:
     return request.app.state.domain
 
 
@@ -63,7 +65,7 @@ async def get_planner(request: Request) -> PlanService:
     return request.app.state.planner
 
 
-async def get_models(request: Request) -> Any:
+async def get_models(request: Request) -> ModelCache:
     return request.app.state.models
 
 
@@ -74,22 +76,9 @@ DatabaseDep = Annotated[Database, Depends(get_database)]
 # right then loses (tests/test_conflicts.py::test_a_restart_loses_no_saved_work).
 SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 ReadSessionDep = Annotated[Session, Depends(get_read_session)]
-DomainDep = Annotated[Any, Depends(get_domain)]  # ml.domain.domain.Domain
-PlannerDep = Annotated[Any, Depends(get_planner)]  # app.planning.PlanService
-ModelCacheDep = Annotated[Any, Depends(get_models)]
-
-
-class Principal:
-    """Who is calling (app.security.enforce.Caller adds how: session, API key, anonymous)."""
-
-    def __init__(self, name: str = "anonymous", role: str | None = None) -> None:
-        self.name, self.role = name, role
-
-    def __repr__(self) -> str:
-        return f"Principal({self.name!r}, role={self.role!r})"
-
-
-ANONYMOUS = Principal()
+DomainDep = Annotated[Domain, Depends(get_domain)]
+PlannerDep = Annotated[PlanService, Depends(get_planner)]
+ModelCacheDep = Annotated[ModelCache, Depends(get_models)]
 
 
 def require(permission: Permission) -> Callable[..., Principal]:
@@ -99,8 +88,6 @@ def require(permission: Permission) -> Callable[..., Principal]:
         # 401 without a login or key, 403 when the role or key scope lacks `permission`, 403
         # for a cookie-carried change without its CSRF token. The matrix is
         # app.security.permissions; nothing else decides who may do what.
-        from app.security.enforce import authorize
-
         return await authorize(request, permission)
 
     check.permission = permission  # type: ignore[attr-defined]  # read by the route-walking test
@@ -114,8 +101,6 @@ def require_scope(scope: Scope) -> Callable[..., Principal]:
     """
 
     async def check(request: Request) -> Principal:
-        from app.security.enforce import authorize_scope
-
         return await authorize_scope(request, scope)
 
     check.scope = scope  # type: ignore[attr-defined]

@@ -1,6 +1,6 @@
 """The FastAPI application: `create_app(settings)` builds it; `aogplan serve` runs it.
 
-On start (lifespan): migrate the database, load the domain, start the registry's ModelCache
+On start (lifespan): migrate the database, load the domain, start the ModelCache
 (it loads the active models and hot-swaps newly activated ones), start the /plan
 micro-batcher, and start the in-process job worker if the settings ask for one.
 """
@@ -16,18 +16,27 @@ from contextlib import asynccontextmanager
 from typing import Any
 
 from fastapi import FastAPI, HTTPException
+from fastapi.routing import APIRoute
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from app import registry
 from app.config import Settings, get_settings
-from app.db import get_database
+from app.db import get_database, upgrade
 from app.errors import ApiError, install_error_handlers
+from app.jobs.autostart import enqueue_first_pipeline
+from app.jobs.worker import start_in_process_worker
+from app.model_cache import ModelCache
 from app.planning import PlanService
 from app.security.install import install_security
+from app.storage import blobs
+from app.storage import domain as stored_domain
+from app.storage.errors import NotFound
+from ml.domain.validate import load_domain_with_sources
+from ml.household import DOMAIN_DIR as HOUSEHOLD_DIR
 
 log = logging.getLogger("app")
 
-# Routers, in the order their paths are matched. A module that does not exist yet (a page
-# module another change will add) is skipped; any other import error is a bug and raised.
+# Routers, in the order their paths are matched.
 ROUTERS = [
     "app.routes.health",
     "app.routes.plan",
@@ -112,21 +121,13 @@ def _too_large(limit: int) -> str:
 
 
 def _include_routers(app: FastAPI) -> None:
-    # Every router is required: a missing one is a broken install, not a smaller service.
+    # Imported by name so that ROUTERS reads as the list; a missing one is a broken install.
     for name in ROUTERS:
         app.include_router(importlib.import_module(name).router)
 
 
 def _start_services(app: FastAPI, settings: Settings) -> list[Any]:
     """Migrate, load the domain and the models, start the worker; what to stop on shutdown."""
-    from app import registry
-    from app.db import upgrade
-    from app.jobs.worker import start_in_process_worker
-    from app.storage import blobs
-    from app.storage import domain as stored_domain
-    from app.storage.errors import NotFound
-    from ml.domain.validate import load_domain_with_sources
-    from ml.household import DOMAIN_DIR as HOUSEHOLD_DIR
 
     database = get_database(settings)
     if settings.migrate_on_start:
@@ -140,7 +141,7 @@ def _start_services(app: FastAPI, settings: Settings) -> list[Any]:
             domain = stored_domain.current_domain(session)
     registry.clean_stray_files(database, settings)
     blobs.collect_garbage(database, grace_seconds=settings.blob_grace_seconds)
-    models = registry.ModelCache(database, settings, domain)
+    models = ModelCache(database, settings, domain)
     try:
         models.refresh()
     except Exception:  # noqa: BLE001 - the service still starts; /readyz says what is missing
@@ -149,8 +150,6 @@ def _start_services(app: FastAPI, settings: Settings) -> list[Any]:
     app.state.database, app.state.domain, app.state.models = database, domain, models
     stoppable: list[Any] = [models]
     if settings.auto_pipeline:
-        from app.jobs.autostart import enqueue_first_pipeline
-
         enqueue_first_pipeline(database)
     worker = start_in_process_worker(settings, database)
     if worker is not None:
@@ -168,7 +167,7 @@ def _tune_gc() -> None:
 
     A request allocates thousands of small objects (JSON, validation, the scene); with the
     default thresholds each young collection could escalate into a full pass over everything
-    torch left in memory. Measured on the 2-core machine (issue 7, docs/benchmarks.md): parsing
+    torch left in memory. Measured on the 2-core machine (docs/benchmarks.md): parsing
     and validating a 1,000-scene POST /plan/batch body took 3x less CPU. Objects frozen here are
     still freed by reference counting; only cycles among them would stay.
     """
@@ -180,6 +179,13 @@ def _tune_gc() -> None:
     gc.freeze()
     young, middle, old = gc.get_threshold()
     gc.set_threshold(max(young, 20_000), middle, old)
+
+
+def operation_id(route: APIRoute) -> str:
+    """A route's OpenAPI operation id: its handler's name (`plan`, `plan_batch`), which is what
+    a generated client calls; FastAPI's default appends the path and method (`plan_plan_post`).
+    Handler names are unique across the routers (tests/test_openapi_client.py)."""
+    return route.name
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -212,6 +218,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version="0.1.0",
         description=OPENAPI_DESCRIPTION,
         lifespan=lifespan,
+        generate_unique_id_function=operation_id,
     )
     app.state.settings = settings
     install_error_handlers(app)

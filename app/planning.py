@@ -23,8 +23,8 @@ from ml.domain.scene import Scene
 log = logging.getLogger(__name__)
 
 # POST /plan/batch's forward passes: planning 1,000 scenes in batches of 128 cost 22% less CPU
-# than in batches of 64 (the micro-batches' size), and 256 no less than 128 (issue 7,
-# docs/benchmarks.md) while holding the forward thread twice as long.
+# than in batches of 64 (the micro-batches' size), and 256 no less than 128
+# (docs/benchmarks.md) while holding the forward thread twice as long.
 BULK_BATCH_SIZE = 128
 
 # Which model each decoder runs, and the job that produces it (named in the 503).
@@ -39,7 +39,7 @@ class LoadedModel(Protocol):
 
 
 class ModelSource(Protocol):
-    """What the planner needs from the registry's ModelCache: the loaded active models."""
+    """What the planner needs from app.model_cache.ModelCache: the loaded active models."""
 
     def get(self, kind: str) -> LoadedModel | None: ...
 

@@ -11,20 +11,16 @@ Writing a version:
 A crash after 1 and before 2 leaves an unreferenced cache file and no row; `clean_stray_files()`
 (run when the service or a worker starts) removes such files and temp files.
 
-`ModelCache` is what a serving process holds: the loaded active model of each kind. A poller
-thread notices a newly activated version (any process may activate it), loads it off the
-request path, and swaps it in; requests keep getting the old model until then.
+What a serving process holds, the loaded active model of each kind, is app.model_cache.
 """
 
 from __future__ import annotations
 
 import hashlib
 import logging
-import threading
 import time
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -32,7 +28,8 @@ from sqlalchemy import func, select, text, update
 from sqlalchemy.orm import Session
 
 from app.config import Settings
-from app.db import Database
+from app.db import Database, get_database
+from app.jobs.queue import check_lease
 from app.models import MODEL_KINDS, ModelVersion, utcnow
 from app.storage import blobs
 from app.storage.errors import Conflict, InvalidInput, NotFound
@@ -89,7 +86,7 @@ def write_checkpoint(
     settings: Settings, kind: str, model: Any, *, domain: Any, step: int, metrics: dict
 ) -> tuple[str, str, int]:
     """Step 1: the checkpoint file. Returns (path relative to data_dir, sha256, size)."""
-    from ml.checkpoint import save_checkpoint
+    from ml.checkpoint import save_checkpoint  # deferred: torch, only to save a model
 
     folder = settings.models_dir / check_kind(kind)
     folder.mkdir(parents=True, exist_ok=True)
@@ -179,8 +176,6 @@ def save_model(
     try:
         with database.transaction() as session:
             if lease is not None:
-                from app.jobs.queue import check_lease
-
                 # In this transaction, before any write: on PostgreSQL the job row stays
                 # locked until the commit, so the lease cannot be taken over in between.
                 check_lease(session, lease)
@@ -347,26 +342,10 @@ def clean_stray_files(
     return removed
 
 
-# Serving ---------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class LoadedModel:
-    kind: str
-    version: int
-    version_id: int
-    checksum: str
-    model: Any
-    # The version's stored metrics (val accuracy picks the `auto` decoder); refreshed when
-    # a job records new ones for the loaded version.
-    metrics: dict = field(default_factory=dict)
-
-
 def load_version_file(settings: Settings, row: ModelVersion, domain: Any) -> Any:
     """Load a version's checkpoint: from the local cache when it matches the checksum, else
     fetched from the shared store into the cache first."""
-    from app.db import get_database
-    from ml.checkpoint import load_checkpoint
+    from ml.checkpoint import load_checkpoint  # deferred: torch, only to load a model
 
     path = settings.data_dir / row.checkpoint
     try:
@@ -377,94 +356,3 @@ def load_version_file(settings: Settings, row: ModelVersion, domain: Any) -> Any
             "this data directory (run `aogplan db migrate-artifacts` where the file is)"
         ) from None
     return load_checkpoint(path, domain)
-
-
-class ModelCache:
-    """The active model of each kind, loaded; swapped when another version becomes active.
-
-    `get(kind)` never touches the database or the disk: it returns what is loaded. `refresh()`
-    looks for changes and loads what changed (the poller thread calls it every
-    `settings.model_poll_seconds`; call it directly after activating in this process).
-    """
-
-    def __init__(
-        self,
-        database: Database,
-        settings: Settings,
-        domain: Any,
-        *,
-        loader: Callable[[Settings, ModelVersion, Any], Any] = load_version_file,
-    ) -> None:
-        self.database, self.settings, self.domain = database, settings, domain
-        self.loader = loader
-        self._loaded: dict[str, LoadedModel] = {}
-        # kind -> (version id, why it did not load): not retried every poll
-        self._failed: dict[str, tuple[int, str]] = {}
-        self._refresh_lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    def get(self, kind: str) -> LoadedModel | None:
-        return self._loaded.get(kind)
-
-    def status(self) -> dict[str, Any]:
-        """For /readyz: what is loaded, and why an active version is not."""
-        return {
-            kind: {
-                "version": self._loaded[kind].version if kind in self._loaded else None,
-                "error": self._failed[kind][1] if kind in self._failed else None,
-            }
-            for kind in MODEL_KINDS
-        }
-
-    def refresh(self) -> dict[str, int | None]:
-        """Load the active version of every kind that changed; returns kind -> loaded version."""
-        with self._refresh_lock:
-            with self.database.transaction(readonly=True) as session:
-                active = {kind: active_version(session, kind) for kind in MODEL_KINDS}
-            for kind, row in active.items():
-                loaded = self._loaded.get(kind)
-                if row is None:
-                    # Deactivated without a replacement: keep serving what we have; a
-                    # missing model is worse for clients than a slightly older one.
-                    continue
-                if loaded is not None and loaded.version_id == row.id:
-                    if loaded.metrics != row.metrics:
-                        self._loaded[kind] = replace(loaded, metrics=dict(row.metrics))
-                    continue
-                if kind in self._failed and self._failed[kind][0] == row.id:
-                    continue
-                try:
-                    model = self.loader(self.settings, row, self.domain)
-                except Exception as exc:
-                    reason = f"{kind} v{row.version} did not load: {exc}"
-                    self._failed[kind] = (row.id, reason)
-                    log.error("model cache: %s", reason)
-                    continue
-                # One assignment: a request sees the old model or the new one, never half.
-                self._loaded[kind] = LoadedModel(
-                    kind, row.version, row.id, row.checksum, model, dict(row.metrics)
-                )
-                self._failed.pop(kind, None)
-                log.info("model cache: now serving %s v%s", kind, row.version)
-            return {k: (v.version if v else None) for k, v in self._loaded.items()}
-
-    def start(self) -> ModelCache:
-        """Poll for newly activated versions in a background thread."""
-        if self._thread is None and self.settings.model_poll_seconds > 0:
-            self._thread = threading.Thread(target=self._poll, name="model-cache", daemon=True)
-            self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=10)
-            self._thread = None
-
-    def _poll(self) -> None:
-        while not self._stop.wait(self.settings.model_poll_seconds):
-            try:
-                self.refresh()
-            except Exception:
-                log.exception("model cache: refresh failed; will retry")

@@ -20,6 +20,9 @@ from app.db import Database, get_database, upgrade
 from app.models import Scene
 from app.storage.domain import install_domain
 from app.storage.transfer import ImportReport, import_jsonl_file
+from ml.domain.validate import load_domain_with_sources
+from ml.household import DOMAIN_DIR as HOUSEHOLD_DIR
+from ml.household import dataset
 
 SPLIT_FILES = ("train", "val", "test", "test_unseen", "pool")
 BENCHMARK_SEED = 0
@@ -53,8 +56,6 @@ def seed_demo(
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Load the household domain and the benchmark; returns what each split's import did."""
-    from ml.domain.validate import load_domain_with_sources
-    from ml.household import DOMAIN_DIR as HOUSEHOLD_DIR
 
     database = get_database(settings)
     upgrade(database)
@@ -62,10 +63,8 @@ def seed_demo(
         install_domain(session, *load_domain_with_sources(HOUSEHOLD_DIR))
     folder = Path(benchmark_dir) if benchmark_dir else settings.benchmark_dir
     if not (folder / "stats.json").exists():
-        from ml.household.dataset import build_benchmark
-
         log(f"building the household benchmark (seed {BENCHMARK_SEED}) in {folder} ...")
-        build_benchmark(BENCHMARK_SEED, folder)
+        dataset.build_benchmark(BENCHMARK_SEED, folder)
     reports: dict[str, Any] = {}
     for split in SPLIT_FILES:
         path = folder / f"{split}.jsonl"

@@ -9,9 +9,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import FastAPI, Request
+from fastapi import Request
 from fastapi.responses import HTMLResponse
-from fastapi.staticfiles import StaticFiles
 from fastapi.templating import Jinja2Templates
 
 from app.resources import STATIC_DIR, TEMPLATES_DIR
@@ -59,10 +58,3 @@ def render(
     # Scripts name the person in what they save (annotator, reviewer).
     ctx["page_data"] = {**ctx.get("page_data", {}), "user": getattr(user, "name", "") or ""}
     return templates.TemplateResponse(request, name, ctx, status_code=status_code)
-
-
-def mount_static(app: FastAPI) -> None:
-    """Serve `static/` under `/static` (idempotent: a second call does nothing)."""
-    if any(getattr(r, "name", None) == "static" for r in app.routes):
-        return
-    app.mount("/static", StaticFiles(directory=str(STATIC_DIR)), name="static")

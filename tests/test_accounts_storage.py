@@ -20,15 +20,15 @@ def test_users_sessions_and_keys_round_trip(database) -> None:
     with database.transaction() as session:
         found = accounts.find_session(session, token)
         assert found is not None and found.user.username == "ada"  # names are case-folded
-        assert accounts.find_api_key(session, raw).id == key.id
-        assert accounts.find_api_key(session, raw + "x") is None
+        assert accounts.lookup_api_key(database, raw) == (key.id, key.prefix, "api")
+        assert accounts.lookup_api_key(database, raw + "x") is None
         with pytest.raises(ValueError, match="already exists"):
             accounts.create_user(session, "ADA", PASSWORD, "admin")
     with database.transaction() as session:
         accounts.revoke_api_key(session, key.id)
         accounts.end_session(session, token)
     with database.transaction() as session:
-        assert accounts.find_api_key(session, raw) is None
+        assert accounts.lookup_api_key(database, raw) is None
         assert accounts.find_session(session, token) is None
 
 

@@ -18,7 +18,7 @@ from sqlalchemy import select, text
 
 from app.db import get_database
 from app.main import create_app
-from app.security.tables import ApiKey
+from app.models import ApiKey
 
 SCENE = {"objects": [{"class": "cup", "bbox": [0.1, 0.5, 0.08, 0.12]}]}
 

@@ -19,6 +19,7 @@ from app.config import Settings
 from app.db import Database, get_database
 from app.jobs import queue
 from app.jobs.context import JobContext
+from app.model_cache import ModelCache
 from app.models import Blob, Job, ModelVersion, Scene
 from app.storage import blobs
 from app.storage.artifact_migration import migrate_artifacts
@@ -54,14 +55,14 @@ def test_another_data_directory_loads_the_model_from_the_store(
 ):
     version = save(database, settings, other_model(1))
     other = elsewhere(settings, tmp_path)
-    cache = registry.ModelCache(database, other, domain)
+    cache = ModelCache(database, other, domain)
     cache.refresh()
     assert cache.get("aog_lstm").version == version.version
     cached = other.data_dir / version.checkpoint
     assert blobs.sha256_file(cached) == version.checksum  # filled from the store
 
     cached.write_bytes(b"a damaged cache")  # a bad disk on that machine
-    fresh = registry.ModelCache(database, other, domain)
+    fresh = ModelCache(database, other, domain)
     fresh.refresh()
     assert fresh.status()["aog_lstm"] == {"version": version.version, "error": None}
     assert blobs.sha256_file(cached) == version.checksum  # repaired from the store
@@ -331,6 +332,6 @@ def test_backup_and_restore_carry_the_stored_checkpoints(tmp_path) -> None:
     database = get_database(target)
     with database.transaction(readonly=True) as session:
         domain = current_domain(session)
-    cache = registry.ModelCache(database, target, domain)
+    cache = ModelCache(database, target, domain)
     cache.refresh()
     assert cache.status()["action_lstm"] == {"version": version, "error": None}

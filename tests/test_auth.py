@@ -17,11 +17,11 @@ from sqlalchemy import select
 from app.config import Settings
 from app.db import get_database
 from app.main import create_app
+from app.models import LoginAttempt, User
 from app.security import accounts
 from app.security.bootstrap import login_notice
 from app.security.enforce import SESSION_COOKIE
 from app.security.secret import session_secret
-from app.security.tables import LoginAttempt, User
 
 
 @pytest.fixture

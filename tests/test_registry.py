@@ -16,6 +16,7 @@ from sqlalchemy import select
 from app import registry
 from app.config import Settings
 from app.db import Database
+from app.model_cache import ModelCache
 from app.models import ModelVersion
 from app.storage.errors import Conflict, InvalidInput
 
@@ -202,7 +203,7 @@ def test_model_cache_loads_the_active_version_and_follows_activation(
 ):
     from ml.household import load_household
 
-    cache = registry.ModelCache(database, settings, load_household())
+    cache = ModelCache(database, settings, load_household())
     assert cache.get("aog_lstm") is None
     assert cache.refresh() == {}  # nothing active yet: nothing loaded, no error
     save(database, settings, tiny_model)
@@ -230,7 +231,7 @@ def test_model_cache_serves_the_old_model_until_the_new_one_has_loaded(
             gate.wait(30)
         return registry.load_version_file(settings_, row, domain)
 
-    cache = registry.ModelCache(database, settings, load_household(), loader=slow_loader)
+    cache = ModelCache(database, settings, load_household(), loader=slow_loader)
     save(database, settings, tiny_model)
     cache.refresh()
     save(database, settings, tiny_model)
@@ -246,7 +247,7 @@ def test_model_cache_serves_the_old_model_until_the_new_one_has_loaded(
 def test_model_cache_keeps_serving_when_a_new_version_fails_to_load(settings, database, tiny_model):
     from ml.household import load_household
 
-    cache = registry.ModelCache(database, settings, load_household())
+    cache = ModelCache(database, settings, load_household())
     save(database, settings, tiny_model)
     cache.refresh()
     broken = save(database, settings, other_model(3), activate=False)
@@ -272,7 +273,7 @@ def test_model_cache_poller_picks_up_an_activation_from_another_process(
     save(database, settings, tiny_model)
     save(database, settings, tiny_model)
     polling = settings.model_copy(update={"model_poll_seconds": 0.1})
-    cache = registry.ModelCache(database, polling, load_household())
+    cache = ModelCache(database, polling, load_household())
     cache.refresh()
     cache.start()
     try:

@@ -9,6 +9,8 @@ import argparse
 import importlib
 import sys
 
+from app.storage.errors import NotFound
+
 # One module per area; each defines register(subparsers) and sets `func` on its parsers.
 COMMAND_MODULES = [
     "app.cli.data",
@@ -43,7 +45,6 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    from app.storage.errors import NotFound
 
     try:
         return int(args.func(args) or 0)

@@ -24,6 +24,11 @@ import sqlite3
 from pathlib import Path
 from typing import Any
 
+from sqlalchemy.engine import make_url
+
+from app.config import get_settings
+from app.db import current_revision, get_database
+
 MANIFEST = "manifest.json"
 DB_NAME = "aogplan.db"
 FORMAT = 1
@@ -52,7 +57,6 @@ def register(subparsers: Any) -> None:
 
 
 def _sqlite_path(settings: Any) -> Path:
-    from sqlalchemy.engine import make_url
 
     if not settings.is_sqlite:
         raise ValueError(
@@ -113,7 +117,6 @@ def _copy_database(source: Path, target: Path) -> None:
 
 def backup(settings: Any, out: Path) -> dict[str, Any]:
     """Write the backup directory; returns its manifest."""
-    from app.db import current_revision, get_database
 
     db_path = _sqlite_path(settings)
     if not db_path.exists():
@@ -209,7 +212,6 @@ def restore(settings: Any, source: Path, *, force: bool = False) -> dict[str, An
 
 
 def run_backup(args: argparse.Namespace) -> int:
-    from app.config import get_settings
 
     manifest = backup(get_settings(), args.out)
     n = len(manifest["files"]) - 1
@@ -223,7 +225,6 @@ def run_backup(args: argparse.Namespace) -> int:
 
 
 def run_restore(args: argparse.Namespace) -> int:
-    from app.config import get_settings
 
     manifest = restore(get_settings(), args.source, force=args.force)
     n = len(manifest["files"]) - 1

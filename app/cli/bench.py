@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Any
 
 
@@ -76,6 +77,7 @@ def _ks(text: str) -> tuple[int, ...]:
 def _run(args: argparse.Namespace) -> int:
     if args.what == "loop":
         return _run_loop(args)
+    # Deferred: torch loads only when the benchmark runs, not for `aogplan --help`.
     from ml.bench import run_bench
 
     def log(line: str) -> None:
@@ -91,8 +93,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _run_loop(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
+    # Deferred: torch loads only when the benchmark runs, not for `aogplan --help`.
     from ml.bench_loop import run_loop_bench
 
     def log(line: str) -> None:

@@ -11,6 +11,9 @@ import argparse
 import time
 from typing import Any
 
+from ml.household.dataset import build_benchmark
+from ml.household.stats import format_stats
+
 
 def register(subparsers: Any) -> None:
     data = subparsers.add_parser(
@@ -69,8 +72,6 @@ def _positive(text: str) -> int:
 
 
 def run_build(args: argparse.Namespace) -> int:
-    from ml.household.dataset import build_benchmark
-    from ml.household.stats import format_stats
 
     start = time.perf_counter()
     stats = build_benchmark(

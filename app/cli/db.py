@@ -11,6 +11,12 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from sqlalchemy.engine import make_url
+
+from app.config import get_settings
+from app.db import current_revision, downgrade, get_database, head_revision, upgrade
+from app.storage.artifact_migration import migrate_artifacts
+
 
 def register(subparsers: Any) -> None:
     parser = subparsers.add_parser("db", help="migrate the database schema", description=__doc__)
@@ -31,14 +37,11 @@ def register(subparsers: Any) -> None:
 
 
 def _database():  # type: ignore[no-untyped-def]
-    from app.config import get_settings
-    from app.db import get_database
 
     return get_database(get_settings())
 
 
 def run_upgrade(args: argparse.Namespace) -> int:
-    from app.db import current_revision, upgrade
 
     database = _database()
     upgrade(database, args.revision)
@@ -47,7 +50,6 @@ def run_upgrade(args: argparse.Namespace) -> int:
 
 
 def run_downgrade(args: argparse.Namespace) -> int:
-    from app.db import current_revision, downgrade
 
     database = _database()
     downgrade(database, args.revision)
@@ -56,7 +58,6 @@ def run_downgrade(args: argparse.Namespace) -> int:
 
 
 def run_current(args: argparse.Namespace) -> int:
-    from app.db import current_revision, head_revision
 
     database = _database()
     current = current_revision(database)
@@ -66,9 +67,6 @@ def run_current(args: argparse.Namespace) -> int:
 
 
 def run_migrate_artifacts(args: argparse.Namespace) -> int:
-    from app.config import get_settings
-    from app.db import upgrade
-    from app.storage.artifact_migration import migrate_artifacts
 
     settings = get_settings()
     database = _database()
@@ -82,6 +80,5 @@ def run_migrate_artifacts(args: argparse.Namespace) -> int:
 
 
 def _where(database: Any) -> str:
-    from sqlalchemy.engine import make_url
 
     return make_url(database.url).render_as_string(hide_password=True)

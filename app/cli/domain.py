@@ -17,7 +17,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from sqlalchemy import func, select
+
 from app.cli.jobs import service_context
+from app.models import Annotation
+from app.storage.domain import current_domain, domain_row, list_tasks
+from app.storage.domain_changes import export_files, install_checked
+from app.storage.errors import NotFound
+from ml.domain.validate import check_domain_folder
 
 
 def register(subparsers: Any) -> None:
@@ -42,7 +49,6 @@ def register(subparsers: Any) -> None:
 
 
 def _checked(folder: Path) -> Any:
-    from ml.domain.validate import check_domain_folder
 
     result = check_domain_folder(folder)
     if result.problems:
@@ -69,7 +75,6 @@ def validate_folder(args: argparse.Namespace) -> int:
 
 def install_into(database: Any, folder: Path) -> Any:
     """Validate and install `folder` in one transaction; the report, or None on problems."""
-    from app.storage.domain_changes import install_checked
 
     result = _checked(folder)
     if result.problems:
@@ -88,7 +93,6 @@ def install_folder(args: argparse.Namespace) -> int:
 
 
 def export_folder(args: argparse.Namespace) -> int:
-    from app.storage.domain_changes import export_files
 
     _, database = service_context()
     with database.transaction(readonly=True) as session:
@@ -114,11 +118,6 @@ def export_folder(args: argparse.Namespace) -> int:
 
 
 def show_domain(args: argparse.Namespace) -> int:
-    from sqlalchemy import func, select
-
-    from app.models import Annotation
-    from app.storage.domain import current_domain, domain_row, list_tasks
-    from app.storage.errors import NotFound
 
     _, database = service_context()
     with database.transaction(readonly=True) as session:

@@ -14,12 +14,18 @@ import argparse
 import datetime as dt
 import json
 import sys
+import threading
 import time
 from typing import Any
 
+from app.config import get_settings
+from app.db import get_database, upgrade
+from app.jobs import JOB_KINDS, queue
+from app.jobs.worker import Worker
+from app.storage.errors import Conflict, NotFound
+
 
 def register(subparsers: Any) -> None:
-    from app.jobs import JOB_KINDS
 
     parser = subparsers.add_parser("jobs", help="background jobs: run, list, show, cancel")
     commands = parser.add_subparsers(dest="jobs_command", metavar="SUBCOMMAND", required=True)
@@ -76,8 +82,6 @@ def parse_params(pairs: list[str]) -> dict[str, Any]:
 
 def service_context():  # type: ignore[no-untyped-def]
     """The settings and the migrated database every command works on."""
-    from app.config import get_settings
-    from app.db import get_database, upgrade
 
     settings = get_settings()
     database = get_database(settings)
@@ -87,8 +91,6 @@ def service_context():  # type: ignore[no-untyped-def]
 
 
 def run_job(args: argparse.Namespace) -> int:
-    from app.jobs import queue
-    from app.storage.errors import Conflict
 
     settings, database = service_context()
     params = parse_params(args.param)
@@ -116,9 +118,6 @@ def run_job(args: argparse.Namespace) -> int:
 
 
 def _run_here(settings: Any, database: Any, job_id: int) -> int:
-    import threading
-
-    from app.jobs.worker import Worker
 
     worker = Worker(settings, database=database, worker_id=None)
     thread = threading.Thread(target=worker.run_once, kwargs={"job_id": job_id}, daemon=True)
@@ -134,7 +133,6 @@ def _run_here(settings: Any, database: Any, job_id: int) -> int:
 
 def follow(database: Any, job_id: int, *, worker_hint: bool = True, poll_s: float = 0.5) -> int:
     """Show the job's progress until it ends; print its result; exit status 0 if it succeeded."""
-    from app.jobs import queue
 
     bar = ProgressBar(sys.stdout)
     waited_queued = time.monotonic()
@@ -239,7 +237,6 @@ def describe_result(result: dict[str, Any]) -> str:
 
 
 def list_jobs(args: argparse.Namespace) -> int:
-    from app.jobs import queue
 
     _, database = service_context()
     with database.transaction(readonly=True) as session:
@@ -278,8 +275,6 @@ def print_table(header: tuple[str, ...], rows: list[tuple[str, ...]]) -> None:
 
 
 def show_job(args: argparse.Namespace) -> int:
-    from app.jobs import queue
-    from app.storage.errors import NotFound
 
     _, database = service_context()
     try:
@@ -304,8 +299,6 @@ def show_job(args: argparse.Namespace) -> int:
 
 
 def cancel_job(args: argparse.Namespace) -> int:
-    from app.jobs import queue
-    from app.storage.errors import Conflict, NotFound
 
     _, database = service_context()
     try:

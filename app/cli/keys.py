@@ -11,7 +11,10 @@ import argparse
 import sys
 from typing import Any
 
-from app.security.tables import SCOPES
+from app.config import get_settings
+from app.db import get_database, upgrade
+from app.models import SCOPES
+from app.security import accounts
 
 
 def register(subparsers: Any) -> None:
@@ -34,8 +37,6 @@ def register(subparsers: Any) -> None:
 
 
 def _database():  # type: ignore[no-untyped-def]
-    from app.config import get_settings
-    from app.db import get_database, upgrade
 
     database = get_database(get_settings())
     upgrade(database)
@@ -43,7 +44,6 @@ def _database():  # type: ignore[no-untyped-def]
 
 
 def run_create(args: argparse.Namespace) -> int:
-    from app.security import accounts
 
     with _database().transaction() as session:
         key, raw = accounts.create_api_key(session, args.scope, args.name, created_by="cli")
@@ -58,7 +58,6 @@ def run_create(args: argparse.Namespace) -> int:
 
 
 def run_list(args: argparse.Namespace) -> int:
-    from app.security import accounts
 
     with _database().transaction(readonly=True) as session:
         keys = accounts.list_api_keys(session)
@@ -71,7 +70,6 @@ def run_list(args: argparse.Namespace) -> int:
 
 
 def run_revoke(args: argparse.Namespace) -> int:
-    from app.security import accounts
 
     with _database().transaction() as session:
         try:

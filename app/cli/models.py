@@ -11,7 +11,9 @@ import argparse
 import sys
 from typing import Any
 
-from app.cli.jobs import service_context
+from app.cli.jobs import print_table, service_context
+from app.registry import activate, list_versions, roll_back
+from app.storage.errors import Conflict, NotFound
 
 KINDS = ("aog_lstm", "action_lstm")
 # Metrics worth a column, in this order, where a version has them.
@@ -46,8 +48,6 @@ def _metrics_text(metrics: dict[str, Any]) -> str:
 
 
 def list_models(args: argparse.Namespace) -> int:
-    from app.cli.jobs import print_table
-    from app.registry import list_versions
 
     _, database = service_context()
     with database.transaction(readonly=True) as session:
@@ -67,19 +67,16 @@ def list_models(args: argparse.Namespace) -> int:
 
 
 def activate_model(args: argparse.Namespace) -> int:
-    from app.registry import activate
 
     return _change(lambda session, settings: activate(session, settings, args.kind, args.version))
 
 
 def rollback_model(args: argparse.Namespace) -> int:
-    from app.registry import roll_back
 
     return _change(lambda session, settings: roll_back(session, settings, args.kind))
 
 
 def _change(action: Any) -> int:
-    from app.storage.errors import Conflict, NotFound
 
     settings, database = service_context()
     try:

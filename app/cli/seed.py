@@ -10,6 +10,9 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from app.config import get_settings
+from app.seed import SPLIT_FILES, seed_demo
+
 
 def register(subparsers: Any) -> None:
     parser = subparsers.add_parser(
@@ -24,8 +27,6 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.config import get_settings
-    from app.seed import SPLIT_FILES, seed_demo
 
     folder = args.benchmark_dir
     if folder is not None and not any((folder / f"{s}.jsonl").is_file() for s in SPLIT_FILES):

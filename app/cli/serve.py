@@ -18,6 +18,12 @@ import logging
 from pathlib import Path
 from typing import Any
 
+from app.cli.domain import install_into
+from app.config import Settings
+from app.db import get_database, upgrade
+from app.security.bootstrap import login_notice
+from app.seed import seed_demo
+
 
 def register(subparsers: Any) -> None:
     parser = subparsers.add_parser(
@@ -59,6 +65,7 @@ def _port(text: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Deferred: the web stack (uvicorn, FastAPI, every route) loads only to serve.
     import uvicorn
 
     from app.main import create_app
@@ -73,7 +80,6 @@ def run(args: argparse.Namespace) -> int:
         _seed_demo(settings)
     if args.domain:
         _install_domain(settings, args.domain)
-    from app.security.bootstrap import login_notice
 
     print(login_notice(settings, f"http://{args.host}:{args.port}", demo=args.demo), flush=True)
     app = create_app(settings)
@@ -84,21 +90,17 @@ def run(args: argparse.Namespace) -> int:
 
 def demo_settings(*, demo: bool) -> Any:
     """The environment's settings; the demo's open /plan and first-start pipeline on top."""
-    from app.config import Settings
 
     return Settings(plan_requires_key=False, auto_pipeline=True) if demo else Settings()
 
 
 def _seed_demo(settings: Any) -> None:
     """Seed the demo data unless it is there already (app.seed does the work, idempotently)."""
-    from app.seed import seed_demo
 
     seed_demo(settings)
 
 
 def _install_domain(settings: Any, folder: Path) -> None:
-    from app.cli.domain import install_into
-    from app.db import get_database, upgrade
 
     database = get_database(settings)
     upgrade(database)

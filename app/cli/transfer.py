@@ -15,6 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from app.cli.jobs import service_context
+from app.storage.coco import import_coco as run_import
+from app.storage.transfer import export_jsonl, import_jsonl_file
 
 SPLITS = ("train", "val", "test", "test_unseen", "pool")
 
@@ -48,14 +50,12 @@ def _report(report: Any) -> int:
 
 
 def import_scenes(args: argparse.Namespace) -> int:
-    from app.storage.transfer import import_jsonl_file
 
     settings, database = service_context()
     return _report(import_jsonl_file(database, settings, args.file))
 
 
 def import_coco(args: argparse.Namespace) -> int:
-    from app.storage.coco import import_coco as run_import
 
     if not args.file.is_file():
         raise FileNotFoundError(f"no such file: {args.file}")
@@ -71,7 +71,6 @@ def import_coco(args: argparse.Namespace) -> int:
 
 
 def export_scenes(args: argparse.Namespace) -> int:
-    from app.storage.transfer import export_jsonl
 
     settings, database = service_context()
     to_stdout = str(args.file) == "-"

@@ -12,7 +12,10 @@ import getpass
 import sys
 from typing import Any
 
-from app.security.tables import ROLES
+from app.config import get_settings
+from app.db import get_database, upgrade
+from app.models import ROLES
+from app.security import accounts
 
 
 def register(subparsers: Any) -> None:
@@ -71,8 +74,6 @@ def read_password(args: argparse.Namespace) -> str:
 
 
 def _database():  # type: ignore[no-untyped-def]
-    from app.config import get_settings
-    from app.db import get_database, upgrade
 
     database = get_database(get_settings())
     upgrade(database)  # the users table exists before the service ever started
@@ -80,7 +81,6 @@ def _database():  # type: ignore[no-untyped-def]
 
 
 def run_create(args: argparse.Namespace) -> int:
-    from app.security import accounts
 
     password = read_password(args)
     with _database().transaction() as session:
@@ -90,7 +90,6 @@ def run_create(args: argparse.Namespace) -> int:
 
 
 def run_list(args: argparse.Namespace) -> int:
-    from app.security import accounts
 
     with _database().transaction(readonly=True) as session:
         users = accounts.list_users(session)
@@ -103,7 +102,6 @@ def run_list(args: argparse.Namespace) -> int:
 
 
 def _get(session: Any, username: str) -> Any:
-    from app.security import accounts
 
     user = accounts.get_user(session, username)
     if user is None:
@@ -112,7 +110,6 @@ def _get(session: Any, username: str) -> Any:
 
 
 def run_set_password(args: argparse.Namespace) -> int:
-    from app.security import accounts
 
     password = read_password(args)
     with _database().transaction() as session:
@@ -123,7 +120,6 @@ def run_set_password(args: argparse.Namespace) -> int:
 
 
 def run_set_active(args: argparse.Namespace) -> int:
-    from app.security import accounts
 
     with _database().transaction() as session:
         user = _get(session, args.username)

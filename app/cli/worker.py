@@ -13,9 +13,14 @@ import logging
 import signal
 from typing import Any
 
+from app.config import get_settings
+from app.db import get_database, upgrade
+from app.jobs import JOB_KINDS, kind_module
+from app.jobs.worker import Worker
+from app.registry import clean_stray_files
+
 
 def register(subparsers: Any) -> None:
-    from app.jobs import JOB_KINDS
 
     parser = subparsers.add_parser("worker", help="run background jobs", description=__doc__)
     parser.add_argument(
@@ -34,11 +39,6 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.config import get_settings
-    from app.db import get_database, upgrade
-    from app.jobs import kind_module
-    from app.jobs.worker import Worker
-    from app.registry import clean_stray_files
 
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"

@@ -18,6 +18,7 @@ from app.jobs.context import JobContext
 from app.jobs.data import evaluation_samples
 from app.registry import set_metrics
 from app.storage.domain import current_domain
+from ml.metrics import evaluate
 
 DEFAULT_DECODER = {"action_lstm": "constrained", "aog_lstm": "aog"}
 
@@ -32,7 +33,6 @@ class Params(BaseModel):
 
 
 def run(ctx: JobContext, params: Params) -> dict[str, Any]:
-    from ml.metrics import evaluate
 
     started = time.perf_counter()
     decoder = params.decoder or DEFAULT_DECODER[params.kind]

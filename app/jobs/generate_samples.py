@@ -41,6 +41,7 @@ class Params(BaseModel):
 
 
 def run(ctx: JobContext, params: Params) -> dict[str, Any]:
+    # Deferred: torch loads only in the process that runs this job, not with the job list.
     from ml.generate import generate_samples
 
     started = time.perf_counter()

@@ -72,10 +72,6 @@ class Heartbeat:
     cancel_requested: bool
 
 
-def _lease_until(lease_seconds: float) -> dt.datetime:
-    return utcnow() + dt.timedelta(seconds=lease_seconds)
-
-
 def enqueue(
     session: Session,
     kind: str,

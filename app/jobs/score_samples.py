@@ -13,6 +13,7 @@ after storing new samples, the pipeline again once the new Action-LSTM is traine
 
 from __future__ import annotations
 
+import random
 import time
 from typing import Any
 
@@ -27,6 +28,9 @@ from app.registry import active_version
 from app.storage.domain import current_domain
 from app.storage.scenes import to_ml_scene
 from ml.domain.aog import AtomicAction
+from ml.review_ranking import Coverage, score_samples
+from ml.samples import GeneratedSample as Generated
+from ml.samples import PoolItem
 
 # Rows per update transaction (and per student planning call).
 CHUNK = 1024
@@ -48,9 +52,8 @@ class Params(BaseModel):
 
 
 def run(ctx: JobContext, params: Params) -> dict[str, Any]:
+    # Deferred: torch loads only in the process that runs this job, not with the job list.
     from ml.planner import Planner
-    from ml.review_ranking import Coverage, score_samples
-    from ml.samples import GeneratedSample as Generated
 
     started = time.perf_counter()
     with ctx.database.transaction(readonly=True) as session:
@@ -147,11 +150,9 @@ def train_committee(
 ) -> list[list[tuple[int, ...]]]:
     """Each member's parse of every sample: AOG-LSTMs trained on bootstrap resamples of the
     annotations (seeded), selected on val like the served one."""
-    import random
-
+    # Deferred: torch loads only in the process that runs this job, not with the job list.
     from ml.generate import generate_samples
     from ml.models.aog_lstm import AOGLSTMConfig
-    from ml.samples import PoolItem
     from ml.train_aog import train_aog_lstm
 
     config = build_config(AOGLSTMConfig, params.aog_config)

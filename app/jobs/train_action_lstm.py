@@ -30,6 +30,7 @@ class Params(BaseModel):
 
 
 def run(ctx: JobContext, params: Params) -> dict[str, Any]:
+    # Deferred: torch loads only in the process that runs this job, not with the job list.
     from ml.models.action_lstm import ActionLSTMConfig
     from ml.train import train_action_lstm
 

@@ -1,4 +1,5 @@
-"""People and API keys (admin only): /api/users, /api/keys, and the /admin page.
+"""People and API keys (admin only): /api/users and /api/keys (the /admin page is
+app.routes.pages.admin).
 
 A new key is shown exactly once, in the response that created it; the database keeps only its
 sha256, so a leaked backup or a filter on the keys table yields nothing usable. Password
@@ -8,20 +9,18 @@ hashes never leave the server: no schema here has a field for them.
 from __future__ import annotations
 
 import datetime as dt
-from typing import Annotated, Any, Literal
+from typing import Any, Literal
 
-from fastapi import APIRouter, Depends, Form, Request
-from fastapi.responses import HTMLResponse, Response
+from fastapi import APIRouter, Depends, Request
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.concurrency import run_in_threadpool
 
-from app.deps import ReadSessionDep, SessionDep, require
+from app.deps import DatabaseDep, ReadSessionDep, SessionDep, require
 from app.errors import ApiError, invalid
+from app.models import ApiKey, User
 from app.schemas import ErrorResponse
 from app.security import accounts
 from app.security.enforce import caller_of
-from app.security.tables import ApiKey, User
-from app.templating import render
 
 router = APIRouter(tags=["accounts"], dependencies=[Depends(require("admin"))])
 
@@ -175,12 +174,12 @@ def list_keys(session: ReadSessionDep) -> dict[str, Any]:
 
 
 @router.post("/api/keys", status_code=201, response_model=KeyCreated, responses=INVALID)
-async def create_key(body: KeyCreate, request: Request) -> dict[str, Any]:
+async def create_key(body: KeyCreate, request: Request, database: DatabaseDep) -> dict[str, Any]:
     """A new key with a scope: `plan` (POST /plan only) or `api` (the REST API). Shown once."""
     caller = await caller_of(request)
 
     def make() -> dict[str, Any]:
-        with request.app.state.database.transaction() as session:
+        with database.transaction() as session:
             key, raw = accounts.create_api_key(session, body.scope, body.name, caller.name)
             return {**key_public(key), "key": raw}
 
@@ -194,97 +193,3 @@ def revoke_key(key_id: int, session: SessionDep) -> dict[str, Any]:
         return key_public(accounts.revoke_api_key(session, key_id))
     except LookupError as exc:
         raise ApiError(404, str(exc)) from None
-
-
-# --- the admin page ---------------------------------------------------------------------------
-
-
-@router.get("/admin", response_class=HTMLResponse, include_in_schema=False)
-def admin_page(request: Request, session: ReadSessionDep) -> Response:
-    """People and keys: create, change roles, disable, revoke."""
-    return _admin(request, session)
-
-
-def _admin(
-    request: Request,
-    session: Any,
-    *,
-    new_key: str | None = None,
-    message: str | None = None,
-    error: str | None = None,
-    status_code: int = 200,
-) -> HTMLResponse:
-    response = render(
-        request,
-        "admin.html",
-        {
-            "users": [user_public(u) for u in accounts.list_users(session)],
-            "keys": [key_public(k) for k in accounts.list_api_keys(session)],
-            "roles": list(Role.__args__),
-            "scopes": list(KeyScope.__args__),
-            "new_key": new_key,
-            "message": message,
-            "error": error,
-            "active_nav": "admin",
-        },
-        status_code=status_code,
-    )
-    response.headers["Cache-Control"] = "no-store"  # a new key is on this page once
-    return response
-
-
-@router.post("/admin/users", response_class=HTMLResponse, include_in_schema=False)
-def admin_create_user(
-    request: Request,
-    session: SessionDep,
-    username: Annotated[str, Form(max_length=200)] = "",
-    password: Annotated[str, Form(max_length=2000)] = "",
-    role: Annotated[str, Form(max_length=50)] = "annotator",
-) -> Response:
-    try:
-        user = accounts.create_user(session, username, password, role)
-    except ValueError as exc:
-        return _admin(request, session, error=str(exc), status_code=422)
-    return _admin(request, session, message=f"Created {user.username!r} ({user.role}).")
-
-
-@router.post("/admin/users/{username}", response_class=HTMLResponse, include_in_schema=False)
-def admin_update_user(
-    request: Request,
-    session: SessionDep,
-    username: str,
-    role: Annotated[str, Form(max_length=50)] = "",
-    active: Annotated[str, Form(max_length=10)] = "",
-) -> Response:
-    try:
-        body = UserUpdate(role=role or None, active={"1": True, "0": False}.get(active))
-        update_user(username, body, session)
-    except ApiError as exc:
-        return _admin(request, session, error=exc.message, status_code=exc.status)
-    except ValueError as exc:
-        return _admin(request, session, error=str(exc), status_code=422)
-    return _admin(request, session, message=f"Updated {username!r}.")
-
-
-@router.post("/admin/keys", response_class=HTMLResponse, include_in_schema=False)
-def admin_create_key(
-    request: Request,
-    session: SessionDep,
-    scope: Annotated[str, Form(max_length=10)] = "plan",
-    name: Annotated[str, Form(max_length=100)] = "",
-) -> Response:
-    caller = request.state.principal
-    try:
-        key, raw = accounts.create_api_key(session, scope, name, caller.name)
-    except ValueError as exc:
-        return _admin(request, session, error=str(exc), status_code=422)
-    return _admin(request, session, new_key=raw, message=f"Created key {key.prefix}… ({scope}).")
-
-
-@router.post("/admin/keys/{key_id}/revoke", response_class=HTMLResponse, include_in_schema=False)
-def admin_revoke_key(request: Request, session: SessionDep, key_id: int) -> Response:
-    try:
-        key = accounts.revoke_api_key(session, key_id)
-    except LookupError as exc:
-        return _admin(request, session, error=str(exc), status_code=404)
-    return _admin(request, session, message=f"Revoked key {key.prefix}….")

@@ -17,7 +17,7 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
-from app.deps import require
+from app.deps import DatabaseDep, require
 from app.security import accounts, tokens
 from app.security.enforce import SESSION_COOKIE, caller_of, safe_next, secret_of
 from app.templating import render
@@ -97,6 +97,7 @@ async def login_form(request: Request, next: str = "/") -> Response:
 @router.post("/login", response_class=HTMLResponse, include_in_schema=False)
 def login(
     request: Request,
+    database: DatabaseDep,
     username: Annotated[str, Form(max_length=200)] = "",
     password: Annotated[str, Form(max_length=2000)] = "",
     csrf_token: Annotated[str, Form(max_length=200)] = "",
@@ -121,7 +122,6 @@ def login(
             error="Enter your username and password.",
             status_code=422,
         )
-    database = request.app.state.database
     address = _address(request)
     refused: accounts.LoginRefused | None = None
     with database.transaction() as session:
@@ -157,14 +157,14 @@ def login(
 
 
 @router.post("/logout", include_in_schema=False, dependencies=[Depends(require("read"))])
-async def logout(request: Request) -> Response:
+async def logout(request: Request, database: DatabaseDep) -> Response:
     """End this browser's session (CSRF-checked like every change) and forget the cookie."""
     caller = await caller_of(request)
     if caller.session_token:
         token = caller.session_token
 
         def end() -> None:
-            with request.app.state.database.transaction() as session:
+            with database.transaction() as session:
                 accounts.end_session(session, token)
 
         await run_in_threadpool(end)

@@ -13,6 +13,8 @@ from fastapi import APIRouter, Depends, Request
 from app.deps import ReadSessionDep, SessionDep, require
 from app.errors import ApiError
 from app.models import Annotation, GeneratedSample
+from app.routes.domain_common import apply_domain, problems_error
+from app.routes.tasks import _counts, _task_public
 from app.schemas import (
     DomainPublic,
     DomainValidate,
@@ -33,32 +35,7 @@ ERRORS: dict[int | str, dict[str, Any]] = {
 }
 
 
-def problems_error(problems: list[Problem], what: str) -> ApiError:
-    """A 422 listing every problem; `fields` carry line and column for an editor to mark."""
-    first = problems[0]
-    message = f"{what}: {first}" + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else "")
-    fields = [
-        {"loc": ["body", p.file or what], "msg": p.message, "line": p.line, "column": p.column}
-        for p in problems
-    ]
-    return ApiError(
-        422, message, fields=fields, detail={"problems": [p.to_dict() for p in problems]}
-    )
-
-
-def apply_domain(request: Request, session: Any) -> None:
-    """The running service validates requests against the domain just stored; models
-    trained on it load as they are activated (older ones serve until then)."""
-    domain = stored.current_domain(session)
-    request.app.state.domain = domain
-    models = getattr(request.app.state, "models", None)
-    if models is not None:
-        models.domain = domain
-
-
 def domain_public(session: Any) -> dict[str, Any]:
-    from app.routes.tasks import _counts, _task_public
-
     row = stored.domain_row(session)
     annotations = _counts(session, Annotation)
     samples = _counts(session, GeneratedSample)

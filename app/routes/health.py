@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter
 from fastapi.responses import JSONResponse
 from sqlalchemy import text
 
+from app.deps import DatabaseDep, ModelCacheDep
 from app.schemas import Health, Readiness
 
 router = APIRouter(tags=["health"])
@@ -22,18 +23,17 @@ async def healthz() -> dict[str, str]:
 
 
 @router.get("/readyz", response_model=Readiness, responses={503: {"model": Readiness}})
-def readyz(request: Request) -> Any:
+def readyz(database: DatabaseDep, cache: ModelCacheDep) -> Any:
     """Ready: the database answers and each model kind has an active version loaded (else 503)."""
     problems: list[str] = []
     database_ok = True
     try:
-        with request.app.state.database.transaction(readonly=True) as session:
+        with database.transaction(readonly=True) as session:
             session.execute(text("SELECT 1"))
     except Exception as exc:  # noqa: BLE001 - any failure means "not ready", said in words
         database_ok = False
         problems.append(f"database unreachable: {type(exc).__name__}: {exc}"[:300])
     models: dict[str, int | None] = {}
-    cache = request.app.state.models
     status = cache.status() if hasattr(cache, "status") else {}
     for kind in MODEL_KINDS:
         loaded = cache.get(kind)

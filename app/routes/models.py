@@ -8,10 +8,11 @@ from __future__ import annotations
 import threading
 from typing import Any
 
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Depends
 
 from app import registry
-from app.deps import ReadSessionDep, SessionDep, SettingsDep, require
+from app.deps import ModelCacheDep, ReadSessionDep, SessionDep, SettingsDep, require
+from app.model_cache import ModelCache
 from app.schemas import (
     ErrorResponse,
     ModelKind,
@@ -26,28 +27,27 @@ router = APIRouter(prefix="/api/models", tags=["models"])
 NOT_FOUND = {404: {"model": ErrorResponse, "description": "No such model version."}}
 
 
-def _public(request: Request, row: Any, *, detail: bool = False) -> dict[str, Any]:
+def _public(models: ModelCache, row: Any, *, detail: bool = False) -> dict[str, Any]:
     body = registry.version_public(row)
-    loaded = request.app.state.models.get(row.kind)
+    loaded = models.get(row.kind)
     body["loaded"] = loaded is not None and loaded.version_id == row.id
     if detail:
         body["history"] = row.history or []
     return body
 
 
-def _reload_soon(request: Request) -> None:
+def _reload_soon(models: ModelCache) -> None:
     # Off the request path: loading a checkpoint takes a while; the cache swaps when ready.
-    models = request.app.state.models
     threading.Thread(target=models.refresh, name="model-cache-refresh", daemon=True).start()
 
 
 @router.get("", response_model=ModelVersionsPublic, dependencies=[Depends(require("read"))])
 def list_models(
-    request: Request, session: ReadSessionDep, kind: ModelKind | None = None
+    models: ModelCacheDep, session: ReadSessionDep, kind: ModelKind | None = None
 ) -> dict[str, Any]:
     """Every version, per kind, newest first; which is active and which this process serves."""
     rows = registry.list_versions(session, kind)
-    return {"data": [_public(request, r) for r in rows], "count": len(rows)}
+    return {"data": [_public(models, r) for r in rows], "count": len(rows)}
 
 
 @router.get(
@@ -57,10 +57,10 @@ def list_models(
     responses=NOT_FOUND,
 )
 def get_model(
-    request: Request, kind: ModelKind, version: VersionPath, session: ReadSessionDep
+    models: ModelCacheDep, kind: ModelKind, version: VersionPath, session: ReadSessionDep
 ) -> Any:
     """One version: its config, the data it saw, its metrics per split and training curve."""
-    return _public(request, registry.get_version(session, kind, version), detail=True)
+    return _public(models, registry.get_version(session, kind, version), detail=True)
 
 
 @router.post(
@@ -73,7 +73,7 @@ def get_model(
     },
 )
 def activate_model(
-    request: Request,
+    models: ModelCacheDep,
     kind: ModelKind,
     version: VersionPath,
     session: SessionDep,
@@ -82,8 +82,8 @@ def activate_model(
     """Make this version the active one of its kind (also how to roll back to an older one)."""
     row = registry.activate(session, settings, kind, version)
     session.commit()  # before the reload below reads the registry
-    _reload_soon(request)
-    return _public(request, row)
+    _reload_soon(models)
+    return _public(models, row)
 
 
 @router.post(
@@ -92,9 +92,11 @@ def activate_model(
     dependencies=[Depends(require("models"))],
     responses={409: {"model": ErrorResponse, "description": "No earlier active version."}},
 )
-def roll_back(request: Request, kind: ModelKind, session: SessionDep, settings: SettingsDep) -> Any:
+def roll_back(
+    models: ModelCacheDep, kind: ModelKind, session: SessionDep, settings: SettingsDep
+) -> Any:
     """Re-activate the version that was active before the current one."""
     row = registry.roll_back(session, settings, kind)
     session.commit()
-    _reload_soon(request)
-    return _public(request, row)
+    _reload_soon(models)
+    return _public(models, row)

@@ -1,6 +1,6 @@
 """POST /plan and POST /plan/batch: a plan for a task in a scene, from the active model.
 
-The contract is issue 4's (docs/api.md): the request names a task and a scene (spec §2), the
+The contract is docs/api.md's: the request names a task and a scene (spec §2), the
 response the plan with each step's probability, whether it is a valid parse of the task's AOG,
 the decoder and the model version that answered. Concurrent requests share forward passes
 (app.batching); /plan/batch runs its items in full batches and reports per-item errors.
@@ -58,8 +58,8 @@ class PlanValidResponse(BaseModel):
 async def plan_validate(body: PlanRequest, planner: PlannerDep) -> dict[str, bool]:
     """Check a POST /plan body (task, scene, decoder) without planning: `{"valid": true}` or
     the 422 /plan would give. Needs no active model."""
-    # A robot can check what its detector produced before it asks for a plan; the benchmark
-    # of issue 7 uses it as the HTTP floor: the same body, the same auth and validation, no
+    # A robot can check what its detector produced before it asks for a plan; the serving
+    # benchmark uses it as the HTTP floor: the same body, the same auth and validation, no
     # model.
     planner.validate(body)
     return {"valid": True}

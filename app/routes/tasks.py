@@ -13,6 +13,7 @@ from sqlalchemy import func, select
 from app.deps import ReadSessionDep, SessionDep, require
 from app.errors import ApiError
 from app.models import Annotation, GeneratedSample, Task
+from app.routes.domain_common import apply_domain, problems_error
 from app.schemas import ErrorResponse, TaskCreate, TaskDetail, TaskSaved, TasksPublic, TaskUpdate
 from app.storage import domain as stored
 from app.storage import domain_changes
@@ -121,8 +122,6 @@ RETRAIN = (
 def create_task(body: TaskCreate, session: SessionDep, request: Request) -> dict[str, Any]:
     """Add a task from its AOG text. With no annotation it is learnt from its AOG alone: every
     pool scene holding the objects its plans need is paired with it for generation."""
-    from app.routes.domain import apply_domain, problems_error
-
     try:
         domain_changes.create_task(
             session,
@@ -152,8 +151,6 @@ def update_task(
     """A new AOG version of the task (send the `version` you edited; another is a 409).
     Annotations stay on their version; training carries over those whose plan the new AOG
     still yields, and the answer says how many it does not."""
-    from app.routes.domain import apply_domain, problems_error
-
     task = _task_or_404(session, name)
     try:
         _, created = domain_changes.edit_task(

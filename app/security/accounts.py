@@ -15,9 +15,8 @@ from typing import TYPE_CHECKING
 from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
-from app.models import utcnow
+from app.models import ROLES, SCOPES, ApiKey, LoginAttempt, LoginSession, User, utcnow
 from app.security import passwords, tokens
-from app.security.tables import ROLES, SCOPES, ApiKey, LoginAttempt, LoginSession, User
 
 if TYPE_CHECKING:
     from app.db import Database
@@ -269,9 +268,9 @@ def revoke_api_key(session: Session, key_id: int) -> ApiKey:
 def lookup_api_key(database: Database, raw: str) -> tuple[int, str, str] | None:
     """(id, prefix, scope) of the unrevoked key whose sha256 matches, else None.
 
-    find_api_key's check without an ORM session: it runs on every POST /plan, where setting up
-    a session cost more than the query itself (issue 7). A read-only connection, like a
-    read-only session: it never takes SQLite's write lock."""
+    Without an ORM session: it runs on every POST /plan, where setting up a session costs more
+    than the query itself. A read-only connection, like a read-only session: it never takes
+    SQLite's write lock."""
     if not raw.startswith(tokens.API_KEY_PREFIX) or len(raw) > 200:
         return None
     query = select(ApiKey.id, ApiKey.prefix, ApiKey.scope).where(
@@ -280,13 +279,3 @@ def lookup_api_key(database: Database, raw: str) -> tuple[int, str, str] | None:
     with database.read_engine.connect() as connection:
         row = connection.execute(query).first()
     return None if row is None else (row[0], row[1], row[2])
-
-
-def find_api_key(session: Session, raw: str) -> ApiKey | None:
-    """The unrevoked key whose sha256 matches, else None."""
-    if not raw.startswith(tokens.API_KEY_PREFIX) or len(raw) > 200:
-        return None
-    key = session.scalar(select(ApiKey).where(ApiKey.key_hash == tokens.digest(raw)))
-    if key is None or key.revoked_at is not None:
-        return None
-    return key

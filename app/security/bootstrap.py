@@ -17,9 +17,9 @@ import secrets
 from sqlalchemy import func, select
 
 from app.config import Settings
-from app.db import Database
+from app.db import Database, get_database, upgrade
+from app.models import User
 from app.security import accounts
-from app.security.tables import User
 
 log = logging.getLogger("app.security")
 
@@ -56,7 +56,6 @@ def demo_admin(database: Database) -> tuple[str, str] | None:
 
 def login_notice(settings: Settings, base_url: str, *, demo: bool) -> str:
     """What `aogplan serve` prints about signing in (the demo makes its admin here)."""
-    from app.db import get_database, upgrade
 
     database = get_database(settings)
     upgrade(database)

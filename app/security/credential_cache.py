@@ -26,7 +26,7 @@ from typing import Any
 from sqlalchemy import event
 from sqlalchemy.orm import ORMExecuteState, Session
 
-from app.security.tables import ApiKey, LoginSession, User
+from app.models import ApiKey, LoginSession, User
 
 CREDENTIAL_TABLES = (ApiKey, LoginSession, User)
 _CHANGED = "aogplan_credentials_changed"

@@ -20,11 +20,11 @@ from urllib.parse import quote
 from fastapi import Request
 from starlette.concurrency import run_in_threadpool
 
-from app.deps import Principal
 from app.errors import ApiError
 from app.security import accounts, tokens
 from app.security.credential_cache import CredentialCache, local_changes
 from app.security.permissions import ROLE_PERMISSIONS, SCOPE_PERMISSIONS
+from app.security.principal import Principal
 from app.security.secret import session_secret
 
 SESSION_COOKIE = "aogplan_session"

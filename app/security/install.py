@@ -12,11 +12,15 @@ from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.responses import RedirectResponse, Response
+from fastapi.routing import APIRoute, iter_route_contexts
 from starlette.concurrency import run_in_threadpool
 
 from app.config import Settings
+from app.security.bootstrap import ensure_first_admin
 from app.security.enforce import LoginRequired, PageForbidden
 from app.security.headers import SecurityHeaders
+from app.security.secret import session_secret
+from app.templating import render
 
 
 def install_security(app: FastAPI, settings: Settings) -> None:
@@ -29,7 +33,6 @@ def install_security(app: FastAPI, settings: Settings) -> None:
 
     @app.exception_handler(PageForbidden)
     async def _page_forbidden(request: Request, exc: PageForbidden) -> Response:
-        from app.templating import render
 
         return render(request, "forbidden.html", {"message": exc.message}, status_code=403)
 
@@ -39,9 +42,6 @@ def install_security(app: FastAPI, settings: Settings) -> None:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[Any]:
         async with inner(app) as state:
-            from app.security.bootstrap import ensure_first_admin
-            from app.security.secret import session_secret
-
             app.state.session_secret = await run_in_threadpool(session_secret, settings)
             await run_in_threadpool(ensure_first_admin, app.state.database, settings)
             yield state
@@ -64,7 +64,6 @@ def _declared(dependant: Any) -> str | None:
 
 def route_permissions(app: FastAPI) -> dict[tuple[str, str], str | None]:
     """{(METHOD, path): permission} for every HTTP route, included routers too."""
-    from fastapi.routing import APIRoute, iter_route_contexts
 
     found: dict[tuple[str, str], str | None] = {}
     for context in iter_route_contexts(app.routes):

@@ -43,15 +43,3 @@ PUBLIC_PATHS: Final = frozenset(
         "/openapi.json",
     }
 )
-
-
-def role_allows(role: str | None, permission: str) -> bool:
-    return permission in ROLE_PERMISSIONS.get(role or "", frozenset())
-
-
-def scope_allows(scope: str | None, permission: str) -> bool:
-    return permission in SCOPE_PERMISSIONS.get(scope or "", frozenset())
-
-
-def roles_with(permission: str) -> list[str]:
-    return [role for role, granted in ROLE_PERMISSIONS.items() if permission in granted]

@@ -15,6 +15,7 @@ Rules (docs/domains.md):
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
@@ -44,6 +45,7 @@ from app.storage.domain import (
 )
 from app.storage.errors import Conflict, InvalidInput, NotFound
 from ml.domain.aog import AOG
+from ml.domain.aog_text import parse_aog_text
 from ml.domain.domain import Domain
 from ml.domain.domain import Task as MlTask
 from ml.domain.validate import Problem, check_task_text, check_vocabulary_data, macro_library
@@ -472,7 +474,6 @@ def carried_over(session: Session, task_name: str, aog: AOG) -> dict[str, int]:
 
 def export_files(session: Session) -> dict[str, str]:
     """File name -> text of a domain folder that installs back to exactly what is stored."""
-    import json
 
     row = domain_row(session)
     vocabulary = dict(name=row.name, **row.definition["vocabulary"])
@@ -500,7 +501,6 @@ def export_files(session: Session) -> dict[str, str]:
 def _aog_files(domain: str, texts: list[tuple[int, str, str]]) -> dict[str, str]:
     """One `tasks.aog` when the tasks agree on their macros, else one file per task (each with
     the macros it uses: tasks edited one by one may give one macro name two bodies)."""
-    from ml.domain.aog_text import parse_aog_text
 
     macros: dict[str, str] = {}
     statements: list[str] = []

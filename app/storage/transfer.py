@@ -41,6 +41,7 @@ from app.storage.annotations import find_annotation, plan_of, save_annotation
 from app.storage.domain import aog_for_version, current_domain, current_version, get_task
 from app.storage.errors import InvalidInput
 from app.storage.scenes import create_scene, scene_payload, update_scene, validate_scene
+from app.uploads import store_image
 from ml.domain.domain import Domain
 from ml.domain.errors import ChoiceError, PlanError, SceneError
 
@@ -107,8 +108,6 @@ def store_image_file(settings: Settings, source: Path, *, trusted: bool) -> tupl
     """
     data = source.read_bytes()
     if not trusted:
-        from app.uploads import store_image
-
         path, image = store_image(data, settings.images_dir)
         return str(path.relative_to(settings.data_dir)), image.width, image.height
     try:

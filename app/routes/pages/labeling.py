@@ -9,7 +9,8 @@ from fastapi.responses import HTMLResponse
 from sqlalchemy import and_, exists, func, or_, select
 from sqlalchemy.orm import Session
 
-from app.deps import DomainDep, ReadSessionDep
+from app.deps import DomainDep, ModelCacheDep, ReadSessionDep
+from app.model_cache import ModelCache
 from app.models import (
     SPLITS,
     Annotation,
@@ -29,7 +30,10 @@ from app.routes.pages.common import (
     tasks_of,
     vocabulary_json,
 )
+from app.storage.domain import current_domain
+from app.storage.scenes import to_ml_scene
 from app.templating import render
+from ml.samples import PoolItem
 
 router = APIRouter(include_in_schema=False)
 PAGE_SIZE = 48
@@ -161,6 +165,7 @@ def label_or_nodes(
     task_name: str,
     session: ReadSessionDep,
     domain: DomainDep,
+    models: ModelCacheDep,
     sample: Annotated[int | None, Query(ge=1)] = None,
 ) -> HTMLResponse:
     """Or-node labeling: the task's AOG, one branch per or-node of the parse, the plan."""
@@ -195,7 +200,7 @@ def label_or_nodes(
             "model": {"kind": model.kind, "version": model.version} if model else None,
         }
     else:
-        suggestion = live_suggestion(request, session, scene, task.name)
+        suggestion = live_suggestion(models, session, scene, task.name)
     next_id = _next_unannotated(session, task, scene)
     tasks = tasks_of(session)
     return render(
@@ -232,21 +237,18 @@ def label_or_nodes(
 
 
 def live_suggestion(
-    request: Request, session: Session, scene: Scene, task: str
+    models: ModelCache, session: Session, scene: Scene, task: str
 ) -> dict[str, Any] | None:
     """The active AOG-LSTM's parse of this scene for `task`, with every or-node's distribution.
 
     None without a loaded model, or when the scene cannot be read by the model's domain (the
     page then works without a suggestion). One forward pass: milliseconds on a CPU.
     """
-    cache = getattr(request.app.state, "models", None)
-    loaded = cache.get("aog_lstm") if cache is not None else None
+    loaded = models.get("aog_lstm")
     if loaded is None:
         return None
-    from app.storage.domain import current_domain
-    from app.storage.scenes import to_ml_scene
+    # Deferred: torch loads with the first suggestion, not with the pages.
     from ml.generate import generate_samples
-    from ml.samples import PoolItem
 
     try:
         domain = current_domain(session)

@@ -11,6 +11,7 @@ from sqlalchemy.orm import Session
 
 from app.decoder_choice import choose_decoder
 from app.deps import DomainDep, ReadSessionDep
+from app.jobs import JOB_KINDS
 from app.jobs.data import TRAIN_SPLITS
 from app.models import (
     JOB_STATES,
@@ -211,7 +212,6 @@ def next_steps(
 @router.get("/jobs", response_class=HTMLResponse, dependencies=ReadPage)
 def jobs_page(request: Request) -> HTMLResponse:
     """Start the pipeline or one job; watch progress, curves and logs; cancel."""
-    from app.jobs import JOB_KINDS
 
     return render(
         request,

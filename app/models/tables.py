@@ -5,33 +5,29 @@ numbered versions (an edited AOG is a new version; annotations keep theirs); sce
 objects; annotations (or-node choices a person made, and the plan they yield); generated
 samples (what the AOG-LSTM proposed for a pool scene, with every or-node distribution and the
 uncertainty, and its review); jobs (the durable queue); model versions (the registry).
-Users and API keys come in a later revision (the security issue); annotator/reviewer are
-free text until then.
+Annotator and reviewer names are free text: a signed-in person's name, or whatever an API
+client names (app.security.enforce.recorded_as decides).
 """
 
 from __future__ import annotations
 
 import datetime as dt
-from typing import Any
 
 from sqlalchemy import (
-    JSON,
     Boolean,
-    DateTime,
     Float,
     ForeignKey,
     Index,
     Integer,
     LargeBinary,
-    MetaData,
     String,
     Text,
-    TypeDecorator,
     UniqueConstraint,
     text,
 )
-from sqlalchemy.dialects.postgresql import JSONB
-from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+from sqlalchemy.orm import Mapped, mapped_column, relationship
+
+from app.models.base import Base, JSONType, UTCDateTime, utcnow
 
 SPLITS = ("train", "val", "test", "test_unseen", "pool")
 REVIEW_STATES = ("pending", "accepted", "corrected", "rejected")
@@ -39,45 +35,6 @@ JOB_STATES = ("queued", "running", "succeeded", "failed", "cancelled")
 JOB_ACTIVE_STATES = ("queued", "running")
 MODEL_KINDS = ("aog_lstm", "action_lstm")
 BLOB_KINDS = ("checkpoint", "image")
-
-
-def utcnow() -> dt.datetime:
-    return dt.datetime.now(dt.UTC)
-
-
-class UTCDateTime(TypeDecorator):
-    """Timezone-aware UTC datetimes on every backend (SQLite stores naive text)."""
-
-    impl = DateTime(timezone=True)
-    cache_ok = True
-
-    def process_bind_param(self, value: dt.datetime | None, dialect: Any) -> dt.datetime | None:
-        if value is None:
-            return None
-        if value.tzinfo is None:
-            raise ValueError("naive datetime stored; use app.models.utcnow()")
-        return value.astimezone(dt.UTC)
-
-    def process_result_value(self, value: dt.datetime | None, dialect: Any) -> dt.datetime | None:
-        if value is not None and value.tzinfo is None:
-            value = value.replace(tzinfo=dt.UTC)
-        return value
-
-
-# JSONB on PostgreSQL (indexable, compact), JSON text elsewhere.
-JSONType = JSON().with_variant(JSONB(), "postgresql")
-
-NAMING = {
-    "ix": "ix_%(table_name)s_%(column_0_N_name)s",
-    "uq": "uq_%(table_name)s_%(column_0_N_name)s",
-    "ck": "ck_%(table_name)s_%(constraint_name)s",
-    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
-    "pk": "pk_%(table_name)s",
-}
-
-
-class Base(DeclarativeBase):
-    metadata = MetaData(naming_convention=NAMING)
 
 
 class Domain(Base):
@@ -358,8 +315,3 @@ class Blob(Base):
     # The last write that referred to these bytes; unreferenced blobs are deleted only once
     # this is older than the grace period (a writer may be about to refer to them).
     touched_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
-
-
-# The security layer's tables (users, login sessions, API keys, login attempts) live in their
-# own module on this metadata; importing it here makes Alembic and create_all see them.
-from app.security import tables as _security_tables  # noqa: E402, F401

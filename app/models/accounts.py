@@ -1,4 +1,4 @@
-"""The security layer's tables, on app.models' metadata (revision 0002_accounts).
+"""The accounts' tables: users, login sessions, API keys, login attempts.
 
 Secrets are never stored: passwords as Argon2id hashes, session ids and API keys as sha256
 digests of high-entropy random tokens (a digest cannot be replayed as a cookie or a key).
@@ -11,7 +11,7 @@ import datetime as dt
 from sqlalchemy import Boolean, ForeignKey, Index, Integer, String
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
-from app.models import Base, UTCDateTime, utcnow
+from app.models.base import Base, UTCDateTime, utcnow
 
 ROLES = ("admin", "annotator", "reviewer")
 SCOPES = ("plan", "api")
