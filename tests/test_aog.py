@@ -93,6 +93,41 @@ def test_a_plan_outside_the_grammar_names_the_step():
         aog.choices_for_plan(["move_to(eraser)", "grasp(eraser)"])
 
 
+@pytest.mark.parametrize("task", TASKS, ids=lambda t: t.name)
+def test_a_wrong_plan_is_refused_where_the_step_by_step_search_refused_it(task):
+    """The error names the step and the allowed actions exactly as checking every prefix with
+    next_actions does (the definition), for each parse cut short, extended or changed."""
+    plans = [tuple(task.aog.plan(c)) for c in task.aog.parses()]
+    wrong = AtomicAction("grasp", "task_fail")
+    for plan in plans:
+        for bad in (plan[:-1], plan + (plan[-1],), plan[:1] + (wrong,) + plan[1:]):
+            if bad in plans:
+                continue
+            k = max(k for k in range(len(bad) + 1) if task.aog.next_actions(bad[:k]))
+            allowed = task.aog.next_actions(bad[:k])
+            with pytest.raises(PlanError) as refused:
+                task.aog.choices_for_plan(bad)
+            names = ", ".join(sorted(str(a) for a in allowed if a is not None))
+            if k == len(bad):
+                assert f"ends after {k} steps" in str(refused.value)
+            else:
+                assert f"step {k + 1} {str(bad[k])!r} is not allowed here" in str(refused.value)
+            assert names in str(refused.value)
+
+
+@pytest.mark.timeout(60)
+def test_a_plan_of_300000_steps_is_refused_at_once():
+    """A JSONL import may carry any plan: checking it costs its length, not its length squared
+    (a 300,000-step plan took minutes, holding the import's write lock)."""
+    aog = DOMAIN.task("clean_board").aog
+    long_plan = ["move_to(eraser)", "grasp(eraser)"] + ["move_to(board)"] * 300_000
+    with pytest.raises(PlanError, match=r"step 4 'move_to\(board\)' is not allowed here"):
+        aog.choices_for_plan(long_plan)
+    plan = aog.plan(aog.parses()[0])
+    with pytest.raises(PlanError, match=rf"step {len(plan) + 1} "):
+        aog.choices_for_plan(plan + plan * 100_000)
+
+
 def test_bad_choices_name_the_or_node_and_the_allowed_range():
     aog = DOMAIN.task("clean_board").aog
     with pytest.raises(ChoiceError, match=r"Reach\(eraser\).*is 2; allowed: 0..1"):

@@ -128,6 +128,48 @@ def test_a_damaged_or_hostile_backup_is_refused(original, tmp_path) -> None:
         backup(settings, tmp_path / "bk")
 
 
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_restore_writes_nothing_outside_the_data_directory(original, tmp_path) -> None:
+    """An absolute member (`data//abs/path` passes a `..` check) and a symlinked member are
+    refused, with their checksums right, before anything is replaced."""
+    settings, _, _, _ = original
+    backup(settings, tmp_path / "bk")
+    manifest_path = tmp_path / "bk" / "manifest.json"
+    clean = json.loads(manifest_path.read_text())
+    target = make_settings(tmp_path / "restored")
+    outside = tmp_path / "outside" / "bashrc"
+
+    # `data/` + an absolute path: the file exists in the backup under data/<abs path>.
+    member = tmp_path / "bk" / "data" / str(outside).lstrip("/")
+    member.parent.mkdir(parents=True)
+    member.write_text("echo owned\n")
+    hostile = {**clean, "files": {**clean["files"], f"data/{outside}": _sha256(member)}}
+    manifest_path.write_text(json.dumps(hostile))
+    with pytest.raises(ValueError, match="outside the backup"):
+        restore(target, tmp_path / "bk")
+    assert not outside.exists()
+
+    # A member that is a symlink to a file elsewhere (its checksum matches what it points to).
+    secret = tmp_path / "secret.txt"
+    secret.write_text("not for the data directory")
+    (tmp_path / "bk" / "data" / "link.txt").symlink_to(secret)
+    hostile = {**clean, "files": {**clean["files"], "data/link.txt": _sha256(secret)}}
+    manifest_path.write_text(json.dumps(hostile))
+    with pytest.raises(ValueError, match="symlink"):
+        restore(target, tmp_path / "bk")
+    assert not (target.data_dir / "link.txt").exists()
+    assert not Path(target.database_url.removeprefix("sqlite:///")).exists()  # nothing touched
+
+    manifest_path.write_text(json.dumps(clean))
+    restore(target, tmp_path / "bk")  # the same backup without them restores
+    assert count_scenes(target) == 1
+
+
 def test_the_cli_round_trip_and_refusal_to_overwrite(original, tmp_path) -> None:
     settings, _, _, _ = original
     aogplan = str(Path(sys.executable).parent / "aogplan")

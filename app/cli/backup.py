@@ -21,7 +21,7 @@ import hashlib
 import json
 import shutil
 import sqlite3
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 from sqlalchemy.engine import make_url
@@ -163,13 +163,8 @@ def _verify(source: Path) -> dict[str, Any]:
         raise ValueError(f"{manifest_path} is not a valid backup manifest") from None
     if manifest.get("format") != FORMAT:
         raise ValueError(f"backup format {manifest.get('format')!r}; this version reads {FORMAT}")
-    root = source.resolve()
     for relative in files:
-        # A manifest naming ../ paths could make restore write anywhere; refuse it first.
-        path = (source / relative).resolve()
-        inside = root in path.parents and ".." not in Path(relative).parts
-        if not inside or (relative != DB_NAME and not relative.startswith("data/")):
-            raise ValueError(f"backup manifest names a file outside the backup: {relative!r}")
+        _member(source, relative)
     for relative, checksum in files.items():
         path = source / relative
         if not path.is_file():
@@ -177,6 +172,38 @@ def _verify(source: Path) -> dict[str, Any]:
         if _sha256(path) != checksum:
             raise ValueError(f"backup is damaged: {relative} does not match its checksum")
     return manifest
+
+
+def _member(source: Path, relative: Any) -> Path:
+    """The backup's file `relative` names, refused unless it is a plain file inside the backup.
+
+    A manifest is data from wherever the backup came from: a key such as `data//home/u/x` or
+    `data/../../x`, or a member that is a symlink, could make restore read or write outside
+    the backup and the data directory. Only normalized relative paths under `data/` (and the
+    database) are taken, and none whose resolution goes through a symlink.
+    """
+    refused = ValueError(f"backup manifest names a file outside the backup: {relative!r}")
+    if not isinstance(relative, str) or "\\" in relative or "\x00" in relative:
+        raise refused
+    pure = PurePosixPath(relative)
+    if pure.is_absolute() or str(pure) != relative or ".." in pure.parts:
+        raise refused
+    if relative != DB_NAME and (len(pure.parts) < 2 or pure.parts[0] != "data"):
+        raise refused
+    root = source.resolve()
+    path = root.joinpath(*pure.parts)
+    if path.resolve() != path:  # a symlink on the way
+        raise ValueError(f"backup member {relative!r} is a symlink; restore takes plain files")
+    return path
+
+
+def _target(data_dir: Path, relative: str) -> Path:
+    """Where restore writes member `relative`: inside the data directory, or ValueError."""
+    root = data_dir.resolve()
+    target = root.joinpath(*PurePosixPath(relative).parts[1:])
+    if not target.resolve().is_relative_to(root):
+        raise ValueError(f"backup member {relative!r} would be written outside {data_dir}")
+    return target
 
 
 def _has_data(db_path: Path) -> bool:
@@ -193,6 +220,8 @@ def _has_data(db_path: Path) -> bool:
 def restore(settings: Any, source: Path, *, force: bool = False) -> dict[str, Any]:
     """Verify the backup, then replace the database and copy its files back."""
     manifest = _verify(source)
+    # Every target is checked before anything is replaced.
+    targets = {r: _target(settings.data_dir, r) for r in manifest["files"] if r != DB_NAME}
     db_path = _sqlite_path(settings)
     if _has_data(db_path) and not force:
         raise ValueError(
@@ -201,13 +230,9 @@ def restore(settings: Any, source: Path, *, force: bool = False) -> dict[str, An
     db_path.parent.mkdir(parents=True, exist_ok=True)
     # Backup API in the other direction: the live file (and its WAL) is rewritten in place.
     _copy_database(source / DB_NAME, db_path)
-    data_dir = settings.data_dir
-    for relative in manifest["files"]:
-        if relative == DB_NAME:
-            continue
-        target = data_dir / relative.removeprefix("data/")
+    for relative, target in targets.items():
         target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(source / relative, target)
+        shutil.copy2(_member(source, relative), target, follow_symlinks=False)
     return manifest
 
 

@@ -9,7 +9,8 @@ image) are checked by `ml.domain.scene` and reported as 422 with its messages.
 - `base`: bounds, the strict request base, the error shape, paging;
 - `plan`: POST /plan and /plan/batch, the health checks;
 - `resources`: jobs, tasks, scenes, annotations, samples, model versions, import and export;
-- `domain`: the domain's tasks and vocabulary as an admin edits them.
+- `domain`: the domain's tasks and vocabulary as an admin edits them;
+- `transfer`: one row of a JSONL import.
 """
 
 from app.schemas.base import (
@@ -69,6 +70,7 @@ from app.schemas.resources import (
     AnnotationPublic,
     AnnotationsPublic,
     AnnotationUpdate,
+    Annotator,
     Choices,
     ImportReportPublic,
     JobCreate,
@@ -103,8 +105,12 @@ from app.schemas.resources import (
     TasksPublic,
     Text,
 )
+from app.schemas.transfer import ImportRow, ImportScene
 
 __all__ = [
+    "Annotator",
+    "ImportRow",
+    "ImportScene",
     "Agent",
     "AnnotationCreate",
     "AnnotationPublic",

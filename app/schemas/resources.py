@@ -123,6 +123,8 @@ class TasksPublic(BaseModel):
 Split = Literal["train", "val", "test", "test_unseen", "pool"]
 SceneSort = Literal["id", "-id", "created_at", "-created_at", "updated_at", "-updated_at", "name"]
 Text = Annotated[str, Field(max_length=300)]
+# Who annotated or reviewed: the annotations.annotator and generated_samples.reviewer columns.
+Annotator = Annotated[str, Field(max_length=200)]
 
 SCENE_EXAMPLE: dict[str, Any] = {
     "name": "kitchen 1",
@@ -210,7 +212,7 @@ class AnnotationCreate(Strict):
     plan: Plan | None = Field(
         default=None, description='Instead of choices: the plan, e.g. ["move_to(cup)", ...].'
     )
-    annotator: Text = ""
+    annotator: Annotator = ""
     comment: Annotated[str, Field(max_length=MAX_TEXT)] = ""
     version: int | None = Field(
         default=None,
@@ -224,7 +226,7 @@ class AnnotationUpdate(Strict):
     version: int = Field(ge=0, le=MAX_INT, description="The version the edit started from.")
     choices: Choices | None = None
     plan: Plan | None = None
-    annotator: Text | None = None
+    annotator: Annotator | None = None
     comment: Annotated[str, Field(max_length=MAX_TEXT)] | None = None
 
 
@@ -303,7 +305,7 @@ class SampleReview(Strict):
 
     action: Literal["accept", "correct", "reject"]
     choices: Choices | None = Field(default=None, description="The right choices (correct).")
-    reviewer: Text = ""
+    reviewer: Annotator = ""
     comment: Annotated[str, Field(max_length=MAX_TEXT)] = ""
     version: int | None = Field(
         default=None,

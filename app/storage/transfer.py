@@ -9,7 +9,8 @@
 `id` names the scene: importing a row whose id is known updates that scene (or leaves it
 alone when nothing changed), so an import can be re-run. Rows with `choices` (or only a
 `plan`) carry an annotation of (scene, task); pool rows have `choices: null`. `image` is a
-path relative to the JSONL file (or to the data directory); it may not leave those folders.
+path relative to the JSONL file's folder (for an upload: the folder its images are staged in);
+it may not leave that folder.
 Export writes the same rows (plus `name`, `annotator`, `comment`), one per annotation, and
 one per scene without any; a scene collected for no particular task exports `task: null`.
 
@@ -30,12 +31,15 @@ from pathlib import Path
 from typing import IO, Any
 
 from PIL import Image, UnidentifiedImageError
+from pydantic import ValidationError
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.config import Settings
 from app.db import Database
+from app.errors import validation_fields, where
 from app.models import SPLITS, Annotation, Scene
+from app.schemas import ImportRow
 from app.storage import blobs
 from app.storage.annotations import find_annotation, plan_of, save_annotation
 from app.storage.domain import aog_for_version, current_domain, current_version, get_task
@@ -46,6 +50,7 @@ from ml.domain.domain import Domain
 from ml.domain.errors import ChoiceError, PlanError, SceneError
 
 CHUNK_ROWS = 200
+StoredImage = tuple[str, int, int]  # (path under data_dir, width, height)
 ANNOTATION_SOURCE = {"synthetic": "oracle"}  # a benchmark row's label comes from the oracle
 
 
@@ -145,42 +150,64 @@ class SceneRow:
     name: str
     annotator: str
     comment: str
-    image: tuple[str, int, int] | None
+    image: StoredImage | None
     # The local file of `image`: its bytes go into the shared store with the row.
     image_file: Path | None = None
 
 
-def _parse_row(
-    line_no: int,
-    text: str,
-    domain: Domain,
-    session: Session,
-    settings: Settings,
-    base: list[Path],
-    trusted: bool,
-) -> SceneRow:
+def read_row(
+    text: str, settings: Settings, roots: list[Path], trusted: bool
+) -> tuple[ImportRow, tuple[str, int, int] | None]:
+    """A row checked against the API's bounds, with its image stored; no database needed.
+
+    This runs outside the import's write transaction: decoding and re-encoding an image (up to
+    40 megapixels) or reading a long row must not hold the lock that logins, autosaves and
+    worker heartbeats wait for.
+    """
     try:
         row = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InvalidInput("", f"not valid JSON ({exc.msg} at column {exc.colno})") from None
     if not isinstance(row, dict):
         raise InvalidInput("", "a row is a JSON object")
+    if "scene" not in row:
+        raise InvalidInput("scene", "missing; every row needs its scene")
     split = row.get("split") or "pool"
     if split not in SPLITS:
         raise InvalidInput("split", f"unknown split {split!r}; allowed: {', '.join(SPLITS)}")
-    if "scene" not in row:
-        raise InvalidInput("scene", "missing; every row needs its scene")
-    scene = row["scene"]
-    if not isinstance(scene, dict):
-        raise InvalidInput("scene", "must be an object with 'objects' (and 'agent')")
     try:
-        validated = validate_scene(domain, scene.get("objects", []), scene.get("agent"))
+        checked = ImportRow.model_validate_json(text)
+    except ValidationError as exc:
+        first, *more = validation_fields(exc.errors())
+        problem = first["msg"] + (f" (and {len(more)} more)" if more else "")
+        raise InvalidInput(where(first["loc"]), problem, first.get("allowed")) from None
+    image = None
+    if checked.image:
+        image = store_image_file(settings, resolve_inside(checked.image, roots), trusted=trusted)
+    return checked, image
+
+
+def check_row(
+    line_no: int,
+    row: ImportRow,
+    image: StoredImage | None,
+    domain: Domain,
+    session: Session,
+    settings: Settings,
+) -> SceneRow:
+    """The domain's checks of a bounded row: known task, a valid scene, choices that parse."""
+    split = row.split or "pool"
+    try:
+        validated = validate_scene(
+            domain,
+            [o.model_dump(by_alias=True) for o in row.scene.objects],
+            row.scene.agent.model_dump() if row.scene.agent is not None else None,
+        )
     except SceneError as exc:
         raise InvalidInput(f"scene.{exc.path}", exc.problem) from None
-    task = row.get("task")
-    choices, plan = row.get("choices"), row.get("plan")
+    task, choices, plan = row.task, row.choices, row.plan
     if task is not None:
-        task_row = get_task(session, str(task))
+        task_row = get_task(session, task)
         aog = aog_for_version(session, current_version(session, task_row))
         if choices is not None:
             try:
@@ -191,8 +218,8 @@ def _parse_row(
                 raise InvalidInput(
                     "plan", f"{plan} is not the plan of choices {choices}: {computed}"
                 )
-            if row.get("feasible") is not None and row["feasible"] != feasible:
-                raise InvalidInput("feasible", f"is {row['feasible']} but the plan says {feasible}")
+            if row.feasible is not None and row.feasible != feasible:
+                raise InvalidInput("feasible", f"is {row.feasible} but the plan says {feasible}")
         elif plan is not None:
             try:
                 choices = aog.choices_for_plan(plan)
@@ -202,22 +229,19 @@ def _parse_row(
         raise InvalidInput("task", "a row with choices or a plan needs its task")
     elif split != "pool":
         raise InvalidInput("task", f"a {split} row needs its task (only pool rows may omit it)")
-    image = None
-    if row.get("image"):
-        image = store_image_file(settings, resolve_inside(row["image"], base), trusted=trusted)
-    external_id = row.get("id")
+    external_id = str(row.id) if row.id is not None else None
     return SceneRow(
         line=line_no,
-        external_id=str(external_id) if external_id is not None else None,
+        external_id=external_id,
         split=split,
-        task=str(task) if task is not None else None,
+        task=task,
         scene=validated.to_dict(),
-        choices=[int(c) for c in choices] if choices is not None else None,
+        choices=list(choices) if choices is not None else None,
         plan=plan,
-        source=str(row.get("source") or "import"),
-        name=str(row.get("name") or external_id or ""),
-        annotator=str(row.get("annotator") or ""),
-        comment=str(row.get("comment") or ""),
+        source=row.source or "import",
+        name=row.name or external_id or "",
+        annotator=row.annotator or "",
+        comment=row.comment or "",
         image=image,
         image_file=settings.data_dir / image[0] if image else None,
     )
@@ -302,20 +326,26 @@ def import_jsonl(
     base_dir: Path | None = None,
     trusted_images: bool = False,
 ) -> ImportReport:
-    """Import rows (see the module docstring); `base_dir` is where relative image paths start."""
+    """Import rows (see the module docstring); `base_dir` is where relative image paths start
+    (and the only folder they may name)."""
     report = ImportReport()
-    roots = [p for p in (base_dir, settings.data_dir) if p is not None]
+    roots = [base_dir] if base_dir is not None else []
     chunk: list[tuple[int, str]] = []
 
     def flush() -> None:
+        read: list[tuple[int, ImportRow, StoredImage | None]] = []
+        for line_no, text in chunk:
+            try:
+                read.append((line_no, *read_row(text, settings, roots, trusted_images)))
+            except ValueError as exc:
+                report.rejected.append(Rejected(line_no, _reason(exc)))
+        # Only the domain's checks and the writes hold the write lock.
         with database.transaction() as session:
             domain = current_domain(session)
-            for line_no, text in chunk:
+            for line_no, checked, image in read:
                 savepoint = session.begin_nested()
                 try:
-                    row = _parse_row(
-                        line_no, text, domain, session, settings, roots, trusted_images
-                    )
+                    row = check_row(line_no, checked, image, domain, session, settings)
                     apply_row(session, domain, row, report)
                     savepoint.commit()
                 except ValueError as exc:
@@ -330,6 +360,7 @@ def import_jsonl(
             flush()
     if chunk:
         flush()
+    report.rejected.sort(key=lambda r: r.row)  # type: ignore[arg-type,return-value]
     return report
 
 

@@ -205,28 +205,44 @@ class AOG:
     def parse_plans(self) -> list[tuple[AtomicAction, ...]]:
         return [p for _, p in self._parses]
 
+    @functools.cached_property
+    def _choices_by_plan(self) -> dict[tuple[AtomicAction, ...], tuple[int, ...]]:
+        # The first parse in enumeration order wins when two parses yield the same plan.
+        by_plan: dict[tuple[AtomicAction, ...], tuple[int, ...]] = {}
+        for choices, plan in self._parses:
+            by_plan.setdefault(plan, choices)
+        return by_plan
+
     def choices_for_plan(self, plan: Sequence[AtomicAction | str]) -> list[int]:
+        """The choices whose plan is `plan`, or PlanError naming where it leaves the grammar.
+
+        Linear in the plan's length: a plan is looked up whole, and where it fails it is
+        compared with each parse only as far as that parse goes (a plan of any length costs no
+        more than the AOG's parses to refuse).
+        """
         steps = tuple(a if isinstance(a, AtomicAction) else AtomicAction.parse(a) for a in plan)
-        for choices, parse_plan in self._parses:
-            if parse_plan == steps:
-                return list(choices)
+        found = self._choices_by_plan.get(steps)
+        if found is not None:
+            return list(found)
         # Say where the plan leaves the grammar: the longest prefix some parse shares.
-        for k in range(len(steps), -1, -1):
-            allowed = self.next_actions(steps[:k])
-            if allowed:
-                break
+        shared = [(_shared_prefix(parse_plan, steps), parse_plan) for parse_plan in self._plans]
+        k = max(length for length, _ in shared)
+        allowed = {p[k] if len(p) > k else None for length, p in shared if length == k}
+        names = sorted(str(a) for a in allowed if a is not None)
         if k == len(steps):
-            names = sorted(str(a) for a in allowed if a is not None)
             raise PlanError(
                 f"task {self.task!r}: the plan ends after {k} steps but is not complete; "
                 f"next would be one of: {', '.join(names)}"
             )
-        names = sorted(str(a) for a in allowed if a is not None)
         ending = " or the end of the plan" if None in allowed else ""
         raise PlanError(
             f"task {self.task!r}: step {k + 1} {str(steps[k])!r} is not allowed here; "
             f"allowed: {', '.join(names)}{ending}"
         )
+
+    @functools.cached_property
+    def _plans(self) -> tuple[tuple[AtomicAction, ...], ...]:
+        return tuple(p for _, p in self._parses)
 
     def next_actions(self, prefix: Sequence[AtomicAction]) -> set[AtomicAction | None]:
         """Atomic actions that keep `prefix` a prefix of some parse's plan; None = may stop."""
@@ -350,6 +366,14 @@ def _checked_atomic(item: dict, vocabulary: Vocabulary, file: str, path: str) ->
             path=path,
         )
     return AtomicAction(action, obj)
+
+
+def _shared_prefix(parse_plan: Sequence[AtomicAction], steps: Sequence[AtomicAction]) -> int:
+    """How many first steps `steps` shares with `parse_plan` (at most the parse's length)."""
+    for i, (a, b) in enumerate(zip(parse_plan, steps, strict=False)):
+        if a != b:
+            return i
+    return min(len(parse_plan), len(steps))
 
 
 def plan_strings(plan: Iterable[AtomicAction]) -> list[str]:
