@@ -132,7 +132,10 @@ def decision_errors(
 def simulate(
     domain: Any, samples: Sequence[PlanSample], plans: Sequence[Sequence[AtomicAction]]
 ) -> list[bool] | None:
-    """Success of each plan in the household simulator; None for another domain."""
+    """Success of each plan in the household simulator; None for another domain (the
+    household package is not even imported for one)."""
+    if domain.name != "household":
+        return None
     from ml.household import load_household
 
     if domain.hash() != load_household().hash():

@@ -19,6 +19,11 @@ from ml.features import GraphTables
 if TYPE_CHECKING:
     from ml.models.aog_lstm import AOGLSTMConfig
 
+# The starting logit of "a leaf acting on an object the scene lacks can be done": sigmoid(-10)
+# ~ 5e-5, i.e. "it cannot", in any domain (a plan step needs its object). A prior, learnt from
+# there; never read from the environment, so a checkpoint means the same everywhere.
+ABSENT_PRIOR = -10.0
+
 
 class LeafFeasibility(nn.Module):
     """ "ours": the log-odds that each leaf of the task's graph can be carried out in the scene.
@@ -48,9 +53,7 @@ class LeafFeasibility(nn.Module):
         # What acting on (or with) an object the scene lacks does to a leaf: learnt, but
         # starting from "it blocks the step", the prior every grounded plan shares; the
         # annotations alone have too few infeasible scenes to find it for every object.
-        self.absent = nn.Parameter(
-            torch.tensor(float(__import__("os").environ.get("ABSENT", "-10")))
-        )
+        self.absent = nn.Parameter(torch.tensor(ABSENT_PRIOR))
         self.register_buffer("is_class", is_class, persistent=False)
         for emb in (self.pair, self.action, self.preceding, self.context, self.involved):
             nn.init.normal_(emb.weight, std=0.01)
