@@ -7,6 +7,7 @@ demo, the test suite and a deployment with PostgreSQL and several workers is her
 
 from __future__ import annotations
 
+import ipaddress
 from functools import lru_cache
 from pathlib import Path
 from typing import Literal
@@ -61,6 +62,15 @@ class Settings(BaseSettings):
     # None = required (`aogplan serve --demo` passes False: the demo's /plan is open).
     plan_requires_key: bool | None = None
 
+    # Reverse proxies in front of the service (the Docker setup's): their X-Forwarded-For gives
+    # the client's address (login throttling is per client) and X-Forwarded-Proto whether it
+    # came over HTTPS (Secure cookies, HSTS). Empty: the connection's own address is the
+    # client's and no forwarded header is believed.
+    trusted_proxies: str = Field(
+        default="",
+        description="comma-separated addresses or networks (CIDR) of trusted reverse proxies",
+    )
+
     # How long a process trusts a valid API key or session cookie it has read from the
     # database (app/security/credential_cache.py): the bound on how late a revocation made by
     # another process takes effect here. 0 reads the database on every request.
@@ -102,6 +112,20 @@ class Settings(BaseSettings):
     def _absolute_data_dir(cls, value: Path) -> Path:
         # Resolved once so that a worker started from another directory finds the same files.
         return value.expanduser().resolve()
+
+    @field_validator("trusted_proxies")
+    @classmethod
+    def _proxy_networks(cls, value: str) -> str:
+        entries = [item.strip() for item in value.split(",") if item.strip()]
+        for entry in entries:
+            try:
+                ipaddress.ip_network(entry, strict=False)
+            except ValueError:
+                raise ValueError(
+                    f"trusted_proxies: {entry!r} is not an IP address or network such as "
+                    "10.0.0.5 or 172.16.0.0/12"
+                ) from None
+        return ",".join(entries)
 
     @model_validator(mode="after")
     def _derived(self) -> Settings:

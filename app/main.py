@@ -18,6 +18,7 @@ from typing import Any
 from fastapi import FastAPI, HTTPException
 from fastapi.routing import APIRoute
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
+from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 
 from app import registry
 from app.config import Settings, get_settings
@@ -226,4 +227,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(BodySizeLimit, json_limit=MAX_JSON_BYTES, upload_limit=MAX_UPLOAD_BYTES)
     # Last, so that its headers middleware wraps every response (413s included).
     install_security(app, settings)
+    if settings.trusted_proxies:
+        # Outermost: everything inside sees the client's address and scheme, not the proxy's.
+        app.add_middleware(ProxyHeadersMiddleware, trusted_hosts=settings.trusted_proxies)
     return app

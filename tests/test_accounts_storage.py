@@ -32,7 +32,7 @@ def test_users_sessions_and_keys_round_trip(database) -> None:
         assert accounts.find_session(session, token) is None
 
 
-def test_the_rate_limiter_counts_failures_since_the_last_success(database) -> None:
+def test_the_throttle_counts_failures_since_the_last_success(database) -> None:
     with database.transaction() as session:
         accounts.create_user(session, "bob", PASSWORD, "annotator")
     now = dt.datetime.now(dt.UTC)
@@ -45,11 +45,10 @@ def test_the_rate_limiter_counts_failures_since_the_last_success(database) -> No
                 return refused.status
             return 200
 
-    for i in range(accounts.MAX_FAILURES_PER_ACCOUNT - 1):
+    for i in range(accounts.FREE_FAILURES - 1):
         assert attempt("guess", now + dt.timedelta(seconds=i)) == 401
-    assert attempt(PASSWORD, now + dt.timedelta(seconds=10)) == 200  # resets the account count
-    for i in range(accounts.MAX_FAILURES_PER_ACCOUNT):
-        assert attempt("guess", now + dt.timedelta(seconds=20 + i)) == 401
-    assert attempt(PASSWORD, now + dt.timedelta(seconds=30)) == 429
-    later = now + accounts.RATE_WINDOW + dt.timedelta(seconds=60)
-    assert attempt(PASSWORD, later) == 200
+    assert attempt(PASSWORD, now + dt.timedelta(seconds=10)) == 200  # resets the count
+    for i in range(accounts.FREE_FAILURES):
+        assert attempt("guess", now + dt.timedelta(seconds=20 + 2 * i)) == 401
+    assert attempt(PASSWORD, now + dt.timedelta(seconds=28.5)) == 429  # 1 s after the last
+    assert attempt(PASSWORD, now + dt.timedelta(seconds=30)) == 200

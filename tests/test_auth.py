@@ -180,31 +180,89 @@ def earlier_failures(settings, n: int, *, username=None, address=None) -> None:
             )
 
 
-def test_logins_are_rate_limited_per_account(settings) -> None:
-    earlier_failures(settings, accounts.MAX_FAILURES_PER_ACCOUNT - 1, username="ada")
+def test_a_guessing_client_is_slowed_but_cannot_lock_the_account_out(settings) -> None:
+    """Wrong passwords from one client slow that client down (backoff per account and
+    client); the right password from another client still signs in at once."""
+    # Enough failures a few minutes ago that the backoff (doubling per failure) is at its cap.
+    guesses = accounts.FREE_FAILURES + 12
+    earlier_failures(settings, guesses, username="ada", address="10.0.0.1")
     with TestClient(create_app(settings), client=("10.0.0.1", 1)) as client:
-        assert login(client, "ada", "guess").status_code == 401  # the last allowed failure
+        slowed = login(client, "ada")  # even the right password, from the guessing client
+        assert slowed.status_code == 429
+        assert 0 < int(slowed.headers["retry-after"]) <= accounts.RATE_WINDOW.total_seconds()
+        assert "Too many failed sign-ins" in slowed.text
     with TestClient(create_app(settings), client=("10.0.1.1", 1)) as client:
-        locked = login(client, "ada")  # even the right password, from another address
-        assert locked.status_code == 429
-        assert 0 < int(locked.headers["retry-after"]) <= accounts.RATE_WINDOW.total_seconds()
-        assert "Too many failed sign-ins" in locked.text
-        assert login(client, "root").status_code == 303  # other accounts are unaffected
-    # After the window the account opens again.
-    later = dt.datetime.now(dt.UTC) + accounts.RATE_WINDOW + dt.timedelta(seconds=5)
-    with get_database(settings).transaction() as session:
-        user = accounts.authenticate(session, "ada", PASSWORD, "10.0.2.2", now=later)
-    assert user.username == "ada"
+        assert login(client, "ada").status_code == 303  # the owner, from elsewhere
+
+
+def test_the_backoff_doubles_with_each_failure_and_ends_with_a_success(database) -> None:
+    with database.transaction() as session:
+        accounts.create_user(session, "bob", PASSWORD, "annotator")
+    start = dt.datetime.now(dt.UTC)
+
+    def attempt(password: str, at: dt.datetime) -> tuple[int, int | None]:
+        with database.transaction() as session:
+            try:
+                accounts.authenticate(session, "bob", password, "10.0.0.2", now=at)
+            except accounts.LoginRefused as refused:
+                return refused.status, refused.retry_after
+            return 200, None
+
+    at = start
+    for _ in range(accounts.FREE_FAILURES):
+        assert attempt("guess", at) == (401, None)
+    waits = []
+    for _ in range(4):
+        status, wait = attempt("guess", at)
+        assert status == 429
+        waits.append(wait)
+        at += dt.timedelta(seconds=wait)  # wait as told, then guess wrong again
+        assert attempt("guess", at)[0] == 401
+    assert waits == [1 + 1, 2 + 1, 4 + 1, 8 + 1]  # whole seconds, rounded up
+    assert attempt(PASSWORD, at)[0] == 429  # the backoff holds for the right password too
+    at += dt.timedelta(seconds=17)
+    assert attempt(PASSWORD, at)[0] == 200  # and a success starts the count again
+    assert attempt("guess", at)[0] == 401
 
 
 def test_logins_are_rate_limited_per_address(settings) -> None:
     # One address spraying many accounts, one guess each: no account reaches its own limit.
-    earlier_failures(settings, accounts.MAX_FAILURES_PER_ADDRESS - 1, address="192.0.2.7")
+    earlier_failures(settings, accounts.FREE_FAILURES_PER_ADDRESS - 1, address="192.0.2.7")
     with TestClient(create_app(settings), client=("192.0.2.7", 1)) as client:
         assert login(client, "someone", "guess").status_code == 401
         assert login(client, "root").status_code == 429
     with TestClient(create_app(settings), client=("192.0.2.8", 1)) as client:
         assert login(client, "root").status_code == 303
+
+
+def test_behind_a_trusted_proxy_each_client_is_counted_apart(settings) -> None:
+    """All requests come from the proxy's address; with `trusted_proxies` the throttle counts
+    the client X-Forwarded-For names, and HTTPS at the proxy makes the cookies Secure."""
+    behind = settings.model_copy(update={"trusted_proxies": "172.18.0.0/16"})
+    proxy = ("172.18.0.2", 1)
+    guesses = accounts.FREE_FAILURES + 12
+    earlier_failures(settings, guesses, username="ada", address="198.51.100.9")
+    with TestClient(create_app(behind), client=proxy) as client:
+        client.headers["X-Forwarded-For"] = "198.51.100.9"
+        assert login(client, "ada").status_code == 429  # the guessing client
+        # HTTPS ended at the proxy: the cookies are Secure and HSTS is sent.
+        page = client.get("/login", headers={"X-Forwarded-Proto": "https"})
+        assert "secure" in page.headers["set-cookie"].lower()
+        assert "strict-transport-security" in page.headers
+        client.headers["X-Forwarded-For"] = "203.0.113.5"
+        assert login(client, "ada").status_code == 303  # another client behind the same proxy
+    # Without the setting the headers are not believed: a client cannot pick its address.
+    with TestClient(create_app(settings), client=("198.51.100.9", 1)) as client:
+        client.headers["X-Forwarded-For"] = "203.0.113.77"
+        assert login(client, "ada").status_code == 429
+        page = client.get("/login", headers={"X-Forwarded-Proto": "https"})
+        assert "secure" not in page.headers["set-cookie"].lower()
+        assert "strict-transport-security" not in page.headers
+
+
+def test_a_bad_trusted_proxies_setting_is_refused() -> None:
+    with pytest.raises(ValueError, match="'proxy.local' is not an IP address or network"):
+        Settings(trusted_proxies="10.0.0.1, proxy.local")
 
 
 def test_passwords_are_stored_as_argon2id_hashes(settings) -> None:

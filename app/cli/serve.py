@@ -84,7 +84,16 @@ def run(args: argparse.Namespace) -> int:
     print(login_notice(settings, f"http://{args.host}:{args.port}", demo=args.demo), flush=True)
     app = create_app(settings)
     print(f"aogplan: serving on http://{args.host}:{args.port} (API docs at /docs)", flush=True)
-    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, workers=1)
+    # Forwarded headers are the app's business (the `trusted_proxies` setting), not uvicorn's
+    # default of believing 127.0.0.1.
+    uvicorn.run(
+        app,
+        host=args.host,
+        port=args.port,
+        log_level=args.log_level,
+        workers=1,
+        proxy_headers=False,
+    )
     return 0
 
 

@@ -1,4 +1,4 @@
-"""Users, login sessions, login rate limits and API keys, on a SQLAlchemy session.
+"""Users, login sessions, login throttling and API keys, on a SQLAlchemy session.
 
 Functions here never commit: the caller's transaction (`Database.transaction()`) does, so a
 login attempt and its outcome are recorded together. Errors a person can cause are
@@ -24,11 +24,17 @@ if TYPE_CHECKING:
 USERNAME = re.compile(r"^[a-z0-9][a-z0-9_.@-]{0,63}$")
 SESSION_LIFETIME = dt.timedelta(days=7)
 
-# Login rate limits: failures counted over a sliding window. Per account it stops guessing
-# one person's password; per address it stops one machine spraying many accounts.
+# Login throttling, counted in the database (it holds across processes and restarts). Per
+# (account, client): after FREE_FAILURES wrong passwords since that client's last success on
+# the account, each further try must wait twice as long after the last failure as the one
+# before (1 s, 2 s, 4 s, ... at most RATE_WINDOW). Per client alone, the same backoff after
+# FREE_FAILURES_PER_ADDRESS failures, whatever the accounts: one machine spraying many
+# accounts. Nothing locks an account for everyone: the right password from another client
+# works, so nobody can lock the admin out by guessing. The client is the proxy-resolved
+# address (the `trusted_proxies` setting).
 RATE_WINDOW = dt.timedelta(minutes=15)
-MAX_FAILURES_PER_ACCOUNT = 5
-MAX_FAILURES_PER_ADDRESS = 20
+FREE_FAILURES = 5
+FREE_FAILURES_PER_ADDRESS = 20
 
 
 class LoginRefused(Exception):
@@ -103,48 +109,51 @@ def count_admins(session: Session) -> int:
 
 @dataclass(frozen=True)
 class RateState:
-    account_failures: int
-    address_failures: int
-    retry_after: int
+    client_failures: int  # of this account from this client, since its last success there
+    address_failures: int  # from this client, any account
+    retry_after: int  # seconds until the next try is allowed (0: now)
 
 
 def rate_state(session: Session, username: str, address: str, now: dt.datetime) -> RateState:
     since = now - RATE_WINDOW
     last_success = session.scalar(
         select(func.max(LoginAttempt.at)).where(
-            LoginAttempt.username == username, LoginAttempt.success.is_(True)
+            LoginAttempt.username == username,
+            LoginAttempt.address == address,
+            LoginAttempt.success.is_(True),
         )
     )
-    account_since = max(since, last_success) if last_success else since
-    account = list(
+    pair_since = max(since, last_success) if last_success else since
+    failed = select(LoginAttempt.at).where(LoginAttempt.success.is_(False))
+    pair = list(
         session.scalars(
-            select(LoginAttempt.at)
-            .where(
+            failed.where(
                 LoginAttempt.username == username,
-                LoginAttempt.success.is_(False),
-                LoginAttempt.at > account_since,
-            )
-            .order_by(LoginAttempt.at)
+                LoginAttempt.address == address,
+                LoginAttempt.at > pair_since,
+            ).order_by(LoginAttempt.at)
         )
     )
     address_rows = list(
         session.scalars(
-            select(LoginAttempt.at)
-            .where(
-                LoginAttempt.address == address,
-                LoginAttempt.success.is_(False),
-                LoginAttempt.at > since,
+            failed.where(LoginAttempt.address == address, LoginAttempt.at > since).order_by(
+                LoginAttempt.at
             )
-            .order_by(LoginAttempt.at)
         )
     )
-    retry = 0
-    if len(account) >= MAX_FAILURES_PER_ACCOUNT:
-        retry = max(retry, _seconds_until(account[-MAX_FAILURES_PER_ACCOUNT] + RATE_WINDOW, now))
-    if len(address_rows) >= MAX_FAILURES_PER_ADDRESS:
-        oldest = address_rows[-MAX_FAILURES_PER_ADDRESS]
-        retry = max(retry, _seconds_until(oldest + RATE_WINDOW, now))
-    return RateState(len(account), len(address_rows), retry)
+    retry = max(
+        _backoff(pair, FREE_FAILURES, now), _backoff(address_rows, FREE_FAILURES_PER_ADDRESS, now)
+    )
+    return RateState(len(pair), len(address_rows), retry)
+
+
+def _backoff(failures: list[dt.datetime], free: int, now: dt.datetime) -> int:
+    """Seconds to wait after `failures` (oldest first) when `free` of them cost nothing."""
+    if len(failures) < free:
+        return 0
+    wait = min(2.0 ** (len(failures) - free), RATE_WINDOW.total_seconds())
+    until = failures[-1] + dt.timedelta(seconds=wait)
+    return _seconds_until(until, now) if until > now else 0
 
 
 def _seconds_until(when: dt.datetime, now: dt.datetime) -> int:
@@ -166,7 +175,7 @@ def authenticate(
     if state.retry_after:
         raise LoginRefused(
             429,
-            f"too many failed sign-ins; try again in {state.retry_after} seconds",
+            f"too many failed sign-ins from here; try again in {state.retry_after} seconds",
             retry_after=state.retry_after,
         )
     user = get_user(session, name) if USERNAME.match(name) else None
