@@ -30,6 +30,9 @@ class LoadedModel:
     # The version's stored metrics (val accuracy picks the `auto` decoder); refreshed when
     # a job records new ones for the loaded version.
     metrics: dict = field(default_factory=dict)
+    # The domain it was loaded for (trained on): the planner encodes requests with it, so a
+    # domain changed since (a new task, a grown vocabulary) waits for retrained models.
+    domain: Any = None
 
 
 class ModelCache:
@@ -96,7 +99,7 @@ class ModelCache:
                     continue
                 # One assignment: a request sees the old model or the new one, never half.
                 self._loaded[kind] = LoadedModel(
-                    kind, row.version, row.id, row.checksum, model, dict(row.metrics)
+                    kind, row.version, row.id, row.checksum, model, dict(row.metrics), self.domain
                 )
                 self._failed.pop(kind, None)
                 log.info("model cache: now serving %s v%s", kind, row.version)

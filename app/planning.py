@@ -105,16 +105,23 @@ class PlanService:
     def validate(self, request: PlanRequest, prefix: Sequence[str | int] = ("body",)) -> PlanItem:
         """The request as domain objects, or a 422 naming the field and the allowed values."""
         loc = list(prefix)
-        if request.task not in self.domain.tasks:
-            raise invalid(
-                loc + ["task"], f"unknown task {request.task!r}", list(self.domain.task_names)
-            )
+        domain = self.serving_domain()
+        if request.task not in domain.tasks:
+            message = f"unknown task {request.task!r}"
+            if self.domain is not domain and request.task in self.domain.tasks:
+                message += " to the active models (added since they were trained: retrain)"
+            raise invalid(loc + ["task"], message, list(domain.task_names))
         scene_dict = request.scene.model_dump(by_alias=True, exclude_none=True)
         try:
-            scene = Scene.from_dict(scene_dict, self.domain.vocabulary)
+            scene = Scene.from_dict(scene_dict, domain.vocabulary)
         except SceneError as exc:
             raise scene_error(exc, loc + ["scene"]) from None
         return PlanItem(request.task, scene)
+
+    def serving_domain(self) -> Any:
+        """The domain the loaded models were trained on (the service's until one loads)."""
+        loaded = self.models.get("action_lstm") or self.models.get("aog_lstm")
+        return getattr(loaded, "domain", None) or self.domain
 
     def decoder_choice(self) -> DecoderChoice:
         """What `auto` serves now, from the loaded models' val accuracy."""
@@ -150,10 +157,21 @@ class PlanService:
     def _planner_for(self, action: LoadedModel | None, aog: LoadedModel | None) -> Any:
         from ml.planner import Planner  # torch is imported only when a plan is first asked for
 
+        domain = getattr(action or aog, "domain", None) or self.domain
+        if (
+            action is not None
+            and aog is not None
+            and getattr(aog, "domain", None)
+            not in (
+                None,
+                domain,
+            )
+        ):
+            aog = None  # trained on another version of the domain: not mixed with the other
         key = (id(action.model) if action else 0, id(aog.model) if aog else 0)
         if self._planner is None or self._planner_models != key:
             self._planner = Planner(
-                self.domain,
+                domain,
                 action_model=action.model if action else None,
                 aog_model=aog.model if aog else None,
             )

@@ -5,7 +5,7 @@ line and column, and a refused change stores nothing."""
 from __future__ import annotations
 
 import pytest
-from api_helpers import CUP_AND_POT, make_settings, prepare_database
+from api_helpers import CUP_AND_POT, make_settings, prepare_database, register_model
 from fastapi.testclient import TestClient
 from security_helpers import add_key, add_user, sign_in
 
@@ -178,3 +178,19 @@ def test_the_vocabulary_grows_and_removing_what_is_used_is_refused(admin):
     broken = {**grown, "actions": ["move_to", "move_to"]}
     response = admin.put("/api/domain/vocabulary", json=broken)
     assert response.status_code == 422 and "duplicate action 'move_to'" in response.text
+
+
+def test_plan_answers_a_new_task_only_once_models_are_retrained(settings):
+    register_model(settings, "action_lstm")
+    with TestClient(create_app(settings)) as client:
+        sign_in(client, "root")
+        created = client.post(
+            "/api/tasks", json={"name": "serve_bowl", "title": "serve", "aog": NEW_TASK}
+        )
+        assert created.status_code == 201
+        body = {"scene": CUP_AND_POT, "decoder": "constrained"}
+        old = client.post("/plan", json={**body, "task": "pour_water"})
+        assert old.status_code == 200, old.text  # the loaded model keeps serving its tasks
+        new = client.post("/plan", json={**body, "task": "serve_bowl"})
+        assert new.status_code == 422
+        assert "added since they were trained: retrain" in new.json()["error"]["message"]

@@ -33,3 +33,6 @@ def apply_domain(request: Request, session: Any) -> None:
     models = getattr(request.app.state, "models", None)
     if models is not None:
         models.domain = domain
+    planner = getattr(request.app.state, "planner", None)
+    if planner is not None:
+        planner.domain = domain  # /plan still encodes with the loaded models' own domain
