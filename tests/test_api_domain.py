@@ -45,6 +45,8 @@ def test_only_admins_see_or_change_the_domain(settings):
         sign_in(client, "ann")
         assert client.get("/api/domain").status_code == 403
         assert client.post("/api/tasks", json={}).status_code == 403
+        for page in ("/vocabulary", "/tasks/new", "/tasks/make_tea/edit"):
+            assert client.get(page).status_code == 403, page
     key = add_key(settings, "api")
     with TestClient(create_app(settings), headers={"Authorization": f"Bearer {key}"}) as client:
         assert client.get("/api/domain").status_code == 403
@@ -52,6 +54,10 @@ def test_only_admins_see_or_change_the_domain(settings):
 
 
 def test_get_domain_lists_vocabulary_and_tasks(admin):
+    page = admin.get("/vocabulary")
+    assert page.status_code == 200 and '<tr data-class="tea_box">' in page.text
+    edit = admin.get("/tasks/make_tea/edit")
+    assert edit.status_code == 200 and "task 2 make_tea" in edit.text  # the stored text
     body = admin.get("/api/domain").json()
     assert body["name"] == "household" and len(body["tasks"]) == 15
     assert "cup" in body["vocabulary"]["objects"]

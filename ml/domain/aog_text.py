@@ -395,3 +395,20 @@ def _bind(expr: Expr, env: dict) -> tuple[Expr, dict]:
 
 def _show(expr: Expr) -> str:
     return expr.name if expr.kind == "name" else expr.kind
+
+
+def graph_text(aog: dict[str, Any]) -> str:
+    """The storage form written back as one expression of the notation (macros expanded):
+    for a graph stored without its source text."""
+    by_id = {n["id"]: n for n in aog["nodes"]}
+
+    def write(node_id: str) -> str:
+        node = by_id[node_id]
+        if node["type"] == "leaf":
+            return f"{node['action']}({node['object']})"
+        children = [write(c) for c in node.get("children", [])]
+        if node["type"] == "or":
+            return "O{ " + " | ".join(children) + " }"
+        return "A[ " + ", ".join(children) + " ]" if children else "ε"
+
+    return write(aog.get("root", aog["nodes"][0]["id"])) + "\n"

@@ -13,11 +13,12 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.staticfiles import StaticFiles
 
-from app.routes.pages import admin, labeling, overview, review
+from app.routes.pages import admin, domain, labeling, overview, review
 from app.templating import STATIC_DIR
 
 router = APIRouter(tags=["pages"], include_in_schema=False)
 # The static files ride on this router so that including it is all an app needs.
 router.mount("/static", StaticFiles(directory=str(STATIC_DIR)), name="static")
-for module in (overview, labeling, review, admin):
+# `domain` first: its /tasks/new comes before overview's /tasks/{task_name}.
+for module in (domain, overview, labeling, review, admin):
     router.include_router(module.router, include_in_schema=False)
