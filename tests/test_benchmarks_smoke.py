@@ -52,6 +52,23 @@ def test_bench_serving_runs_and_reports_every_figure(data, tmp_path) -> None:
     assert "| POST /plan/validate (floor) | 2 |" in done.stdout
 
 
+def test_bench_shared_store_runs_and_reports_every_figure(data, tmp_path) -> None:
+    out = tmp_path / "shared.json"
+    done = _run(
+        "bench_shared_store.py",
+        *("--data", str(data), "--untrained", "--clients", "2", "--seconds", "0.5"),
+        *("--repeats", "1", "--bodies", "10", "--json", str(out)),
+    )
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    results = json.loads(out.read_text())
+    assert results["same_plans"] is True  # the empty data directory plans the same plans
+    assert set(results["ready_s"]) == {"first", "second"}
+    for server in ("first", "second"):
+        figures = results["plan"][server]
+        assert figures["errors"] == 0 and figures["rps"] > 0 and figures["cpu_ms_per_request"] > 0
+    assert results["second_over_first_rps"] > 0
+
+
 def test_bench_serving_refuses_unbounded_runs() -> None:
     done = _run("bench_serving.py", "--clients", "1000", timeout=60)
     assert done.returncode == 2
