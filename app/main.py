@@ -51,6 +51,7 @@ ROUTERS = [
     "app.routes.transfer",
     "app.routes.auth",
     "app.routes.accounts",
+    "app.routes.deletions",
     "app.routes.pages",
 ]
 

@@ -217,7 +217,8 @@ def test_imported_images_are_in_the_store(settings, database, domain, tmp_path):
 def test_unreferenced_bytes_go_after_the_grace_period_and_referenced_ones_stay(
     settings, database, domain
 ):
-    from app.storage.scenes import create_scene, delete_scene
+    from app.storage.deletions import delete_scene
+    from app.storage.scenes import create_scene
 
     kept_model = save(database, settings, other_model(1))
     with database.transaction() as session:
@@ -226,7 +227,7 @@ def test_unreferenced_bytes_go_after_the_grace_period_and_referenced_ones_stay(
         orphan = blobs.put(session, png((2, 2, 2)), kind="image")
         doomed = create_scene(session, domain, objects=[], image=f"images/{orphan}.png")
     with database.transaction() as session:
-        delete_scene(session, doomed.id, expected_version=doomed.version)
+        delete_scene(session, doomed.id, expected_version=doomed.version, by="test")
     # Within the grace period nothing goes: a writer may be about to refer to it again.
     assert blobs.collect_garbage(database, grace_seconds=3600).deleted == 0
     collected = blobs.collect_garbage(database, grace_seconds=0)

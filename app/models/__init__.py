@@ -4,11 +4,13 @@
 - `tables`: domain, tasks and their AOG versions, scenes, annotations, generated samples, jobs,
   model versions, the shared store's blobs.
 - `accounts`: users, login sessions, API keys, login attempts.
+- `audit`: deleted scenes and annotations, with who deleted them and what they held.
 
 Every change to a table comes with an Alembic revision (migrations/).
 """
 
 from app.models.accounts import ROLES, SCOPES, ApiKey, LoginAttempt, LoginSession, User
+from app.models.audit import Deletion
 from app.models.base import NAMING, Base, JSONType, UTCDateTime, utcnow
 from app.models.tables import (
     BLOB_KINDS,
@@ -31,6 +33,7 @@ from app.models.tables import (
 )
 
 __all__ = [
+    "Deletion",
     "BLOB_KINDS",
     "Blob",
     "JOB_ACTIVE_STATES",

@@ -10,7 +10,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Query, Request
 
 from app.deps import DomainDep, ReadSessionDep, SessionDep, require
-from app.errors import invalid
+from app.errors import ApiError, invalid
 from app.schemas import (
     AnnotationCreate,
     AnnotationPublic,
@@ -24,8 +24,10 @@ from app.schemas import (
     Split,
     VersionQuery,
 )
-from app.security.enforce import recorded_as
+from app.security.enforce import recorded_as, recorded_as_caller
+from app.security.principal import Principal
 from app.storage import annotations as stored
+from app.storage import deletions
 
 router = APIRouter(prefix="/api/annotations", tags=["annotations"])
 
@@ -139,13 +141,28 @@ def get_annotation(annotation_id: IdPath, session: ReadSessionDep) -> Any:
 @router.delete(
     "/{annotation_id}",
     status_code=204,
-    dependencies=[Depends(require("annotate"))],
-    responses={**NOT_FOUND, 409: WRITE_ERRORS[409]},
+    responses={
+        **NOT_FOUND,
+        403: {"model": ErrorResponse, "description": "Someone else's, without `review`."},
+        409: WRITE_ERRORS[409],
+    },
 )
 def delete_annotation(
+    # First: the permission is checked before the write session is opened.
+    caller: Annotated[Principal, Depends(require("annotate"))],
     annotation_id: IdPath,
     session: SessionDep,
-    version: Annotated[VersionQuery | None, Query()] = None,
+    version: Annotated[VersionQuery, Query(description="The version read (else 409).")],
 ) -> None:
-    """Delete an annotation."""
-    stored.delete_annotation(session, annotation_id, expected_version=version)
+    """Delete an annotation: one's own, or anyone's with the `review` permission. The deleted
+    row is kept in the deletions log (GET /api/deletions)."""
+    who = recorded_as_caller(caller)
+    annotation = stored.get_annotation(session, annotation_id)
+    if annotation.annotator != who and "review" not in getattr(caller, "permissions", ()):
+        raise ApiError(
+            403,
+            f"annotation {annotation_id} is {annotation.annotator!r}'s; deleting someone "
+            "else's annotation needs the 'review' permission",
+            detail={"permission": "review", "annotator": annotation.annotator},
+        )
+    deletions.delete_annotation(session, annotation_id, expected_version=version, by=who)

@@ -33,7 +33,9 @@ from app.schemas import (
     Split,
     VersionQuery,
 )
-from app.storage import blobs
+from app.security.enforce import recorded_as_caller
+from app.security.principal import Principal
+from app.storage import blobs, deletions
 from app.storage import scenes as stored
 from app.storage.errors import NotFound
 from ml.domain.errors import SceneError
@@ -252,13 +254,18 @@ def update_scene(
 @router.delete(
     "/{scene_id}",
     status_code=204,
-    dependencies=[Depends(require("annotate"))],
     responses={**NOT_FOUND, **CONFLICT},
 )
 def delete_scene(
+    # First: the permission is checked before the write session is opened.
+    caller: Annotated[Principal, Depends(require("review"))],
     scene_id: IdPath,
     session: SessionDep,
-    version: Annotated[VersionQuery | None, Query()] = None,
+    version: Annotated[VersionQuery, Query(description="The version read (else 409).")],
 ) -> None:
-    """Delete a scene, its objects and its annotations."""
-    stored.delete_scene(session, scene_id, expected_version=version)
+    """Delete a scene with its objects and everyone's annotations and samples of it (the
+    `review` permission: it removes other people's work). The deleted rows are kept in the
+    deletions log (GET /api/deletions)."""
+    deletions.delete_scene(
+        session, scene_id, expected_version=version, by=recorded_as_caller(caller)
+    )

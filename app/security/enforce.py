@@ -266,6 +266,13 @@ def safe_next(value: Any) -> str:
     return value
 
 
+def recorded_as_caller(caller: Principal) -> str:
+    """The name a caller's own work is filed under: a person's name, or `key <prefix>`."""
+    if isinstance(caller, Caller) and caller.kind == "key":
+        return f"key {caller.name}"
+    return caller.name
+
+
 def recorded_as(request: Request, claimed: str | None) -> str | None:
     """The name an annotation or review is recorded under.
 

@@ -138,20 +138,6 @@ def save_annotation(
     return annotation
 
 
-def delete_annotation(
-    session: Session, annotation_id: int, *, expected_version: int | None = None
-) -> None:
-    annotation = get_annotation(session, annotation_id, for_update=True)
-    if expected_version is not None and annotation.version != expected_version:
-        raise Conflict(
-            f"annotation {annotation_id} is at version {annotation.version}, "
-            f"not {expected_version}",
-            {"annotation": annotation_public(annotation)},
-        )
-    session.delete(annotation)
-    session.flush()
-
-
 def list_annotations(
     session: Session,
     *,

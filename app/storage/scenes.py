@@ -189,17 +189,6 @@ def update_scene(
     return scene
 
 
-def delete_scene(session: Session, scene_id: int, *, expected_version: int | None = None) -> None:
-    scene = get_scene(session, scene_id, for_update=True)
-    if expected_version is not None and scene.version != expected_version:
-        raise Conflict(
-            f"scene {scene_id} is at version {scene.version}, not {expected_version}",
-            {"scene": scene_public(scene)},
-        )
-    session.delete(scene)
-    session.flush()
-
-
 def list_scenes(
     session: Session,
     *,
