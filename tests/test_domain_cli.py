@@ -171,3 +171,15 @@ def test_vocabulary_removal_in_use_is_refused_naming_how_many(cli, garden, capsy
 def test_commands_on_an_empty_database_say_what_to_do(cli, capsys):
     assert main(["domain", "show"]) == 1
     assert "aogplan domain install DIR" in capsys.readouterr().err
+
+
+def test_macros_are_shared_by_the_folders_files(cli, garden, capsys):
+    text = (garden / "tasks.aog").read_text()
+    start = text.index("task 1 ")
+    (garden / "macros.aog").write_text(text[:start])
+    (garden / "tasks.aog").write_text(text[start:])
+    assert main(["domain", "install", str(garden)]) == 0
+    assert "10 tasks added" in capsys.readouterr().out
+    (garden / "more.aog").write_text("Go(X) = O{ walk_to(X) | take(X) }\n")
+    assert main(["domain", "validate", str(garden)]) == 1
+    assert "macro Go is also defined, differently, in" in capsys.readouterr().err

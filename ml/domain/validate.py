@@ -258,13 +258,19 @@ class ParsedTask:
 
 
 def check_aog_text(
-    text: str, vocabulary: Vocabulary, file: str = ""
+    text: str,
+    vocabulary: Vocabulary,
+    file: str = "",
+    library: list[MacroDef] = (),  # type: ignore[assignment]
 ) -> tuple[list[ParsedTask], list[Problem]]:
-    """Every task of one AOG text file, expanded and checked against `vocabulary`."""
+    """Every task of one AOG text file, expanded and checked against `vocabulary`;
+    `library`: macros of the folder's other files, usable here unless redefined."""
     errors: list[DomainError] = []
     macros, tasks = parse_aog_text(text, file, errors)
     problems = [_from_error(e, file) for e in errors]
-    return _check_tasks(macros, tasks, vocabulary, file, problems), problems
+    own = {m.name for m in macros}
+    borrowed = [m for m in library if m.name not in own]
+    return _check_tasks(macros, tasks, vocabulary, file, problems, borrowed), problems
 
 
 def check_task_text(
@@ -317,6 +323,11 @@ def check_task_text(
     if problems:
         return None, problems
     return parsed[0], []
+
+
+def _body(macro: MacroDef) -> str:
+    """A macro's definition without spacing or comments, to compare two files' definitions."""
+    return re.sub(r"#[^\n]*|\s+", "", macro.source)
 
 
 def macro_library(texts: list[str]) -> list[MacroDef]:
@@ -411,13 +422,37 @@ def check_domain_folder(folder: str | Path) -> DomainCheck:
     tasks: list[Task] = []
     where: dict[str, tuple[str, int]] = {}
     numbers: dict[int, tuple[str, str, int]] = {}
+    texts: dict[Path, str] = {}
     for path in aog_files:
         try:
-            text = path.read_text(encoding="utf-8")
+            texts[path] = path.read_text(encoding="utf-8")
         except UnicodeDecodeError:
             result.problems.append(Problem(str(path), 0, 0, "not UTF-8 text"))
+    # The macros of a folder are shared by its files (macros.aog + tasks.aog); a name two
+    # files define differently is a problem, since a use could not say which it means.
+    shared: dict[str, tuple[MacroDef, Path]] = {}
+    for path, text in texts.items():
+        try:
+            defs, _ = parse_aog_text(text, str(path), [])
+        except DomainError:
             continue
-        parsed, problems = check_aog_text(text, vocabulary, str(path))
+        for m in defs:
+            if m.name not in shared:
+                shared[m.name] = (m, path)
+            elif _body(shared[m.name][0]) != _body(m):
+                first, where_first = shared[m.name]
+                result.problems.append(
+                    Problem(
+                        str(path),
+                        m.line,
+                        1,
+                        f"macro {m.name} is also defined, differently, in {where_first}:"
+                        f"{first.line}; macros are shared by the folder's files",
+                    )
+                )
+    for path, text in texts.items():
+        library = [m for m, where_defined in shared.values() if where_defined != path]
+        parsed, problems = check_aog_text(text, vocabulary, str(path), library)
         result.problems.extend(problems)
         for p in parsed:
             t = p.definition
