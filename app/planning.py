@@ -19,6 +19,7 @@ from app.errors import ApiError, invalid, scene_error
 from app.schemas import PlanRequest
 from ml.domain.errors import SceneError
 from ml.domain.scene import Scene
+from ml.models import DECODERS
 
 log = logging.getLogger(__name__)
 
@@ -27,8 +28,8 @@ log = logging.getLogger(__name__)
 # (docs/benchmarks.md) while holding the forward thread twice as long.
 BULK_BATCH_SIZE = 128
 
-# Which model each decoder runs, and the job that produces it (named in the 503).
-DECODER_MODEL = {"constrained": "action_lstm", "greedy": "action_lstm", "aog": "aog_lstm"}
+# Which model each decoder runs (the registry's), and the job that produces it (named in the 503).
+DECODER_MODEL = DECODERS
 PRODUCING_JOB = {"action_lstm": "train_action_lstm", "aog_lstm": "train_aog_lstm"}
 
 

@@ -371,15 +371,11 @@ def _models(args: argparse.Namespace, domain: Any, data_dir: Path) -> tuple[dict
         models = {kind: load_checkpoint(path, domain) for kind, path in paths.items()}
         return models, {"source": "checkpoints", **{k: str(p) for k, p in paths.items()}}
     if args.untrained:
-        from ml.bench import QUICK, action_config, aog_config
-        from ml.models.aog_lstm import build_aog_lstm
-        from ml.plan_encoding import model_spec
-        from ml.train import build_model
+        from ml.household.benchmark.run import QUICK, action_config, aog_config
+        from ml.models import build_model
 
-        action = build_model(
-            "action_lstm", action_config("ours", QUICK), model_spec(domain), domain
-        )
-        aog = build_aog_lstm(aog_config("ours", 1), domain, seed=args.seed)
+        action = build_model("action_lstm", action_config("ours", QUICK), domain)
+        aog = build_model("aog_lstm", aog_config("ours", 1), domain, seed=args.seed)
         return {"action_lstm": action.eval(), "aog_lstm": aog.eval()}, {"source": "untrained"}
     log("training quick models (the product configuration, a few epochs)")
     return quick_models(domain, data_dir, args.seed), {"source": "quick training"}

@@ -5,7 +5,7 @@ accuracy checked, sample generation's samples/s, and seconds per Action-LSTM epo
         [--pipeline-repeats 1] [--generation-items 10000] [--save DIR] [--json OUT.json]
 
 What it does, on the benchmark of `ml.household.dataset.build_benchmark(seed)` (no images; or
-`--data DIR`), with the product configuration ("ours" of ml/bench.py: the AOG-LSTM schedule of
+`--data DIR`), with the product configuration ("ours" of ml/household/benchmark/run.py: the AOG-LSTM schedule of
 `aogplan bench`, the Action-LSTM with the curriculum):
 1. the full pipeline, through the method's API (what the service's jobs call): AOG-LSTM on the
    215 annotations -> generation on the 2,600-item pool -> Action-LSTM on annotated +
@@ -79,8 +79,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def configs(quick: bool) -> tuple[Any, Any]:
-    """The product configuration's AOG-LSTM and Action-LSTM (ml/bench.py, "ours")."""
-    from ml.bench import FULL, QUICK, action_config, aog_config
+    """The product configuration's AOG-LSTM and Action-LSTM (ml/household/benchmark/run.py, "ours")."""
+    from ml.household.benchmark.run import FULL, QUICK, action_config, aog_config
 
     schedule = QUICK if quick else FULL
     epochs = schedule.aog_epochs
@@ -89,10 +89,11 @@ def configs(quick: bool) -> tuple[Any, Any]:
 
 
 def run_pipeline(domain: Any, data: dict[str, list[Any]], quick: bool, seed: int) -> dict:
-    from ml.bench import to_annotated
     from ml.generate import generate_samples
+    from ml.household.benchmark.run import to_annotated
     from ml.samples import PlanSample
-    from ml.train import train_action_lstm, train_aog_lstm
+    from ml.train.action_lstm import train_action_lstm
+    from ml.train.aog_lstm import train_aog_lstm
 
     aog_config, action_config = configs(quick)
     stages: dict[str, float] = {}
@@ -191,7 +192,7 @@ def time_generation(domain: Any, aog: Any, n: int, repeats: int, seed: int) -> d
 
 
 def time_epochs(domain: Any, data: dict, generated: list, repeats: int, quick: bool) -> dict:
-    from ml.train import train_action_lstm
+    from ml.train.action_lstm import train_action_lstm
 
     _, config = configs(quick)
     # Every sample in every epoch (the curriculum would admit fewer early on) and no

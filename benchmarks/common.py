@@ -29,9 +29,11 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from ml.models import SERVED_KINDS  # noqa: E402 - after the repository is on sys.path
+
 # The two model kinds the service serves, and the file names a checkpoint folder may use:
 # ours (bench_training.py --save) or `aogplan bench`'s (<config>-<kind>.pt).
-KINDS = ("action_lstm", "aog_lstm")
+KINDS = SERVED_KINDS
 CHECKPOINT_NAMES = {kind: (f"{kind}.pt", f"ours-{kind}.pt") for kind in KINDS}
 
 
@@ -149,8 +151,9 @@ def find_checkpoints(folder: Path) -> dict[str, Path]:
 def quick_models(domain: Any, data_dir: Path, seed: int) -> dict[str, Any]:
     """A few epochs of the product's configuration ("ours"): serving speed depends on the
     architecture, not on how well trained it is, so a short schedule is enough here."""
-    from ml.bench import QUICK, action_config, aog_config, to_annotated
-    from ml.train import train_action_lstm, train_aog_lstm
+    from ml.household.benchmark.run import QUICK, action_config, aog_config, to_annotated
+    from ml.train.action_lstm import train_action_lstm
+    from ml.train.aog_lstm import train_aog_lstm
 
     splits = read_splits(data_dir, domain, ("train", "val"))
     train = [r.plan_sample() for r in splits["train"]]

@@ -39,7 +39,8 @@ from ml.models.aog_lstm import AOGLSTMConfig, encode_batch
 from ml.planner import Planner
 from ml.review_ranking import Coverage, rank, score_samples
 from ml.samples import AnnotatedSample, PlanSample, PoolItem
-from ml.train import train_action_lstm, train_aog_lstm
+from ml.train.action_lstm import train_action_lstm
+from ml.train.aog_lstm import train_aog_lstm
 
 RANKINGS = ("random", "uncertainty", "priority")
 # What the service's training data does with a reviewed sample (app/jobs/data.py).

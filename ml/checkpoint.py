@@ -3,7 +3,7 @@
     sha256 = save_checkpoint("model.pt", model, domain=domain, step=epoch, metrics=metrics)
     model = load_checkpoint("model.pt", domain)   # refuses a domain whose hash differs
 
-A file holds: format version, kind (action_lstm, rnn, mlp, joint, nn, aog_lstm), the config,
+A file holds: format version, kind (a key of ml.models.KINDS), the config,
 the model spec (tokens and feature sizes; sequence models), the vocabulary, the domain's hash
 and the domain itself, the state dict, the training step and the metrics. It is a torch file
 read with `weights_only=True`: plain containers and tensors, no pickled code. Writes are
@@ -24,24 +24,15 @@ from typing import Any
 
 import torch
 
+from ml.domain.domain import Domain
+from ml.encode.plans import ModelSpec
+from ml.models import KINDS, build_model, kind_info, model_kind
+
 FORMAT = 1
-SEQUENCE_KINDS = ("action_lstm", "rnn", "mlp", "joint", "nn")
-KINDS = (*SEQUENCE_KINDS, "aog_lstm")
 
 
 class CheckpointError(ValueError):
     """A file that is not a checkpoint of ours, or one made for another domain."""
-
-
-def model_kind(model: Any) -> str:
-    from ml.models.aog_lstm import AOGLSTM, AOGLSTMEnsemble
-
-    if isinstance(model, AOGLSTM | AOGLSTMEnsemble):
-        return "aog_lstm"
-    kind = getattr(model, "kind", None)
-    if kind not in SEQUENCE_KINDS:
-        raise ValueError(f"cannot checkpoint a {type(model).__name__}; kinds: {', '.join(KINDS)}")
-    return kind
 
 
 def _plain(value: Any) -> Any:
@@ -60,7 +51,7 @@ def save_checkpoint(
         "format": FORMAT,
         "kind": kind,
         "config": model.config.to_dict(),
-        "spec": model.spec.to_dict() if kind != "aog_lstm" else None,
+        "spec": model.spec.to_dict() if kind_info(kind).family == "action_lstm" else None,
         "vocabulary": domain.vocabulary.to_dict(),
         "domain_hash": domain.hash(),
         "domain": domain.to_dict(),
@@ -122,8 +113,6 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
 def load_checkpoint(path: str | os.PathLike, domain: Any = None) -> Any:
     """Rebuild the model in `path` (eval mode). With `domain`, refuse one whose hash differs
     from the one the model was trained for; without, use the domain stored in the file."""
-    from ml.domain.domain import Domain
-
     payload = read_checkpoint(path)
     if domain is None:
         domain = Domain.from_dict(payload["domain"], file=str(path))
@@ -135,20 +124,12 @@ def load_checkpoint(path: str | os.PathLike, domain: Any = None) -> Any:
         )
     kind = payload["kind"]
     state = payload["state_dict"]
-    if kind == "aog_lstm":
-        from ml.models.aog_lstm import AOGLSTMConfig, build_aog_lstm
-
-        model = build_aog_lstm(AOGLSTMConfig.from_dict(payload["config"]), domain)
-    else:
-        from ml.models.action_lstm import ActionLSTMConfig
-        from ml.plan_encoding import ModelSpec
-        from ml.train import build_model
-
-        spec = ModelSpec.from_dict(payload["spec"])
-        model = build_model(kind, ActionLSTMConfig.from_dict(payload["config"]), spec, domain)
-        if kind == "nn":  # its buffers are sized by its training set
-            model.train_images = torch.empty_like(state["train_images"])
-            model.train_tasks = torch.empty_like(state["train_tasks"])
+    config = kind_info(kind).config_class().from_dict(payload["config"])
+    spec = ModelSpec.from_dict(payload["spec"]) if payload["spec"] is not None else None
+    model = build_model(kind, config, domain, spec=spec)
+    if kind == "nn":  # its buffers are sized by its training set
+        model.train_images = torch.empty_like(state["train_images"])
+        model.train_tasks = torch.empty_like(state["train_tasks"])
     try:
         model.load_state_dict(state)
     except RuntimeError as exc:

@@ -31,8 +31,8 @@ from typing import Any, Protocol
 import torch
 
 from ml.domain.aog import AtomicAction
-
-DECODERS = ("constrained", "greedy")
+from ml.encode.plans import AtomicIndex
+from ml.models import SEQUENCE_DECODERS
 
 
 class StepModel(Protocol):
@@ -47,48 +47,6 @@ class StepModel(Protocol):
     ) -> tuple[torch.Tensor, Any]: ...
 
 
-@dataclass(frozen=True)
-class AtomicIndex:
-    """The atomic-action id space of a vocabulary: (action token, object token) pairs + stop."""
-
-    action_tokens: tuple[str, ...]
-    object_tokens: tuple[str, ...]
-
-    @property
-    def n_actions(self) -> int:
-        return len(self.action_tokens)
-
-    @property
-    def n_objects(self) -> int:
-        return len(self.object_tokens)
-
-    @property
-    def stop(self) -> int:
-        """The stop column: one past the last atomic id."""
-        return self.n_actions * self.n_objects
-
-    def id_of(self, atomic: AtomicAction) -> int:
-        try:
-            a = self.action_tokens.index(atomic.action)
-            o = self.object_tokens.index(atomic.object)
-        except ValueError:
-            raise ValueError(
-                f"atomic action {atomic} is outside the vocabulary "
-                f"(actions: {', '.join(self.action_tokens)}; "
-                f"objects: {', '.join(self.object_tokens)})"
-            ) from None
-        return a * self.n_objects + o
-
-    def atomic(self, atomic_id: int) -> AtomicAction:
-        a, o = divmod(atomic_id, self.n_objects)
-        return AtomicAction(self.action_tokens[a], self.object_tokens[o])
-
-    @functools.cached_property
-    def table(self) -> tuple[AtomicAction, ...]:
-        """Every atomic id's action, built once (Decoded.plans reads it for every batch)."""
-        return tuple(self.atomic(i) for i in range(self.stop))
-
-
 class PrefixAutomaton:
     """Tries of every task's parse plans, merged into one state space with tensor tables.
 
@@ -96,6 +54,7 @@ class PrefixAutomaton:
     """
 
     def __init__(self, domain: Any, index: AtomicIndex) -> None:
+        self.domain = domain
         self.index = index
         tasks = list(domain.tasks.values())
         self.task_names: tuple[str, ...] = tuple(t.name for t in tasks)
@@ -142,19 +101,13 @@ class PrefixAutomaton:
         # allowed[state] over atomic ids + stop: the decoder's mask, precomputed once.
         self.allowed = torch.cat([table >= 0, self.accepting[:, None]], dim=1)
         self.roots = torch.tensor(roots, dtype=torch.long)  # (tasks,)
-        self._task_pos = {name: i for i, name in enumerate(self.task_names)}
 
     @property
     def n_states(self) -> int:
         return self.next_state.shape[0]
 
     def root_states(self, tasks: Sequence[str]) -> torch.Tensor:
-        try:
-            return self.roots[[self._task_pos[t] for t in tasks]]
-        except KeyError as exc:
-            raise ValueError(
-                f"unknown task {exc.args[0]!r}; tasks: {', '.join(self.task_names)}"
-            ) from None
+        return self.roots[self.domain.task_rows(tasks)]
 
     def next_actions(self, task: str, prefix: Sequence[AtomicAction]) -> set[AtomicAction | None]:
         """Same contract as AOG.next_actions (None = stop allowed); for tests and tools."""
@@ -226,6 +179,17 @@ def _previous_leaf_objects(aog: Any, objects: Sequence[str], none: int) -> dict[
     return out
 
 
+@functools.lru_cache(maxsize=8)
+def _compiled(domain_hash: str, domain: Any) -> tuple[AtomicIndex, PrefixAutomaton]:
+    index = AtomicIndex.of(domain.vocabulary)
+    return index, PrefixAutomaton(domain, index)
+
+
+def compile_domain(domain: Any) -> tuple[AtomicIndex, PrefixAutomaton]:
+    """The atomic index and prefix automaton of a domain, compiled once per domain hash."""
+    return _compiled(domain.hash(), domain)
+
+
 @dataclass
 class Decoded:
     """A batch of decoded plans as tensors; `plans()` turns them into atomic actions."""
@@ -265,8 +229,8 @@ def decode(
     constrained: the argmax over the atomic actions the automaton allows, stop only when the
     parse is complete; needs `automaton`.
     """
-    if decoder not in DECODERS:
-        raise ValueError(f"unknown decoder {decoder!r}; decoders: {', '.join(DECODERS)}")
+    if decoder not in SEQUENCE_DECODERS:
+        raise ValueError(f"unknown decoder {decoder!r}; decoders: {', '.join(SEQUENCE_DECODERS)}")
     if decoder == "constrained" and automaton is None:
         raise ValueError("constrained decoding needs the domain's prefix automaton")
     batch = len(tasks)
@@ -296,7 +260,7 @@ def decode(
             on_grammar = (state_ids >= 0)[:, None]
             graph = {
                 "context_object": automaton.context_object[rows],  # (batch, ids + 1)
-                # unknown once off the grammar: everything, as in training (ml.train)
+                # unknown once off the grammar: everything, as in training (ml.train.action_lstm)
                 "allowed": automaton.allowed[rows] | ~on_grammar,
             }
             if decoder == "constrained":  # a model may skip scoring what is not allowed

@@ -1,15 +1,15 @@
 """Sample generation: the AOG-LSTM labels pool items greedily, with an uncertainty per sample.
 
 Every sample of a batch decodes together, one or-node per step: the parse states
-(task, choice prefix) are numbered up front (ml.features.ParseStates), so a step is one model
-step plus a table lookup of the next state; no per-sample Python until the results are
+(task, choice prefix) are numbered up front (ml.encode.parse_states.ParseStates), so a step
+is one model step plus a table lookup of the next state; no per-sample Python until the results are
 written out. A sample's uncertainty is the mean entropy (nats) of its or-node distributions;
 `generate_samples` ranks the samples by it, most uncertain first.
 
     from ml.generate import generate_samples
     samples = generate_samples(model, domain, pool_items, batch_size=512)
 
-Threads: one by default (`threads=`), like training (ml/train.py); ml/threads.py says why.
+Threads: one by default (`threads=`); ml/train/context.py says why.
 """
 
 from __future__ import annotations
@@ -22,10 +22,10 @@ import torch
 from ml.domain.aog import AtomicAction
 from ml.domain.domain import Domain
 from ml.domain.scene import Scene
-from ml.features import COMPLETE
+from ml.encode.parse_states import COMPLETE
 from ml.models.aog_lstm import AOGLSTM, AOGLSTMEnsemble, encode_batch
 from ml.samples import GeneratedSample, PoolItem
-from ml.threads import torch_threads
+from ml.train.context import eval_mode, torch_threads
 
 
 @dataclass
@@ -56,10 +56,7 @@ def predict_parses(
     model: AOGLSTM | AOGLSTMEnsemble, tasks: Sequence[str], scenes: Sequence[Scene]
 ) -> Parses:
     """Greedy parses for one batch of (task, scene), every sample stepping together."""
-    was_training = model.training
-    if was_training:  # eval()/train() walk every submodule: skipped when already in eval mode
-        model.eval()
-    try:
+    with eval_mode(model):
         batch, _ = encode_batch(model.codec, tasks, scenes)
         transitions = model.states.transitions()
         n_states = model.states.tensors()["n_branches"].shape[0]
@@ -86,9 +83,6 @@ def predict_parses(
             states = torch.where(active, nxt, states)
         choice_t = torch.stack(choices, 1)
         return Parses(choice_t, torch.stack(dists, 1), (choice_t >= 0).sum(1), torch.stack(ents, 1))
-    finally:
-        if was_training:
-            model.train()
 
 
 def generate_samples(

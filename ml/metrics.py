@@ -26,6 +26,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from ml.domain.aog import AtomicAction
+from ml.planner import Planner
 from ml.samples import PlanSample
 
 
@@ -136,6 +137,8 @@ def simulate(
     household package is not even imported for one)."""
     if domain.name != "household":
         return None
+    # Only the bundled domain has a simulator: imported here so that importing the generic
+    # metrics never loads a domain package.
     from ml.household import load_household
 
     if domain.hash() != load_household().hash():
@@ -160,8 +163,6 @@ def evaluate(
 ) -> dict[str, Any]:
     """Plan every sample with `model` (any kind: sequence models, NN, the AOG-LSTM) and score;
     `with_decisions` adds where the plans go wrong, by or-node (`decision_errors`)."""
-    from ml.planner import Planner
-
     planner = Planner.for_model(domain, model)
     items = [(s.task, s.scene) for s in samples]
     results = []

@@ -14,19 +14,22 @@ of the branch probabilities decided since the previous leaf.
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import torch
 
-from ml.decode import AtomicIndex, PrefixAutomaton, decode
+from ml.decode import compile_domain, decode
 from ml.domain.aog import TASK_FAIL_ACTION, AtomicAction
 from ml.domain.scene import Scene
-from ml.threads import torch_threads
+from ml.encode.plans import encode_features
+from ml.encode.scenes import SceneEncoder
+from ml.generate import generate_samples
+from ml.models import check_decoder, model_kind
+from ml.samples import PoolItem
+from ml.train.context import eval_mode, torch_threads
 
-DECODERS = ("constrained", "greedy", "aog")
 SCENE_CACHE_SIZE = 4096
 
 
@@ -42,22 +45,8 @@ class PlanResult:
         return [step for step, _ in self.steps]
 
 
-@functools.lru_cache(maxsize=8)
-def _compiled(domain_hash: str, domain: Any) -> tuple[AtomicIndex, PrefixAutomaton]:
-    vocab = domain.vocabulary
-    index = AtomicIndex(tuple(vocab.action_tokens), tuple(vocab.object_tokens))
-    return index, PrefixAutomaton(domain, index)
-
-
-def compile_domain(domain: Any) -> tuple[AtomicIndex, PrefixAutomaton]:
-    """The atomic index and prefix automaton of a domain, compiled once per domain hash."""
-    return _compiled(domain.hash(), domain)
-
-
 class Planner:
     def __init__(self, domain: Any, action_model: Any = None, aog_model: Any = None) -> None:
-        from ml.features import SceneEncoder
-
         self.domain = domain
         self.action_model = action_model
         self.aog_model = aog_model
@@ -70,16 +59,13 @@ class Planner:
     @classmethod
     def for_model(cls, domain: Any, model: Any) -> Planner:
         """A planner around one model of any kind (the AOG-LSTM goes in the aog slot)."""
-        from ml.checkpoint import model_kind
-
         if model_kind(model) == "aog_lstm":
             return cls(domain, aog_model=model)
         return cls(domain, action_model=model)
 
     def resolve_decoder(self, decoder: str) -> str:
         """The decoder that will actually run: an AOG-LSTM-only planner always parses."""
-        if decoder not in DECODERS:
-            raise ValueError(f"unknown decoder {decoder!r}; decoders: {', '.join(DECODERS)}")
+        check_decoder(decoder)
         if self.action_model is None and self.aog_model is not None:
             return "aog"
         if getattr(self.action_model, "kind", "") == "nn" and decoder != "aog":
@@ -93,7 +79,7 @@ class Planner:
         *,
         threads: int = 1,
     ) -> list[PlanResult]:
-        """Plans for `items`, with `threads` torch threads (ml/threads.py says why one)."""
+        """Plans for `items`, with `threads` torch threads (ml/train/context.py says why one)."""
         with torch_threads(threads):
             return self._plan_batch(items, decoder)
 
@@ -101,9 +87,7 @@ class Planner:
         if not items:
             return []
         tasks = [task for task, _ in items]
-        unknown = sorted({t for t in tasks if t not in self.domain.tasks})
-        if unknown:
-            raise ValueError(f"unknown task {unknown[0]!r}; tasks: {', '.join(self.domain.tasks)}")
+        self.domain.task_rows(sorted(set(tasks)))  # ValueError naming an unknown task
         resolved = self.resolve_decoder(decoder)
         if resolved == "aog":
             if self.aog_model is None:
@@ -113,25 +97,14 @@ class Planner:
             raise ValueError(f"the {decoder!r} decoder needs an Action-LSTM model")
         model = self.action_model
         scenes = [scene for _, scene in items]
-        from ml.plan_encoding import encode_features
-
         features = encode_features(self.domain, self.scene_encoder, tasks, scenes)
-        # eval() and train() walk every submodule (~1 ms a batch here): a served model is in
-        # eval mode already, so only a model in training mode is switched and put back.
-        was_training = model.training
-        if was_training:
-            model.eval()
-        try:
-            with torch.inference_mode():
-                if resolved == "nn":
-                    steps = [[(a, 1.0) for a in plan] for plan in model.predict(features)]
-                    return self._results(tasks, steps)
-                decoded = decode(
-                    model, features, tasks, self.index, decoder=resolved, automaton=self.automaton
-                )
-        finally:
-            if was_training:
-                model.train()
+        with eval_mode(model), torch.inference_mode():
+            if resolved == "nn":
+                steps = [[(a, 1.0) for a in plan] for plan in model.predict(features)]
+                return self._results(tasks, steps)
+            decoded = decode(
+                model, features, tasks, self.index, decoder=resolved, automaton=self.automaton
+            )
         # The answer "infeasible" is the one step task_fail, whatever a greedy decoder adds.
         fail_first = decoded.atomic_ids[:, 0] == self.index.id_of(TASK_FAIL_ACTION)
         decoded.lengths = torch.where(fail_first & (decoded.lengths > 0), 1, decoded.lengths)
@@ -157,9 +130,6 @@ class Planner:
         return out
 
     def _plan_aog(self, items: Sequence[tuple[str, Scene]]) -> list[PlanResult]:
-        from ml.generate import generate_samples
-        from ml.samples import PoolItem
-
         pool = [PoolItem(task, scene, sample_id=str(i)) for i, (task, scene) in enumerate(items)]
         generated = generate_samples(self.aog_model, self.domain, pool)
         by_id = {g.sample_id: g for g in generated}

@@ -79,8 +79,8 @@ def tiny_action_config() -> dict[str, Any]:
 
 
 def tiny_action_lstm(domain: Any, *, seed: int = 0, infeasible: bool = False) -> Any:
+    from ml.encode.plans import model_spec
     from ml.models.action_lstm import ActionLSTM, ActionLSTMConfig
-    from ml.plan_encoding import model_spec
 
     torch.manual_seed(seed)
     model = ActionLSTM(ActionLSTMConfig(**tiny_action_config()), model_spec(domain))

@@ -6,11 +6,11 @@ import pytest
 import torch
 from action_helpers import domain, splits, tiny_config
 
-from ml.features import SceneEncoder
+from ml.decode import compile_domain
+from ml.encode.plans import IGNORE, encode_features, encode_plans, model_spec
+from ml.encode.scenes import SceneEncoder
 from ml.models.action_lstm import ActionLSTM, ActionLSTMConfig
-from ml.plan_encoding import IGNORE, encode_features, encode_plans, model_spec
-from ml.planner import compile_domain
-from ml.train import EncodedSet
+from ml.train.action_lstm import EncodedSet
 
 
 def _batch(n: int = 6):  # type: ignore[no-untyped-def]
@@ -176,8 +176,8 @@ class _Recorder:
 
 
 def test_callbacks_report_progress_and_cancel() -> None:
-    from ml.train import train_action_lstm
-    from ml.training import TrainingCancelled
+    from ml.train.action_lstm import train_action_lstm
+    from ml.train.loop import TrainingCancelled
 
     data = splits()
     recorder = _Recorder(stop_after=2)

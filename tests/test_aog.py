@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ml.domain.aog import OR, AtomicAction
-from ml.domain.encoding import AOGEncoder
 from ml.domain.errors import ChoiceError, PlanError
+from ml.encode.aog import AOGEncoder
 from ml.household import load_household
 
 DOMAIN = load_household()

@@ -19,8 +19,8 @@ from ml.models.aog_lstm import (
     encode_batch,
 )
 from ml.samples import AnnotatedSample
-from ml.train_aog import aog_metrics, train_aog_lstm
-from ml.training import TrainingCancelled
+from ml.train.aog_lstm import aog_metrics, train_aog_lstm
+from ml.train.loop import TrainingCancelled
 
 VARIANTS = ["paper", "ours"]
 SMALL = dict(hidden=32, feature_hidden=32)

@@ -8,16 +8,17 @@ import torch
 from action_helpers import MODEL_CASES, domain, splits, tiny_config
 
 from ml.domain.scene import image_features
+from ml.encode.plans import model_spec
+from ml.models import build_model
 from ml.models.action_lstm import ActionLSTMConfig
 from ml.models.baselines import JointActionLSTM, MLPBaseline, RNNBaseline
-from ml.plan_encoding import model_spec
 from ml.planner import Planner
-from ml.train import EncodedSet, build_model, train_action_lstm
+from ml.train.action_lstm import EncodedSet, train_action_lstm
 
 
 @pytest.mark.parametrize(("kind", "variant"), MODEL_CASES)
 def test_every_model_builds_with_defaults(kind: str, variant: str) -> None:
-    model = build_model(kind, ActionLSTMConfig(variant=variant), model_spec(domain()), domain())
+    model = build_model(kind, ActionLSTMConfig(variant=variant), domain())
     assert model.kind == kind
     if kind != "nn":
         assert sum(p.numel() for p in model.parameters()) > 0
@@ -26,12 +27,12 @@ def test_every_model_builds_with_defaults(kind: str, variant: str) -> None:
 @pytest.mark.parametrize("kind", ["mlp", "joint", "nn"])
 def test_paper_only_baselines_refuse_ours(kind: str) -> None:
     with pytest.raises(ValueError, match="paper's variant only"):
-        build_model(kind, ActionLSTMConfig(variant="ours"), model_spec(domain()))
+        build_model(kind, ActionLSTMConfig(variant="ours"), domain())
 
 
 def test_unknown_kind_is_named() -> None:
     with pytest.raises(ValueError, match="unknown model kind 'gpt'.*action_lstm"):
-        build_model("gpt", ActionLSTMConfig(), model_spec(domain()))
+        build_model("gpt", ActionLSTMConfig(), domain())
 
 
 def test_nn_returns_the_plan_of_the_nearest_same_task_sample() -> None:

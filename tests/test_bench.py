@@ -8,9 +8,9 @@ import pytest
 from PIL import Image
 
 from app.cli import main
-from ml.bench import FULL, QUICK, _subset
-from ml.bench_report import line_chart
-from ml.paper_tables import TABLE_I_ACTIONS, TABLE_III
+from ml.household.benchmark.paper_tables import TABLE_I_ACTIONS, TABLE_III
+from ml.household.benchmark.report import line_chart
+from ml.household.benchmark.run import FULL, QUICK, _subset
 
 
 def test_bad_arguments_get_one_readable_line(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]

@@ -13,7 +13,8 @@ from ml.checkpoint import CheckpointError, load_checkpoint, read_checkpoint, sav
 from ml.domain.domain import Domain
 from ml.models.aog_lstm import AOGLSTMConfig
 from ml.planner import Planner
-from ml.train import train_action_lstm, train_aog_lstm
+from ml.train.action_lstm import train_action_lstm
+from ml.train.aog_lstm import train_aog_lstm
 
 
 def _items(n: int = 12) -> list:

@@ -7,9 +7,9 @@ import math
 import pytest
 from action_helpers import domain, splits, tiny_config
 
-from ml.curriculum import Curriculum
 from ml.samples import PlanSample
-from ml.train import train_action_lstm
+from ml.train.action_lstm import train_action_lstm
+from ml.train.curriculum import Curriculum
 
 
 def test_inclusion_follows_tau_schedule() -> None:

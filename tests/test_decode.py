@@ -8,9 +8,9 @@ from action_helpers import domain
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ml.decode import AtomicIndex, PrefixAutomaton, decode
+from ml.decode import PrefixAutomaton, compile_domain, decode
 from ml.domain.aog import TASK_FAIL_ACTION, AtomicAction
-from ml.planner import compile_domain
+from ml.encode.plans import AtomicIndex
 
 
 class ScriptedModel:

@@ -13,7 +13,7 @@ from ml.generate import entropy, generate_samples, predict_parses
 from ml.household import load_household
 from ml.models.aog_lstm import AOGLSTMConfig, build_aog_lstm, encode_batch
 from ml.samples import PoolItem
-from ml.train_aog import train_aog_lstm
+from ml.train.aog_lstm import train_aog_lstm
 
 SMALL = dict(hidden=32, feature_hidden=32)
 

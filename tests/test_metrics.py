@@ -8,7 +8,7 @@ from action_helpers import domain, splits
 from ml.domain.aog import TASK_FAIL_ACTION, AtomicAction
 from ml.metrics import decision_errors, evaluate, score_plans
 from ml.samples import PlanSample
-from ml.train import train_action_lstm
+from ml.train.action_lstm import train_action_lstm
 
 A = AtomicAction.parse
 

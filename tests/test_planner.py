@@ -12,7 +12,8 @@ from ml.metrics import evaluate
 from ml.models.aog_lstm import AOGLSTMConfig
 from ml.planner import Planner
 from ml.samples import AnnotatedSample
-from ml.train import train_action_lstm, train_aog_lstm
+from ml.train.action_lstm import train_action_lstm
+from ml.train.aog_lstm import train_aog_lstm
 
 
 @pytest.fixture(scope="module")

@@ -78,7 +78,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.what == "loop":
         return _run_loop(args)
     # Deferred: torch loads only when the benchmark runs, not for `aogplan --help`.
-    from ml.bench import run_bench
+    from ml.household.benchmark.run import run_bench
 
     def log(line: str) -> None:
         print(line, file=sys.stderr, flush=True)

@@ -14,8 +14,8 @@ from typing import Any
 from app.cli.jobs import print_table, service_context
 from app.registry import activate, list_versions, roll_back
 from app.storage.errors import Conflict, NotFound
+from ml.models import SERVED_KINDS as KINDS
 
-KINDS = ("aog_lstm", "action_lstm")
 # Metrics worth a column, in this order, where a version has them.
 HEADLINE = ("sequence_accuracy", "action_accuracy", "success_rate", "valid_parse_rate", "accuracy")
 

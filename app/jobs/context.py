@@ -2,7 +2,7 @@
 
 The worker builds one `JobContext` per attempt. `should_stop()` turns True when someone asked
 to cancel (seen by the heartbeat), when the worker lost its lease, or when the worker is
-shutting down; trainers see it through `callbacks(...)` (ml.training.TrainCallbacks) and
+shutting down; trainers see it through `callbacks(...)` (ml.train.loop.TrainCallbacks) and
 stop between epochs/batches.
 """
 
@@ -110,7 +110,7 @@ class JobContext:
             return dict(job.result or {})
 
     def callbacks(self, stage: str) -> Any:
-        """An ml.training.TrainCallbacks reporting epochs as this job's progress."""
+        """An ml.train.loop.TrainCallbacks reporting epochs as this job's progress."""
         return _Callbacks(self, stage)
 
 

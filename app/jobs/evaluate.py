@@ -17,6 +17,7 @@ from app.jobs.common import load_model, model_ref
 from app.jobs.context import JobContext
 from app.jobs.data import evaluation_samples
 from app.registry import set_metrics
+from app.schemas import Decoder, ModelKind
 from app.storage.domain import current_domain
 from ml.metrics import evaluate
 
@@ -26,10 +27,10 @@ DEFAULT_DECODER = {"action_lstm": "constrained", "aog_lstm": "aog"}
 class Params(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    kind: Literal["action_lstm", "aog_lstm"] = "action_lstm"
+    kind: ModelKind = "action_lstm"
     version: int | None = Field(default=None, description="default: the active version")
     split: Literal["test", "test_unseen", "val", "train"] = "test"
-    decoder: Literal["constrained", "greedy", "aog"] | None = None
+    decoder: Decoder | None = None
 
 
 def run(ctx: JobContext, params: Params) -> dict[str, Any]:

@@ -153,7 +153,7 @@ def train_committee(
     # Deferred: torch loads only in the process that runs this job, not with the job list.
     from ml.generate import generate_samples
     from ml.models.aog_lstm import AOGLSTMConfig
-    from ml.train_aog import train_aog_lstm
+    from ml.train.aog_lstm import train_aog_lstm
 
     config = build_config(AOGLSTMConfig, params.aog_config)
     items = [PoolItem(g.task, g.scene, str(i)) for i, g in enumerate(samples)]

@@ -32,7 +32,7 @@ class Params(BaseModel):
 def run(ctx: JobContext, params: Params) -> dict[str, Any]:
     # Deferred: torch loads only in the process that runs this job, not with the job list.
     from ml.models.action_lstm import ActionLSTMConfig
-    from ml.train import train_action_lstm
+    from ml.train.action_lstm import train_action_lstm
 
     started = time.perf_counter()
     config = build_config(ActionLSTMConfig, params.config)

@@ -30,7 +30,7 @@ class Params(BaseModel):
 def run(ctx: JobContext, params: Params) -> dict[str, Any]:
     # Deferred: torch loads only in the process that runs this job, not with the job list.
     from ml.models.aog_lstm import AOGLSTMConfig
-    from ml.train_aog import train_aog_lstm
+    from ml.train.aog_lstm import train_aog_lstm
 
     started = time.perf_counter()
     config = build_config(AOGLSTMConfig, params.config)

@@ -29,7 +29,7 @@ from app.db import Database, get_database
 from app.jobs import kind_module, queue
 from app.jobs.context import JobCancelled, JobContext
 from app.storage import blobs
-from ml.training import TrainingCancelled
+from ml.train.loop import TrainingCancelled
 
 log = logging.getLogger(__name__)
 

@@ -28,12 +28,13 @@ from sqlalchemy import (
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
 from app.models.base import Base, JSONType, UTCDateTime, utcnow
+from ml.models import SERVED_KINDS
 
 SPLITS = ("train", "val", "test", "test_unseen", "pool")
 REVIEW_STATES = ("pending", "accepted", "corrected", "rejected")
 JOB_STATES = ("queued", "running", "succeeded", "failed", "cancelled")
 JOB_ACTIVE_STATES = ("queued", "running")
-MODEL_KINDS = ("aog_lstm", "action_lstm")
+MODEL_KINDS = SERVED_KINDS
 BLOB_KINDS = ("checkpoint", "image")
 
 

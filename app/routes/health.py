@@ -10,10 +10,9 @@ from sqlalchemy import text
 
 from app.deps import DatabaseDep, ModelCacheDep
 from app.schemas import Health, Readiness
+from ml.models import SERVED_KINDS
 
 router = APIRouter(tags=["health"])
-
-MODEL_KINDS = ("aog_lstm", "action_lstm")
 
 
 @router.get("/healthz", response_model=Health)
@@ -35,7 +34,7 @@ def readyz(database: DatabaseDep, cache: ModelCacheDep) -> Any:
         problems.append(f"database unreachable: {type(exc).__name__}: {exc}"[:300])
     models: dict[str, int | None] = {}
     status = cache.status() if hasattr(cache, "status") else {}
-    for kind in MODEL_KINDS:
+    for kind in SERVED_KINDS:
         loaded = cache.get(kind)
         models[kind] = int(loaded.version) if loaded is not None else None
         if loaded is None:

@@ -23,6 +23,8 @@ MAX_INT = 2**31 - 1
 Name = Annotated[str, Field(min_length=1, max_length=MAX_NAME)]
 IdPath = Annotated[int, Path(ge=1, le=MAX_INT, description="The row's id.")]
 VersionPath = Annotated[int, Path(ge=1, le=MAX_INT, description="The version number.")]
+# Spelled out for OpenAPI and type checkers; tests/test_model_registry.py holds them equal to
+# ml.models.DECODERS and ml.models.SERVED_KINDS.
 Decoder = Literal["constrained", "greedy", "aog"]
 # What a request may ask for: a decoder, or `auto` (the one better on val, app/decoder_choice.py).
 RequestDecoder = Literal["auto", "constrained", "greedy", "aog"]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -40,12 +41,23 @@ class Domain:
         indices = [t.index for t in self.tasks.values()]
         if len(set(indices)) != len(indices):
             raise DomainError(f"duplicate task numbers in {indices}")
+        self._rows = {name: r for r, name in enumerate(self.tasks)}
 
     def task(self, name: str) -> Task:
         try:
             return self.tasks[name]
         except KeyError:
             raise KeyError(f"unknown task {name!r}; allowed: {', '.join(self.tasks)}") from None
+
+    def task_rows(self, names: Iterable[str]) -> list[int]:
+        """Each task's row in the domain's task order (what the graph tables, the prefix
+        automaton and the models index tasks by); ValueError naming an unknown task."""
+        try:
+            return [self._rows[name] for name in names]
+        except KeyError as exc:
+            raise ValueError(
+                f"unknown task {exc.args[0]!r}; tasks: {', '.join(self.tasks)}"
+            ) from None
 
     @property
     def task_names(self) -> list[str]:

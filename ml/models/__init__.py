@@ -1,0 +1,160 @@
+"""The registry of model kinds and decoders: the one list every other part reads.
+
+    from ml.models import KINDS, SERVED_KINDS, DECODERS, build_model, model_kind
+    model = build_model("action_lstm", ActionLSTMConfig(), domain, seed=0)
+    model_kind(model)  # "action_lstm": what a checkpoint stores and rebuilds from
+
+A kind is one architecture. Its family says what it predicts: "aog_lstm" (a branch at every
+or-node of the task's AOG) or "action_lstm" (the plan's atomic actions, one at a time; the
+baselines are of this family). The service stores and serves one model per family
+(`SERVED_KINDS`, a model version's kind); a decoder needs a model of one family (`DECODERS`).
+
+Reading the names loads no torch: the web app and the CLI validate requests and arguments
+against them without importing the models; `build_model` imports the kind's module.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Kind:
+    name: str
+    family: str  # "aog_lstm" or "action_lstm"
+    model: str  # "module:Class"
+    config: str  # "module:Class" of its config dataclass
+    summary: str
+
+    def model_class(self) -> type:
+        return _load(self.model)
+
+    def config_class(self) -> type:
+        return _load(self.config)
+
+
+_AOG = "ml.models.aog_lstm"
+_ACTION = "ml.models.action_lstm"
+_BASELINES = "ml.models.baselines"
+
+KINDS: dict[str, Kind] = {
+    k.name: k
+    for k in (
+        Kind(
+            "aog_lstm",
+            "aog_lstm",
+            f"{_AOG}:AOGLSTM",
+            f"{_AOG}:AOGLSTMConfig",
+            "the AOG-LSTM (eq. 1): a branch at every or-node",
+        ),
+        Kind(
+            "action_lstm",
+            "action_lstm",
+            f"{_ACTION}:ActionLSTM",
+            f"{_ACTION}:ActionLSTMConfig",
+            "the Action-LSTM (eq. 5): primitive action and object at every step",
+        ),
+        Kind(
+            "rnn",
+            "action_lstm",
+            f"{_BASELINES}:RNNBaseline",
+            f"{_ACTION}:ActionLSTMConfig",
+            "baseline: the Action-LSTM with a plain tanh recurrent unit",
+        ),
+        Kind(
+            "mlp",
+            "action_lstm",
+            f"{_BASELINES}:MLPBaseline",
+            f"{_ACTION}:ActionLSTMConfig",
+            "baseline: two FC layers over task, image and the plan so far",
+        ),
+        Kind(
+            "joint",
+            "action_lstm",
+            f"{_BASELINES}:JointActionLSTM",
+            f"{_ACTION}:ActionLSTMConfig",
+            "ablation: one softmax over the AOGs' atomic actions instead of two heads",
+        ),
+        Kind(
+            "nn",
+            "action_lstm",
+            f"{_BASELINES}:NearestNeighbour",
+            f"{_ACTION}:ActionLSTMConfig",
+            "baseline: the plan of the nearest training sample of the same task",
+        ),
+    )
+}
+
+# The families the service trains, stores and serves: a model version's kind.
+SERVED_KINDS: tuple[str, ...] = ("aog_lstm", "action_lstm")
+# The decoders /plan offers, and the family of model each one runs.
+DECODERS: dict[str, str] = {
+    "constrained": "action_lstm",
+    "greedy": "action_lstm",
+    "aog": "aog_lstm",
+}
+# The decoders of a sequence model (ml.decode); "aog" is the AOG-LSTM's own parse.
+SEQUENCE_DECODERS: tuple[str, ...] = tuple(d for d, f in DECODERS.items() if f == "action_lstm")
+
+
+def _load(path: str) -> type:
+    module, name = path.split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def kind_info(kind: str) -> Kind:
+    """The registry entry of `kind`; ValueError naming the known kinds otherwise."""
+    try:
+        return KINDS[kind]
+    except KeyError:
+        raise ValueError(f"unknown model kind {kind!r}; kinds: {', '.join(KINDS)}") from None
+
+
+def family(kind: str) -> str:
+    return kind_info(kind).family
+
+
+def check_decoder(decoder: str) -> str:
+    """`decoder` itself; ValueError naming the decoders otherwise."""
+    if decoder not in DECODERS:
+        raise ValueError(f"unknown decoder {decoder!r}; decoders: {', '.join(DECODERS)}")
+    return decoder
+
+
+def model_kind(model: Any) -> str:
+    """The registry kind of a built model (each model class names its own)."""
+    kind = getattr(model, "kind", None)
+    if kind not in KINDS:
+        raise ValueError(f"cannot checkpoint a {type(model).__name__}; kinds: {', '.join(KINDS)}")
+    return kind
+
+
+def build_model(
+    kind: str, config: Any, domain: Any, *, spec: Any = None, seed: int | None = None
+) -> Any:
+    """A freshly initialised model of `kind`, seeded with `seed` when given.
+
+    The AOG-LSTM reads the domain's graphs (and builds an ensemble when config.ensemble > 1,
+    member k seeded seed + k); a sequence model is built for `spec` (`model_spec(domain)`
+    when not given: a checkpoint passes the spec it stored).
+    """
+    info = kind_info(kind)
+    if not isinstance(config, info.config_class()):
+        raise ValueError(
+            f"a {kind} model takes a {info.config_class().__name__}, got {type(config).__name__}"
+        )
+    if info.family == "aog_lstm":
+        from ml.models.aog_lstm import build_aog_lstm  # with torch; see the module docstring
+
+        return build_aog_lstm(config, domain, 0 if seed is None else seed)
+    import torch  # deferred with the models: reading the registry loads no torch
+
+    from ml.encode.plans import model_spec
+
+    if spec is None:
+        spec = model_spec(domain)
+    if seed is not None:
+        torch.manual_seed(seed)
+    return info.model_class()(config, spec, domain)

@@ -26,7 +26,7 @@ features leave for the LSTM to find alone, all of it generic:
   atomic actions;
 - feasibility from the AOG's own logic: every leaf of the task's graph gets a "can be done"
   logit from its action, its object's scene row and the previous leaf's object's row; and-nodes
-  need all children, or-nodes any (ml.features.aggregate_feasibility); the best non-fail
+  need all children, or-nodes any (ml.models.aog_logic.aggregate_feasibility); the best non-fail
   branch of the root then argues against task_fail;
 - grammar-aware training: that distribution is normalised over the atomic actions the task's
   AOG allows at each step of the annotated plan (the prefix automaton of ml.decode), exactly
@@ -46,6 +46,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ml.encode.plans import IGNORE, ModelSpec
 from ml.models.relational import (
     NEG,
     CandidateScorer,
@@ -54,7 +55,6 @@ from ml.models.relational import (
     candidate_ids,
     track_plan,
 )
-from ml.plan_encoding import IGNORE, ModelSpec
 
 VARIANTS = ("paper", "ours")
 OPTIMIZERS = ("sgd", "adam")
@@ -416,6 +416,6 @@ class ActionLSTM(nn.Module):
         if select is not None:
             chosen = joint.masked_fill(~allowed.gather(1, select), NEG)
             joint = joint.new_full(allowed.shape, NEG).scatter(1, select, chosen)
-        table = joint.new_full((joint.shape[0], self.spec.n_actions * self.spec.n_objects + 1), NEG)
+        table = joint.new_full((joint.shape[0], self.spec.index.stop + 1), NEG)
         table = table.index_copy(1, self.candidates.cand_table, F.log_softmax(joint, dim=-1))
         return table, (rnn_state, context, (last, has))

@@ -9,7 +9,7 @@ annotated ones in training, the predicted ones at inference). Loss eq. 2: the ne
 log-likelihood of the chosen branches, averaged over the or-nodes of the batch.
 
 variant "ours" scores each branch from what the decision is about, with the same inputs
-any domain has (ml.features), and keeps the LSTM only as an option (`lstm_in_scorer`):
+any domain has (ml.encode), and keeps the LSTM only as an option (`lstm_in_scorer`):
 
 - leaf feasibility: per leaf of the task's graph, a logistic model of whether it can be
   carried out, over its object's state (present + attribute one-hots), the states of the
@@ -43,15 +43,10 @@ from torch import nn
 
 from ml.domain.domain import Domain
 from ml.domain.scene import Scene
-from ml.features import (
-    GraphTables,
-    ParseStates,
-    SceneEncoder,
-    SceneTensors,
-    aggregate_feasibility,
-    branch_distances,
-    task_one_hot,
-)
+from ml.encode.graphs import GraphTables
+from ml.encode.parse_states import ParseStates
+from ml.encode.scenes import SceneEncoder, SceneTensors, branch_distances, task_one_hot
+from ml.models.aog_logic import aggregate_feasibility
 from ml.models.aog_scores import BranchScorer, LeafFeasibility
 
 VARIANTS = ("paper", "ours")
@@ -85,7 +80,7 @@ class AOGLSTMConfig:
     l1: float = 3e-4  # "ours": L1 penalty on the leaf feasibility weights (per pair)
     l1_scorer: float = 1e-3  # "ours": L1 penalty on the branch scores' state weights
     val_every: int = 5  # epochs between model-selection checks on val
-    threads: int = 1  # torch intra-op threads while training (see ml.train_aog)
+    threads: int = 1  # torch intra-op threads while training (see ml.train.context)
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -182,12 +177,7 @@ class DomainCodec:
         self.states.expand_all()
 
     def task_rows(self, tasks: Sequence[str]) -> torch.Tensor:
-        try:
-            return torch.tensor([self.tables.task_row[t] for t in tasks], dtype=torch.long)
-        except KeyError as exc:
-            raise ValueError(
-                f"unknown task {exc.args[0]!r}; tasks: {', '.join(self.tables.task_names)}"
-            ) from None
+        return torch.tensor(self.domain.task_rows(tasks), dtype=torch.long)
 
 
 def encode_batch(
@@ -238,6 +228,8 @@ class ImageTaskEncoder(nn.Module):
 
 
 class AOGLSTM(nn.Module):
+    kind = "aog_lstm"
+
     def __init__(self, config: AOGLSTMConfig, domain: Domain, codec: DomainCodec | None = None):
         super().__init__()
         self.config = config
@@ -405,6 +397,8 @@ class AOGLSTMEnsemble(nn.Module):
     Averaging the members' probabilities also calibrates the uncertainty: where members
     disagree, the averaged distribution is flatter, and its entropy higher.
     """
+
+    kind = "aog_lstm"
 
     def __init__(self, members: Sequence[AOGLSTM]) -> None:
         super().__init__()

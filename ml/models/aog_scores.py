@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ml.features import GraphTables
+from ml.encode.graphs import GraphTables
 
 if TYPE_CHECKING:
     from ml.models.aog_lstm import AOGLSTMConfig

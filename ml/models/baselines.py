@@ -26,8 +26,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from ml.domain.aog import AtomicAction
+from ml.encode.plans import IGNORE, ModelSpec
 from ml.models.action_lstm import ActionLSTM, ActionLSTMConfig, factored_scores
-from ml.plan_encoding import IGNORE, ModelSpec
+from ml.models.relational import NEG, candidate_ids
 
 
 def _paper_only(kind: str, config: ActionLSTMConfig) -> None:
@@ -62,13 +63,7 @@ class JointActionLSTM(ActionLSTM):
     def _make_heads(self, head_in: int) -> None:
         spec = self.spec
         self.atomic_head = nn.Linear(head_in, len(spec.atomic_actions) + 1)  # + stop
-        ids = []
-        for text in spec.atomic_actions:
-            atomic = AtomicAction.parse(text)
-            a = spec.action_tokens.index(atomic.action)
-            o = spec.object_tokens.index(atomic.object)
-            ids.append(a * spec.n_objects + o)
-        ids.append(spec.n_actions * spec.n_objects)  # stop -> the stop column
+        ids = candidate_ids(spec)[2]  # the AOGs' atomic actions, then stop
         self.register_buffer("table_ids", torch.tensor(ids, dtype=torch.long), persistent=False)
 
     def _logits(self, out: torch.Tensor) -> tuple[torch.Tensor, ...]:
@@ -83,7 +78,7 @@ class JointActionLSTM(ActionLSTM):
 
     def _scores(self, logits: tuple[torch.Tensor, ...]) -> torch.Tensor:
         lp = F.log_softmax(logits[0], dim=-1)  # (batch, atomic + 1)
-        table = lp.new_full((lp.shape[0], self.spec.n_actions * self.spec.n_objects + 1), -1e9)
+        table = lp.new_full((lp.shape[0], self.spec.index.stop + 1), NEG)
         return table.index_copy(1, self.table_ids, lp)  # atomic actions outside the AOGs: never
 
 
@@ -92,7 +87,7 @@ class MLPBaseline(nn.Module):
 
     kind = "mlp"
 
-    def __init__(self, config: ActionLSTMConfig, spec: ModelSpec) -> None:
+    def __init__(self, config: ActionLSTMConfig, spec: ModelSpec, domain: Any = None) -> None:
         super().__init__()
         _paper_only(self.kind, config)
         self.config, self.spec = config, spec
@@ -164,7 +159,7 @@ class NearestNeighbour(nn.Module):
 
     kind = "nn"
 
-    def __init__(self, config: ActionLSTMConfig, spec: ModelSpec) -> None:
+    def __init__(self, config: ActionLSTMConfig, spec: ModelSpec, domain: Any = None) -> None:
         super().__init__()
         _paper_only(self.kind, config)
         self.config, self.spec = config, spec

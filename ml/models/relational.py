@@ -18,7 +18,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ml.plan_encoding import ModelSpec
+from ml.domain.aog import AtomicAction
+from ml.domain.vocabulary import TASK_FAIL
+from ml.encode.graphs import GraphTables
+from ml.encode.plans import ModelSpec
+from ml.models.aog_logic import aggregate_feasibility
 
 if TYPE_CHECKING:
     from ml.models.action_lstm import ActionLSTMConfig
@@ -29,18 +33,16 @@ NEG = -1e9  # the score of an atomic action a model cannot produce
 def candidate_ids(spec: ModelSpec) -> tuple[list[int], list[int], list[int]]:
     """Action, object and decoder-table ids of the candidates: the AOGs' atomic actions in
     spec order, then stop (action n_actions, object n_objects, the table's stop column)."""
-    from ml.domain.aog import AtomicAction
-
+    index = spec.index
     actions, objects, table = [], [], []
     for text in spec.atomic_actions:
         atomic = AtomicAction.parse(text)
-        a, o = spec.action_tokens.index(atomic.action), spec.object_tokens.index(atomic.object)
-        actions.append(a)
-        objects.append(o)
-        table.append(a * spec.n_objects + o)
+        actions.append(index.action_tokens.index(atomic.action))
+        objects.append(index.object_tokens.index(atomic.object))
+        table.append(index.id_of(atomic))
     actions.append(spec.n_actions)
     objects.append(spec.n_objects)
-    table.append(spec.n_actions * spec.n_objects)
+    table.append(index.stop)
     return actions, objects, table
 
 
@@ -195,9 +197,6 @@ class Feasibility(nn.Module):
 
     def __init__(self, config: ActionLSTMConfig, spec: ModelSpec, domain: Any) -> None:
         super().__init__()
-        from ml.domain.vocabulary import TASK_FAIL
-        from ml.features import GraphTables
-
         self.tables = GraphTables(domain)
         for name, value in self.tables.tensors().items():
             self.register_buffer(f"g_{name}", value, persistent=False)
@@ -227,8 +226,6 @@ class Feasibility(nn.Module):
         )
 
     def forward(self, features: dict[str, torch.Tensor]) -> torch.Tensor:
-        from ml.features import aggregate_feasibility
-
         rows = features["task_row"]  # (batch,)
         actions = self.g_leaf_action[rows]  # (batch, L); padding = n_actions
         objects = self.g_leaf_object[rows]  # padding = n_objects = the agent's (zero) row

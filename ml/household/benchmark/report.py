@@ -2,16 +2,18 @@
 the training-curve and learning-curve figures (drawn with Pillow: no plotting dependency).
 
 `write_report(results, out)` writes out/report.md, out/training_curves.png and
-out/learning_curve.png from what ml.bench.Bench.run() returned.
+out/learning_curve.png from what ml.household.benchmark.run.Bench.run() returned.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ml import paper_tables as paper
+from ml.household import load_household
+from ml.household.benchmark import paper_tables as paper
 
 CONFIG_TITLES = {"paper": "paper config", "ours": "ours config"}
 DECODER = {"paper": "greedy", "ours": "constrained"}
@@ -47,8 +49,6 @@ class Report:
     def __init__(self, results: dict[str, Any]) -> None:
         self.r = results
         self.models = results["models"]
-        from ml.household import load_household
-
         self.tasks = {t.index: t.name for t in load_household().tasks.values()}
 
     def metrics(self, key: str, config: str, split: str = "test") -> dict[str, Any] | None:
@@ -315,7 +315,7 @@ class Report:
             "",
             f"Command: `{meta.get('command', 'aogplan bench')}` (seed {meta['seed']}). "
             f"Machine: {meta['cores']} cores ({meta['machine']}), torch {meta['torch']}, "
-            f"training on {meta['train_threads']} thread (see ml/train.py for why). "
+            f"training on {meta['train_threads']} thread (see ml/train/context.py for why). "
             f"Wall time {self.r['wall_seconds'] / 60:.1f} min (load average "
             f"{meta.get('load_average_at_start', ['?'])[0]:.1f} at the start, "
             f"{meta.get('load_average_at_end', ['?'])[0]:.1f} at the end: other work shared "
@@ -479,7 +479,6 @@ COLORS = [
 
 
 def _x(value: float, log_x: bool) -> float:
-    import math
 
     return math.log10(value) if log_x else value
 

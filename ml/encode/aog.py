@@ -60,7 +60,3 @@ class AOGEncoder:
         adjacency = adjacency * kept[:, None] * kept[None, :]
         features = features * kept[:, None]
         return np.concatenate([adjacency.ravel(), features.ravel()])
-
-    def encode_choices(self, aog: AOG, choices) -> np.ndarray:
-        """The encoding of the graph pruned by the choices made so far."""
-        return self.encode(aog, aog.kept_mask(choices))

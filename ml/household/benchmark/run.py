@@ -33,12 +33,17 @@ import torch
 
 from ml.checkpoint import save_checkpoint
 from ml.generate import generate_samples
+from ml.household import load_household
+from ml.household.benchmark.report import write_report
+from ml.household.dataset import build_samples, extra_train, read_split
+from ml.household.oracle import annotate
 from ml.metrics import evaluate
 from ml.models.action_lstm import ActionLSTMConfig
 from ml.models.aog_lstm import AOGLSTMConfig
 from ml.planner import Planner
 from ml.samples import AnnotatedSample, PlanSample
-from ml.train import train_action_lstm, train_aog_lstm
+from ml.train.action_lstm import train_action_lstm
+from ml.train.aog_lstm import train_aog_lstm
 
 CONFIGS = ("paper", "ours")
 LEARNING_CURVE = (50, 100, 215, 430, 860)
@@ -156,8 +161,6 @@ class Bench:
     # -- data ---------------------------------------------------------------------------
 
     def load_data(self, data_dir: Path | None) -> dict[str, list[Any]]:
-        from ml.household.dataset import build_samples, read_split
-
         with self.stage("data"):
             if data_dir is not None:
                 rows = {
@@ -328,8 +331,6 @@ class Bench:
         )
 
     def learning_curve(self, data: dict[str, list[Any]]) -> None:
-        from ml.household.dataset import extra_train
-
         s = self.schedule
         most = max(s.curve_sizes)
         extra = [
@@ -401,12 +402,8 @@ class Bench:
 def _label_accuracy(domain: Any, generated: Sequence[Any]) -> float | None:
     """How many generated plans equal the oracle's (household only; a diagnostic the method
     never sees)."""
-    from ml.household import load_household
-
     if domain.hash() != load_household().hash() or not generated:
         return None
-    from ml.household.oracle import annotate
-
     right = sum(
         tuple(annotate(domain.tasks[g.task], g.scene).plan) == tuple(g.plan) for g in generated
     )
@@ -431,9 +428,6 @@ def run_bench(
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Run the benchmark and write its JSON, markdown report and figures into `out`."""
-    from ml.bench_report import write_report
-    from ml.household import load_household
-
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     out = Path(out)

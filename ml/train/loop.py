@@ -1,15 +1,18 @@
-"""What every trainer shares: progress callbacks, cooperative cancellation, the result type.
+"""What every trainer shares: progress callbacks, cooperative cancellation, the optimiser,
+the result type.
 
 The service's jobs pass a `TrainCallbacks` to report progress (epoch, loss, validation
 metrics) and to cancel cooperatively: trainers call `check_cancel(callbacks)` between epochs
-(and, where epochs are long, between batches), which raises `TrainingCancelled`.
-Both `ml.train_aog.train_aog_lstm` and the Action-LSTM trainer use these types.
+(and, where epochs are long, between batches), which raises `TrainingCancelled`. Both
+`ml.train.aog_lstm.train_aog_lstm` and `ml.train.action_lstm.train_action_lstm` use these.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
+
+import torch
 
 
 @runtime_checkable
@@ -54,3 +57,15 @@ def report_epoch(
     """Forward one epoch's progress to the callbacks, if any."""
     if callbacks is not None:
         callbacks.on_epoch(epoch, total, loss, metrics)
+
+
+def make_optimizer(model: torch.nn.Module, config: Any) -> torch.optim.Optimizer:
+    """The optimiser a training config names: "sgd" (with momentum) or "adam" (AdamW)."""
+    if config.optimizer == "sgd":
+        return torch.optim.SGD(
+            model.parameters(),
+            lr=config.lr,
+            momentum=config.momentum,
+            weight_decay=config.weight_decay,
+        )
+    return torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)

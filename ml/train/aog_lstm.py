@@ -1,6 +1,6 @@
 """Training the AOG-LSTM on annotated or-node choices, with model selection on val.
 
-    from ml.train_aog import train_aog_lstm
+    from ml.train.aog_lstm import train_aog_lstm
     result = train_aog_lstm(domain, annotated, val, AOGLSTMConfig(), seed=0)
     result.model, result.metrics, result.history
 
@@ -22,17 +22,24 @@ import torch
 
 from ml.domain.domain import Domain
 from ml.generate import predict_parses
+from ml.models import build_model
 from ml.models.aog_lstm import (
     AOGLSTM,
     IGNORE,
     AOGBatch,
     AOGLSTMConfig,
     AOGLSTMEnsemble,
-    build_aog_lstm,
     encode_batch,
 )
 from ml.samples import AnnotatedSample
-from ml.training import TrainCallbacks, TrainResult, check_cancel, report_epoch
+from ml.train.context import eval_mode, torch_threads
+from ml.train.loop import (
+    TrainCallbacks,
+    TrainResult,
+    check_cancel,
+    make_optimizer,
+    report_epoch,
+)
 
 
 def _encode(model: AOGLSTM | AOGLSTMEnsemble, samples: Sequence[AnnotatedSample]):
@@ -60,42 +67,40 @@ def aog_metrics(
     """
     if not samples:
         return {}
-    was_training = model.training
-    model.eval()
     states = model.states
     correct = total = 0
     loss_sum = 0.0
     per_label: dict[str, list[int]] = defaultdict(lambda: [0, 0])
     per_task: dict[str, list[int]] = defaultdict(lambda: [0, 0])
     seq_correct = 0
-    for start in range(0, len(samples), batch_size):
-        chunk = samples[start : start + batch_size]
-        batch, targets = _encode(model, chunk)
-        logits, loss = model(batch, targets)
-        n = int(batch.mask.sum())
-        loss_sum += float(loss) * n
-        hit = (logits.argmax(-1) == targets) & batch.mask
-        correct += int(hit.sum())
-        total += n
-        or_nodes = states.tensors()["or_node"][batch.states].tolist()
-        hit_l, mask_l = hit.tolist(), batch.mask.tolist()
-        parses = predict_parses(model, [s.task for s in chunk], [s.scene for s in chunk])
-        predicted = parses.choices.tolist()
-        for i, s in enumerate(chunk):
-            aog = model.domain.task(s.task).aog
-            for t in range(len(mask_l[i])):
-                if mask_l[i][t]:
-                    entry = per_label[aog.or_node_label(or_nodes[i][t])]
-                    entry[0] += hit_l[i][t]
-                    entry[1] += 1
-            k = len(s.choices)
-            ok = predicted[i][:k] == list(s.choices) and (
-                len(predicted[i]) == k or predicted[i][k] == -1
-            )
-            seq_correct += ok
-            per_task[s.task][0] += ok
-            per_task[s.task][1] += 1
-    model.train(was_training)
+    with eval_mode(model):
+        for start in range(0, len(samples), batch_size):
+            chunk = samples[start : start + batch_size]
+            batch, targets = _encode(model, chunk)
+            logits, loss = model(batch, targets)
+            n = int(batch.mask.sum())
+            loss_sum += float(loss) * n
+            hit = (logits.argmax(-1) == targets) & batch.mask
+            correct += int(hit.sum())
+            total += n
+            or_nodes = states.tensors()["or_node"][batch.states].tolist()
+            hit_l, mask_l = hit.tolist(), batch.mask.tolist()
+            parses = predict_parses(model, [s.task for s in chunk], [s.scene for s in chunk])
+            predicted = parses.choices.tolist()
+            for i, s in enumerate(chunk):
+                aog = model.domain.task(s.task).aog
+                for t in range(len(mask_l[i])):
+                    if mask_l[i][t]:
+                        entry = per_label[aog.or_node_label(or_nodes[i][t])]
+                        entry[0] += hit_l[i][t]
+                        entry[1] += 1
+                k = len(s.choices)
+                ok = predicted[i][:k] == list(s.choices) and (
+                    len(predicted[i]) == k or predicted[i][k] == -1
+                )
+                seq_correct += ok
+                per_task[s.task][0] += ok
+                per_task[s.task][1] += 1
     return {
         "or_node_accuracy": correct / max(total, 1),
         "sequence_accuracy": seq_correct / len(samples),
@@ -127,17 +132,7 @@ def _train_member(
 ) -> dict[str, Any]:
     torch.manual_seed(seed)  # dropout draws
     order = torch.Generator().manual_seed(seed)
-    if config.optimizer == "adam":
-        optimizer = torch.optim.AdamW(
-            member.parameters(), lr=config.lr, weight_decay=config.weight_decay
-        )
-    else:
-        optimizer = torch.optim.SGD(
-            member.parameters(),
-            lr=config.lr,
-            momentum=config.momentum,
-            weight_decay=config.weight_decay,
-        )
+    optimizer = make_optimizer(member, config)
     # Cosine decay to 5% of lr: a settled model at the end, whatever epoch val selects.
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer,
@@ -214,14 +209,10 @@ def train_aog_lstm(
     config = config or AOGLSTMConfig()
     if not annotated:
         raise ValueError("no annotated samples to train the AOG-LSTM on")
-    threads = torch.get_num_threads()
-    # The model is small (batches of 40 x ~10 or-nodes): its ops are too small to split, so
-    # one intra-op thread by default (config.threads). Measured on the shared 2-core box: a
-    # training step took 24 ms with one thread and 218 ms with two.
-    torch.set_num_threads(config.threads)
     started = time.perf_counter()
-    try:
-        model = build_aog_lstm(config, domain, seed)
+    # One thread unless config.threads says otherwise: ml/train/context.py says why.
+    with torch_threads(config.threads):
+        model = build_model("aog_lstm", config, domain, seed=seed)
         members = list(model.members) if isinstance(model, AOGLSTMEnsemble) else [model]
         train, targets = _encode(model, list(annotated))
         val = list(val)
@@ -260,5 +251,3 @@ def train_aog_lstm(
         metrics["threads"] = config.threads
         assert int((targets != IGNORE).sum()) == int(train.mask.sum())
         return TrainResult(model=model, metrics=metrics, history=history)
-    finally:
-        torch.set_num_threads(threads)

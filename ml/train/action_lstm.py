@@ -9,12 +9,8 @@ masked where padded. No per-sample Python runs inside an epoch. Model selection:
 `eval_every` epochs the validation split is decoded (config.select_decoder) and the model with
 the best sequence accuracy is kept (ties: the lower teacher-forced validation loss).
 
-Threads: training runs with `torch.set_num_threads(threads)`, by default 1. A batch here is
-40 plans of ~10 steps: its matrix products are a few MFLOP each, too small for intra-op
-parallelism to pay for its synchronisation, and a training job shares the machine with the
-web service (and, on a 2-core box, with everything else): measured on our 2-core machine
-under load, one thread trained 1.3-5x faster than two. Pass `threads` for a big idle machine.
-`ml.train_aog.train_aog_lstm` is re-exported here.
+Training runs with one torch thread unless `threads` says otherwise (ml/train/context.py
+says why).
 """
 
 from __future__ import annotations
@@ -27,64 +23,38 @@ from typing import Any
 
 import torch
 
-from ml.curriculum import Curriculum
-from ml.decode import decode
-from ml.models.action_lstm import ActionLSTM, ActionLSTMConfig
-from ml.models.baselines import JointActionLSTM, MLPBaseline, NearestNeighbour, RNNBaseline
-from ml.plan_encoding import ModelSpec, encode_features, encode_plans, model_spec
+from ml.decode import compile_domain, decode
+from ml.encode.plans import ModelSpec, encode_features, encode_plans, model_spec
+from ml.encode.scenes import SceneEncoder
+from ml.models import build_model
+from ml.models.action_lstm import ActionLSTMConfig
+from ml.models.relational import candidate_ids
 from ml.samples import PlanSample
-from ml.threads import torch_threads
-from ml.train_aog import train_aog_lstm
-from ml.training import TrainCallbacks, TrainResult, check_cancel, report_epoch
+from ml.train.context import DEFAULT_THREADS, eval_mode, torch_threads
+from ml.train.curriculum import Curriculum
+from ml.train.loop import (
+    TrainCallbacks,
+    TrainResult,
+    check_cancel,
+    make_optimizer,
+    report_epoch,
+)
 
-SEQUENCE_MODELS: dict[str, type] = {
-    "action_lstm": ActionLSTM,
-    "rnn": RNNBaseline,
-    "mlp": MLPBaseline,
-    "joint": JointActionLSTM,
-    "nn": NearestNeighbour,
-}
-
-PAPER_ONLY = ("mlp", "joint", "nn")
-
-__all__ = ["SEQUENCE_MODELS", "build_model", "train_action_lstm", "train_aog_lstm"]
-
-
-def build_model(
-    kind: str, config: ActionLSTMConfig, spec: ModelSpec, domain: Any = None
-) -> torch.nn.Module:
-    """A fresh sequence model; "ours" variants read the domain's task graphs."""
-    try:
-        cls = SEQUENCE_MODELS[kind]
-    except KeyError:
-        raise ValueError(
-            f"unknown model kind {kind!r}; kinds: {', '.join(SEQUENCE_MODELS)}"
-        ) from None
-    if config.variant == "ours" and issubclass(cls, ActionLSTM):
-        return cls(config, spec, domain)
-    return cls(config, spec)
-
-
-def default_threads() -> int:
-    """One thread (see the module docstring for why)."""
-    return 1
+PAPER_ONLY = ("mlp", "joint", "nn")  # the paper's comparisons: its configuration only
 
 
 class EncodedSet:
     """Samples as tensors: features (model inputs) and teacher-forcing sequences."""
 
     def __init__(self, domain: Any, spec: ModelSpec, samples: Sequence[PlanSample]) -> None:
-        from ml.features import SceneEncoder
-
         encoder = SceneEncoder(domain.vocabulary)
         self.tasks = [s.task for s in samples]
         self.features = encode_features(domain, encoder, self.tasks, [s.scene for s in samples])
         self.seq = encode_plans(spec, [s.plan for s in samples])
         self.lengths = self.seq["lengths"]
-        n_obj = spec.n_objects
-        stop = spec.n_actions * n_obj
+        stop = spec.index.stop
         # The plan as atomic ids padded with stop: what a decoded plan must equal.
-        ids = self.seq["action"].clamp(min=0) * n_obj + self.seq["object"].clamp(min=0)
+        ids = spec.index.ids(self.seq["action"].clamp(min=0), self.seq["object"].clamp(min=0))
         ids = torch.where(self.seq["action"] == spec.n_actions, stop, ids)
         self.target_ids = torch.where(self.seq["action"] < 0, stop, ids)
         self.allowed = self._allowed(domain, spec)
@@ -93,9 +63,6 @@ class EncodedSet:
         """(N, T, J): which candidates (the AOGs' atomic actions, then stop) the task's AOG
         allows at each step of the plan; everything once a plan has left the grammar. Also
         sets `context_object` (N, T, J): each candidate's graph context (ml.decode)."""
-        from ml.models.action_lstm import candidate_ids
-        from ml.planner import compile_domain
-
         _, automaton = compile_domain(domain)
         columns = torch.tensor(candidate_ids(spec)[2])
         state = automaton.root_states(self.tasks)  # (N,)
@@ -125,17 +92,6 @@ class EncodedSet:
         return inputs, targets
 
 
-def _optimizer(model: torch.nn.Module, config: ActionLSTMConfig) -> torch.optim.Optimizer:
-    if config.optimizer == "sgd":
-        return torch.optim.SGD(
-            model.parameters(),
-            lr=config.lr,
-            momentum=config.momentum,
-            weight_decay=config.weight_decay,
-        )
-    return torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-
-
 @torch.no_grad()
 def validate(
     model: torch.nn.Module,
@@ -146,29 +102,27 @@ def validate(
     batch_size: int = 1024,
 ) -> dict[str, float]:
     """Sequence accuracy (decoded) and teacher-forced loss on an encoded split."""
-    was_training = model.training
-    model.eval()
     correct = 0
     loss_sum = 0.0
-    for start in range(0, len(data), batch_size):
-        idx = torch.arange(start, min(start + batch_size, len(data)))
-        inputs, targets = data.batch(idx)
-        _, loss = model(inputs, targets)
-        loss_sum += loss.item() * len(idx)
-        decoded = decode(
-            model,
-            {k: v[idx] for k, v in data.features.items()},
-            [data.tasks[i] for i in idx.tolist()],
-            index,
-            decoder=decoder,
-            automaton=automaton,
-        )
-        got, want = decoded.atomic_ids, data.target_ids[idx]
-        width = max(got.shape[1], want.shape[1])
-        got = torch.nn.functional.pad(got, (0, width - got.shape[1]), value=index.stop)
-        want = torch.nn.functional.pad(want, (0, width - want.shape[1]), value=index.stop)
-        correct += int((got == want).all(dim=1).sum())
-    model.train(was_training)
+    with eval_mode(model):
+        for start in range(0, len(data), batch_size):
+            idx = torch.arange(start, min(start + batch_size, len(data)))
+            inputs, targets = data.batch(idx)
+            _, loss = model(inputs, targets)
+            loss_sum += loss.item() * len(idx)
+            decoded = decode(
+                model,
+                {k: v[idx] for k, v in data.features.items()},
+                [data.tasks[i] for i in idx.tolist()],
+                index,
+                decoder=decoder,
+                automaton=automaton,
+            )
+            got, want = decoded.atomic_ids, data.target_ids[idx]
+            width = max(got.shape[1], want.shape[1])
+            got = torch.nn.functional.pad(got, (0, width - got.shape[1]), value=index.stop)
+            want = torch.nn.functional.pad(want, (0, width - want.shape[1]), value=index.stop)
+            correct += int((got == want).all(dim=1).sum())
     n = max(len(data), 1)
     return {"val_sequence_accuracy": correct / n, "val_loss": loss_sum / n}
 
@@ -187,17 +141,14 @@ def train_action_lstm(
 ) -> TrainResult:
     """Train a sequence model of `kind` on annotated (always) + generated (by curriculum)
     samples; returns the model selected on `val`, its metrics and the per-epoch history."""
-    from ml.planner import compile_domain
-
     if config is None:  # the baselines the paper has only in its own variant get its config
         config = ActionLSTMConfig.paper() if kind in PAPER_ONLY else ActionLSTMConfig()
     samples = list(annotated) + list(generated)
     if not samples:
         raise ValueError("no training samples: need at least one annotated or generated sample")
     spec = model_spec(domain)
-    with torch_threads(threads or default_threads()) as n_threads:
-        torch.manual_seed(seed)
-        model = build_model(kind, config, spec, domain)
+    with torch_threads(threads or DEFAULT_THREADS) as n_threads:
+        model = build_model(kind, config, domain, spec=spec, seed=seed)
         train_set = EncodedSet(domain, spec, samples)
         if kind == "nn":
             model.fit(
@@ -215,7 +166,7 @@ def train_action_lstm(
         )
         val_set = EncodedSet(domain, spec, val) if val else None
         index, automaton = compile_domain(domain)
-        optimizer = _optimizer(model, config)
+        optimizer = make_optimizer(model, config)
         generator = torch.Generator().manual_seed(seed)
         best: tuple[float, float] | None = None
         best_state: dict[str, torch.Tensor] | None = None

@@ -9,15 +9,69 @@ A step of its own (nanoGPT's habit), shared by training, evaluation and the plan
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 import torch
 
+from ml.domain.aog import AtomicAction
 from ml.domain.scene import image_feature_dim
+from ml.encode.scenes import object_row_dim, task_one_hot
 
 IGNORE = -100  # padding in target tensors
+
+
+@dataclass(frozen=True)
+class AtomicIndex:
+    """The atomic-action id space of a vocabulary: (action token, object token) pairs + stop."""
+
+    action_tokens: tuple[str, ...]
+    object_tokens: tuple[str, ...]
+
+    @classmethod
+    def of(cls, vocabulary: Any) -> AtomicIndex:
+        """The id space of a vocabulary's action and object tokens (task_fail included)."""
+        return cls(tuple(vocabulary.action_tokens), tuple(vocabulary.object_tokens))
+
+    @property
+    def n_actions(self) -> int:
+        return len(self.action_tokens)
+
+    @property
+    def n_objects(self) -> int:
+        return len(self.object_tokens)
+
+    @property
+    def stop(self) -> int:
+        """The stop column: one past the last atomic id."""
+        return self.n_actions * self.n_objects
+
+    def id_of(self, atomic: AtomicAction) -> int:
+        try:
+            a = self.action_tokens.index(atomic.action)
+            o = self.object_tokens.index(atomic.object)
+        except ValueError:
+            raise ValueError(
+                f"atomic action {atomic} is outside the vocabulary "
+                f"(actions: {', '.join(self.action_tokens)}; "
+                f"objects: {', '.join(self.object_tokens)})"
+            ) from None
+        return a * self.n_objects + o
+
+    def ids(self, actions: torch.Tensor, objects: torch.Tensor) -> torch.Tensor:
+        """The atomic ids of (action token, object token) id tensors of one shape."""
+        return actions * self.n_objects + objects
+
+    def atomic(self, atomic_id: int) -> AtomicAction:
+        a, o = divmod(atomic_id, self.n_objects)
+        return AtomicAction(self.action_tokens[a], self.object_tokens[o])
+
+    @functools.cached_property
+    def table(self) -> tuple[AtomicAction, ...]:
+        """Every atomic id's action, built once (Decoded.plans reads it for every batch)."""
+        return tuple(self.atomic(i) for i in range(self.stop))
 
 
 @dataclass(frozen=True)
@@ -31,7 +85,7 @@ class ModelSpec:
     task_dim: int
     object_dim: int = 0  # per-object token size ("ours"); 0 = no object tokens
     n_slots: int = 0  # object tokens + the agent
-    row_dim: int = 0  # the scene row of one object (ml.features.object_row_dim)
+    row_dim: int = 0  # the scene row of one object (ml.encode.scenes.object_row_dim)
     max_plan_len: int = 0
 
     @property
@@ -41,6 +95,10 @@ class ModelSpec:
     @property
     def n_objects(self) -> int:
         return len(self.object_tokens)
+
+    @property
+    def index(self) -> AtomicIndex:
+        return AtomicIndex(self.action_tokens, self.object_tokens)
 
     def to_dict(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
@@ -55,8 +113,6 @@ class ModelSpec:
 
 def model_spec(domain: Any) -> ModelSpec:
     """The spec of a sequence model for `domain`: its tokens, AOG leaves and feature sizes."""
-    from ml.features import object_row_dim
-
     vocab = domain.vocabulary
     leaves = sorted({str(a) for t in domain.tasks.values() for a in t.aog.leaves()})
     n_slots = len(vocab.object_tokens) + 1  # every object token, then the agent
@@ -80,25 +136,17 @@ def encode_features(
     task f^T (B, n_tasks), and for "ours" one token per object slot and the agent (B, K, d)
     with its mask (B, K), the scene rows alone (B, K, row_dim; the agent's is zeros) and the
     centre distances (B, K, K)."""
-    from ml.features import task_one_hot
-
     scene = scene_encoder.encode(scenes)
-    try:
-        numbers = torch.tensor([domain.tasks[t].index for t in tasks], dtype=torch.long)
-    except KeyError as exc:
-        raise ValueError(
-            f"unknown task {exc.args[0]!r}; tasks: {', '.join(domain.tasks)}"
-        ) from None
+    task_rows = torch.tensor(domain.task_rows(tasks), dtype=torch.long)
+    numbers = torch.tensor([task.index for task in domain.tasks.values()])[task_rows]
     batch, n = scene.present.shape
     # Token k = object token k (a fixed slot per class), token n = the agent; each carries its
     # row of distances to every other token and a one-hot of which token it is.
     rows = torch.cat([scene.objects, scene.objects.new_zeros(batch, 1, scene.objects.shape[-1])], 1)
     identity = torch.eye(n + 1).expand(batch, n + 1, n + 1)
     mask = torch.cat([scene.present, scene.present.new_ones(batch, 1)], dim=1)
-    # The task's row in the domain's task order: what the graph tables are indexed by.
-    rows_of = {name: r for r, name in enumerate(domain.task_names)}
     return {
-        "task_row": torch.tensor([rows_of[t] for t in tasks], dtype=torch.long),
+        "task_row": task_rows,  # what the graph tables are indexed by
         "image": scene.image,
         "task": task_one_hot(numbers, domain.n_tasks),
         "objects": torch.cat([rows, scene.distances, identity], dim=-1),

@@ -1,0 +1,55 @@
+"""The registry of model kinds and decoders (ml.models) is the one list the API, the CLI and
+the checkpoints read."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from typing import get_args
+
+import pytest
+
+from app.schemas import Decoder, ModelKind
+from ml.models import DECODERS, KINDS, SERVED_KINDS, build_model, kind_info, model_kind
+
+
+def test_the_api_literals_are_the_registry() -> None:
+    assert get_args(Decoder) == tuple(DECODERS)
+    assert set(get_args(ModelKind)) == set(SERVED_KINDS)
+
+
+def test_every_decoder_runs_a_served_family() -> None:
+    assert set(DECODERS.values()) <= set(SERVED_KINDS)
+    for kind in SERVED_KINDS:
+        assert kind_info(kind).family == kind
+
+
+@pytest.mark.parametrize("kind", list(KINDS))
+def test_every_kind_builds_with_its_default_config_and_names_itself(kind: str) -> None:
+    from ml.household import load_household
+
+    info = kind_info(kind)
+    config = info.config_class()()
+    if kind in ("mlp", "joint", "nn"):  # the paper's comparisons exist in its config only
+        config = info.config_class().paper()
+    model = build_model(kind, config, load_household(), seed=0)
+    assert model_kind(model) == kind
+
+
+def test_an_unknown_kind_is_named_with_the_known_ones() -> None:
+    with pytest.raises(ValueError, match=r"unknown model kind 'gpt'; kinds: aog_lstm, action_lstm"):
+        kind_info("gpt")
+
+
+def test_a_config_of_another_model_is_refused() -> None:
+    from ml.household import load_household
+    from ml.models.aog_lstm import AOGLSTMConfig
+
+    with pytest.raises(ValueError, match="action_lstm model takes a ActionLSTMConfig"):
+        build_model("action_lstm", AOGLSTMConfig(), load_household())
+
+
+def test_reading_the_registry_loads_no_torch() -> None:
+    code = "import sys, ml.models; print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
