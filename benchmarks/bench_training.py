@@ -5,8 +5,8 @@ accuracy checked, sample generation's samples/s, and seconds per Action-LSTM epo
         [--pipeline-repeats 1] [--generation-items 10000] [--save DIR] [--json OUT.json]
 
 What it does, on the benchmark of `ml.household.dataset.build_benchmark(seed)` (no images; or
-`--data DIR`), with the product configuration ("ours" of ml/household/benchmark/run.py: the AOG-LSTM schedule of
-`aogplan bench`, the Action-LSTM with the curriculum):
+`--data DIR`), with the product configuration ("ours" of ml/household/benchmark/run.py: the
+AOG-LSTM schedule of `aogplan bench`, the Action-LSTM with the curriculum):
 1. the full pipeline, through the method's API (what the service's jobs call): AOG-LSTM on the
    215 annotations -> generation on the 2,600-item pool -> Action-LSTM on annotated +
    generated plans with the curriculum, model selection on val; wall time per stage. Then the
@@ -79,7 +79,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def configs(quick: bool) -> tuple[Any, Any]:
-    """The product configuration's AOG-LSTM and Action-LSTM (ml/household/benchmark/run.py, "ours")."""
+    """The product configuration's AOG-LSTM and Action-LSTM ("ours" of `aogplan bench`)."""
     from ml.household.benchmark.run import FULL, QUICK, action_config, aog_config
 
     schedule = QUICK if quick else FULL

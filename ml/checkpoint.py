@@ -26,7 +26,7 @@ import torch
 
 from ml.domain.domain import Domain
 from ml.encode.plans import ModelSpec
-from ml.models import KINDS, build_model, kind_info, model_kind
+from ml.models import KINDS, build_model, kind_info, legacy_kind, model_kind
 
 FORMAT = 1
 
@@ -103,11 +103,22 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
             f"{path}: not an aogplan checkpoint of format {FORMAT} "
             f"(found format {payload.get('format') if isinstance(payload, dict) else None!r})"
         )
+    _migrate(payload)
     if payload.get("kind") not in KINDS:
         raise CheckpointError(
             f"{path}: unknown model kind {payload.get('kind')!r}; kinds: {', '.join(KINDS)}"
         )
     return payload
+
+
+def _migrate(payload: dict[str, Any]) -> None:
+    """Files saved before the kinds named the architecture say it in config["variant"]
+    (paper or ours) beside a family-wide kind: read them as the kind it names now."""
+    config = payload.get("config")
+    if isinstance(config, dict) and "variant" in config and isinstance(payload.get("kind"), str):
+        variant = config.pop("variant")
+        with contextlib.suppress(ValueError):  # an unknown pair is refused below by kind
+            payload["kind"] = legacy_kind(payload["kind"], variant)
 
 
 def load_checkpoint(path: str | os.PathLike, domain: Any = None) -> Any:

@@ -1,6 +1,6 @@
 """Decoding atomic-action sequences from a step model: greedy (the paper) and AOG-constrained.
 
-Every sequence model here (Action-LSTM, RNN, MLP, the joint variant) exposes the same step
+Every sequence model here (Action-LSTM, RNN, MLP, the joint ablation) exposes the same step
 interface, so one decoder serves them all:
 
     state = model.begin(features)                      # features: the batch of (task, scene)

@@ -23,7 +23,9 @@ from ml.domain.aog import AtomicAction
 from ml.domain.domain import Domain
 from ml.domain.scene import Scene
 from ml.encode.parse_states import COMPLETE
-from ml.models.aog_lstm import AOGLSTM, AOGLSTMEnsemble, encode_batch
+from ml.encode.parses import encode_batch
+from ml.models.aog_lstm import AOGLSTM
+from ml.models.ensemble import AOGLSTMEnsemble
 from ml.samples import GeneratedSample, PoolItem
 from ml.train.context import eval_mode, torch_threads
 

@@ -26,7 +26,7 @@ from ml.domain.scene import Scene
 from ml.encode.plans import encode_features
 from ml.encode.scenes import SceneEncoder
 from ml.generate import generate_samples
-from ml.models import check_decoder, model_kind
+from ml.models import check_decoder, family, model_kind
 from ml.samples import PoolItem
 from ml.train.context import eval_mode, torch_threads
 
@@ -59,7 +59,7 @@ class Planner:
     @classmethod
     def for_model(cls, domain: Any, model: Any) -> Planner:
         """A planner around one model of any kind (the AOG-LSTM goes in the aog slot)."""
-        if model_kind(model) == "aog_lstm":
+        if family(model_kind(model)) == "aog_lstm":
             return cls(domain, aog_model=model)
         return cls(domain, action_model=model)
 

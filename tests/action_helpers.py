@@ -7,19 +7,12 @@ import functools
 
 from ml.household import load_household
 from ml.household.dataset import build_samples
-from ml.models.action_lstm import ActionLSTMConfig
+from ml.models import kinds_of
+from ml.models.config import ActionLSTMConfig
 from ml.samples import PlanSample
 
-# Every sequence model kind and the variants it exists in.
-MODEL_CASES = [
-    ("action_lstm", "paper"),
-    ("action_lstm", "ours"),
-    ("rnn", "paper"),
-    ("rnn", "ours"),
-    ("mlp", "paper"),
-    ("joint", "paper"),
-    ("nn", "paper"),
-]
+# Every sequence model kind.
+MODEL_CASES = kinds_of("action_lstm")
 
 
 def domain():  # type: ignore[no-untyped-def]
@@ -32,9 +25,8 @@ def splits(seed: int = 0) -> dict[str, list[PlanSample]]:
     return {name: [s.plan_sample() for s in rows] for name, rows in built.items()}
 
 
-def tiny_config(variant: str = "paper", **overrides) -> ActionLSTMConfig:  # type: ignore[no-untyped-def]
+def tiny_config(**overrides) -> ActionLSTMConfig:  # type: ignore[no-untyped-def]
     base = dict(
-        variant=variant,
         hidden=32,
         feature_hidden=16,
         object_hidden=16,

@@ -61,7 +61,7 @@ def tiny_config(config_class: Any, **wanted: Any) -> dict[str, Any]:
 
 
 def tiny_aog_config() -> dict[str, Any]:
-    from ml.models.aog_lstm import AOGLSTMConfig
+    from ml.models.config import AOGLSTMConfig
 
     return tiny_config(
         AOGLSTMConfig, hidden=16, feature_hidden=16, object_hidden=8, scorer_hidden=16, epochs=2,
@@ -70,20 +70,22 @@ def tiny_aog_config() -> dict[str, Any]:
 
 
 def tiny_action_config() -> dict[str, Any]:
-    from ml.models.action_lstm import ActionLSTMConfig
+    from ml.models.config import ActionLSTMConfig
 
-    # The paper's variant: its two heads are what `infeasible=True` biases.
-    return tiny_config(
-        ActionLSTMConfig, variant="paper", hidden=16, feature_hidden=16, epochs=2, eval_every=1
-    )
+    # The paper's Action-LSTM: its two heads are what `infeasible=True` biases. A job reads
+    # `variant` as the kind, as configs said it before the kinds named the architecture.
+    config = tiny_config(ActionLSTMConfig, hidden=16, feature_hidden=16, epochs=2, eval_every=1)
+    return {"variant": "paper", **config}
 
 
 def tiny_action_lstm(domain: Any, *, seed: int = 0, infeasible: bool = False) -> Any:
     from ml.encode.plans import model_spec
-    from ml.models.action_lstm import ActionLSTM, ActionLSTMConfig
+    from ml.models.action_lstm import ActionLSTM
+    from ml.models.config import ActionLSTMConfig
 
     torch.manual_seed(seed)
-    model = ActionLSTM(ActionLSTMConfig(**tiny_action_config()), model_spec(domain))
+    config = {k: v for k, v in tiny_action_config().items() if k != "variant"}
+    model = ActionLSTM(ActionLSTMConfig(**config), model_spec(domain))
     if infeasible:
         with torch.no_grad():
             model.action_head.bias[model.spec.action_tokens.index("task_fail")] += 50.0
@@ -92,9 +94,10 @@ def tiny_action_lstm(domain: Any, *, seed: int = 0, infeasible: bool = False) ->
 
 
 def tiny_aog_lstm(domain: Any, *, seed: int = 0) -> Any:
-    from ml.models.aog_lstm import AOGLSTMConfig, build_aog_lstm
+    from ml.models import build_model
+    from ml.models.config import AOGLSTMConfig
 
-    return build_aog_lstm(AOGLSTMConfig(**tiny_aog_config()), domain, seed=seed)
+    return build_model("aog_lstm_ours", AOGLSTMConfig(**tiny_aog_config()), domain, seed=seed)
 
 
 def register_model(

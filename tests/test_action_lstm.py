@@ -9,7 +9,9 @@ from action_helpers import domain, splits, tiny_config
 from ml.decode import compile_domain
 from ml.encode.plans import IGNORE, encode_features, encode_plans, model_spec
 from ml.encode.scenes import SceneEncoder
-from ml.models.action_lstm import ActionLSTM, ActionLSTMConfig
+from ml.models import build_model
+from ml.models.action_lstm_ours import ActionLSTMOurs
+from ml.models.config import ActionLSTMConfig
 from ml.train.action_lstm import EncodedSet
 
 
@@ -22,19 +24,18 @@ def _batch(n: int = 6):  # type: ignore[no-untyped-def]
 
 
 def test_config_rejects_bad_values_by_name() -> None:
-    with pytest.raises(ValueError, match="variant 'big'.*paper, ours"):
-        ActionLSTMConfig(variant="big")
-    with pytest.raises(ValueError, match="hidden 0"):
+    with pytest.raises(ValueError, match="optimizer='big': allowed: sgd, adam"):
+        ActionLSTMConfig(optimizer="big")
+    with pytest.raises(ValueError, match=r"ActionLSTMConfig.hidden=0: must be >= 1"):
         ActionLSTMConfig(hidden=0)
     with pytest.raises(ValueError, match="unknown fields colour"):
         ActionLSTMConfig.from_dict({"colour": "red"})
-    config = ActionLSTMConfig(variant="ours", hidden=64)
+    config = ActionLSTMConfig(hidden=64)
     assert ActionLSTMConfig.from_dict(config.to_dict()) == config
 
 
 def test_paper_config_and_our_defaults() -> None:
     config = ActionLSTMConfig.paper()
-    assert config.variant == "paper"
     assert (config.hidden, config.feature_hidden, config.batch_size) == (512, 256, 40)
     assert (config.optimizer, config.lr, config.momentum, config.weight_decay) == (
         "sgd",
@@ -45,18 +46,18 @@ def test_paper_config_and_our_defaults() -> None:
     assert (config.tau_start, config.tau_step, config.curriculum_k) == (0.2, 0.2, 100)
     assert ActionLSTMConfig.paper(epochs=7).epochs == 7
     ours = ActionLSTMConfig()
-    assert (ours.variant, ours.select_decoder) == ("ours", "constrained")
+    assert (ours.optimizer, ours.select_decoder) == ("adam", "constrained")
 
 
-@pytest.mark.parametrize("variant", ["paper", "ours"])
-def test_shapes(variant: str) -> None:
+@pytest.mark.parametrize("kind", ["action_lstm", "action_lstm_ours"])
+def test_shapes(kind: str) -> None:
     d, spec, data, (inputs, targets) = _batch()
-    model = ActionLSTM(tiny_config(variant), spec, d)
+    model = build_model(kind, tiny_config(), d, spec=spec)
     logits, loss = model(inputs, targets)
     batch, steps = inputs["prev_action"].shape
     assert logits[0].shape == (batch, steps, spec.n_actions + 1)  # + stop
     assert logits[1].shape == (batch, steps, spec.n_objects + 1)
-    if variant == "ours":  # one score per AOG atomic action, + stop
+    if kind == "action_lstm_ours":  # one score per AOG atomic action, + stop
         assert logits[2].shape == (batch, steps, len(spec.atomic_actions) + 1)
     assert loss.ndim == 0 and torch.isfinite(loss)
     state = model.begin({k: v for k, v in inputs.items() if k in data.features})
@@ -64,12 +65,12 @@ def test_shapes(variant: str) -> None:
     assert scores.shape == (batch, spec.n_actions * spec.n_objects + 1)
 
 
-@pytest.mark.parametrize("variant", ["paper", "ours"])
-def test_teacher_forcing_equals_stepping(variant: str) -> None:
+@pytest.mark.parametrize("kind", ["action_lstm", "action_lstm_ours"])
+def test_teacher_forcing_equals_stepping(kind: str) -> None:
     """forward() over a whole plan and step() one token at a time compute the same model."""
     d, spec, data, (inputs, targets) = _batch()
     torch.manual_seed(0)
-    model = ActionLSTM(tiny_config(variant), spec, d).eval()
+    model = build_model(kind, tiny_config(), d, spec=spec).eval()
     logits, _ = model(inputs, targets)
     features = {k: v for k, v in inputs.items() if k in data.features}
     state = model.begin(features)
@@ -87,7 +88,7 @@ def test_teacher_forcing_equals_stepping(variant: str) -> None:
         )
         ids = data.target_ids[:, t].clamp(max=automaton.next_state.shape[1] - 1)
         states = torch.where(states >= 0, automaton.next_state[states.clamp(min=0), ids], states)
-        if variant == "paper":
+        if kind == "action_lstm":
             from ml.models.action_lstm import factored_scores
 
             expected = factored_scores(logits[0][:, t], logits[1][:, t])
@@ -100,7 +101,7 @@ def test_teacher_forcing_equals_stepping(variant: str) -> None:
 
 def test_padding_does_not_change_the_loss() -> None:
     d, spec, data, (inputs, targets) = _batch()
-    model = ActionLSTM(tiny_config("ours"), spec, d).eval()
+    model = ActionLSTMOurs(tiny_config(), spec, d).eval()
     _, loss = model(inputs, targets)
     # Scribble over the inputs after each plan's end: the masked loss must not move.
     scribbled = dict(inputs)
@@ -141,11 +142,11 @@ def test_ours_features_carry_the_relations() -> None:
         encode_features(d, SceneEncoder(d.vocabulary), ["nope"], [sample.scene])
 
 
-@pytest.mark.parametrize("variant", ["paper", "ours"])
-def test_every_parameter_learns_from_the_loss(variant: str) -> None:
+@pytest.mark.parametrize("kind", ["action_lstm", "action_lstm_ours"])
+def test_every_parameter_learns_from_the_loss(kind: str) -> None:
     """A module the loss never reaches (say, a feature wired to nothing) is a silent bug."""
     d, spec, data, (inputs, targets) = _batch(12)
-    model = ActionLSTM(tiny_config(variant), spec, d)
+    model = build_model(kind, tiny_config(), d, spec=spec)
     _, loss = model(inputs, targets)
     loss.backward()
     assert [n for n, p in model.named_parameters() if p.grad is None] == []
@@ -153,7 +154,7 @@ def test_every_parameter_learns_from_the_loss(variant: str) -> None:
 
 def test_feasibility_speaks_against_task_fail_only() -> None:
     d, spec, data, (inputs, targets) = _batch(4)
-    model = ActionLSTM(tiny_config("ours"), spec, d).eval()
+    model = ActionLSTMOurs(tiny_config(), spec, d).eval()
     logits, _ = model(inputs, targets)
     with torch.no_grad():
         model.fail_weight[1] += 5.0  # the bias against task_fail
@@ -190,6 +191,7 @@ def test_callbacks_report_progress_and_cancel() -> None:
             tiny_config(epochs=5),
             seed=0,
             callbacks=recorder,
+            kind="action_lstm",
         )
     assert recorder.epochs == [(0, 5), (1, 5)]
     assert err.value.epoch == 2

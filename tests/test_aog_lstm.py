@@ -9,25 +9,23 @@ import torch
 from aog_helpers import household_split, tiny_domain
 
 from ml.domain.errors import ChoiceError
+from ml.encode.parses import encode_batch
+from ml.encode.plans import IGNORE
 from ml.household import load_household
-from ml.models.aog_lstm import (
-    AOGLSTM,
-    IGNORE,
-    AOGLSTMConfig,
-    AOGLSTMEnsemble,
-    build_aog_lstm,
-    encode_batch,
-)
+from ml.models import build_model
+from ml.models.aog_lstm import AOGLSTM
+from ml.models.config import AOGLSTMConfig
+from ml.models.ensemble import AOGLSTMEnsemble
 from ml.samples import AnnotatedSample
 from ml.train.aog_lstm import aog_metrics, train_aog_lstm
 from ml.train.loop import TrainingCancelled
 
-VARIANTS = ["paper", "ours"]
+KINDS = ["aog_lstm", "aog_lstm_ours"]
 SMALL = dict(hidden=32, feature_hidden=32)
 
 
-def _config(variant: str, **kw) -> AOGLSTMConfig:
-    if variant == "paper":
+def _config(kind: str, **kw) -> AOGLSTMConfig:
+    if kind == "aog_lstm":
         return AOGLSTMConfig.paper(**{**SMALL, **kw})
     return AOGLSTMConfig(**{**SMALL, **kw})
 
@@ -35,7 +33,6 @@ def _config(variant: str, **kw) -> AOGLSTMConfig:
 @pytest.mark.parametrize(
     ("field", "value"),
     [
-        ("variant", "transformer"),
         ("optimizer", "rmsprop"),
         ("epochs", 0),
         ("hidden", -3),
@@ -59,29 +56,24 @@ def test_unknown_config_fields_are_named():
 
 def test_the_paper_config_is_the_papers_schedule():
     config = AOGLSTMConfig.paper()
-    assert (config.variant, config.optimizer, config.lr, config.batch_size) == (
-        "paper",
-        "sgd",
-        0.1,
-        40,
-    )
+    assert (config.optimizer, config.lr, config.batch_size) == ("sgd", 0.1, 40)
     assert (config.hidden, config.feature_hidden, config.momentum) == (256, 256, 0.9)
     assert config.weight_decay == 5e-4
 
 
 @pytest.mark.parametrize(
-    ("variant", "options"),
+    ("kind", "options"),
     [
-        ("paper", {}),
-        ("ours", {}),
-        ("ours", {"lstm_in_scorer": True}),
-        ("ours", {"scorer_hidden": 8}),
+        ("aog_lstm", {}),
+        ("aog_lstm_ours", {}),
+        ("aog_lstm_ours", {"lstm_in_scorer": True}),
+        ("aog_lstm_ours", {"scorer_hidden": 8}),
     ],
 )
-def test_forward_shapes_and_loss(variant, options):
+def test_forward_shapes_and_loss(kind, options):
     domain = load_household()
     samples = household_split(2, 0)[:10]
-    model = build_aog_lstm(_config(variant, **options), domain, seed=0)
+    model = build_model(kind, _config(kind, **options), domain, seed=0)
     batch, targets = encode_batch(
         model.codec,
         [s.task for s in samples],
@@ -101,11 +93,11 @@ def test_forward_shapes_and_loss(variant, options):
     loss.backward()
 
 
-@pytest.mark.parametrize("variant", VARIANTS)
-def test_an_or_node_never_gets_probability_on_a_branch_it_lacks(variant, tmp_path):
+@pytest.mark.parametrize("kind", KINDS)
+def test_an_or_node_never_gets_probability_on_a_branch_it_lacks(kind, tmp_path):
     domain = tiny_domain(tmp_path / "tiny")
     fill, grab = domain.task("fill").aog, domain.task("grab").aog
-    model = build_aog_lstm(_config(variant), domain, seed=0)
+    model = build_model(kind, _config(kind), domain, seed=0)
     assert model.max_branches == 3
     scene = household_free_scene(domain)
     # fill: root (2), Reach(cup) (2), the 3-way source choice; grab: root, Reach(cup)
@@ -154,7 +146,7 @@ def test_bad_samples_are_refused_with_the_reason():
 def test_an_ensemble_averages_its_members_distributions():
     domain = load_household()
     samples = household_split(1, 0)[:6]
-    model = build_aog_lstm(_config("ours", ensemble=3), domain, seed=0)
+    model = build_model("aog_lstm_ours", _config("aog_lstm_ours", ensemble=3), domain, seed=0)
     assert isinstance(model, AOGLSTMEnsemble) and len(model.members) == 3
     batch, targets = encode_batch(
         model.codec,
@@ -183,18 +175,22 @@ def test_training_reports_every_epoch_and_can_be_cancelled():
     domain = load_household()
     train, val = household_split(2, 0), household_split(1, 1)
     recorder = _Recorder()
-    train_aog_lstm(domain, train, val, _config("ours", epochs=3), seed=0, callbacks=recorder)
+    train_aog_lstm(
+        domain, train, val, _config("aog_lstm_ours", epochs=3), seed=0, callbacks=recorder
+    )
     assert [(e, t) for e, t, _ in recorder.epochs] == [(1, 3), (2, 3), (3, 3)]
     stopper = _Recorder(stop_after=2)
     with pytest.raises(TrainingCancelled) as info:
-        train_aog_lstm(domain, train, val, _config("ours", epochs=10), seed=0, callbacks=stopper)
+        train_aog_lstm(
+            domain, train, val, _config("aog_lstm_ours", epochs=10), seed=0, callbacks=stopper
+        )
     assert info.value.epoch == 3 and len(stopper.epochs) == 2
 
 
 def test_the_same_seed_trains_the_same_model():
     domain = load_household()
     train = household_split(2, 0)
-    config = _config("ours", epochs=3)
+    config = _config("aog_lstm_ours", epochs=3)
     a = train_aog_lstm(domain, train, (), config, seed=7).model
     b = train_aog_lstm(domain, train, (), config, seed=7).model
     c = train_aog_lstm(domain, train, (), config, seed=8).model

@@ -10,24 +10,26 @@ from action_helpers import MODEL_CASES, domain, splits, tiny_config
 from ml.domain.scene import image_features
 from ml.encode.plans import model_spec
 from ml.models import build_model
-from ml.models.action_lstm import ActionLSTMConfig
-from ml.models.baselines import JointActionLSTM, MLPBaseline, RNNBaseline
+from ml.models.config import ActionLSTMConfig
+from ml.models.joint import JointActionLSTM
+from ml.models.mlp import MLPBaseline
+from ml.models.rnn import RNNBaseline
 from ml.planner import Planner
 from ml.train.action_lstm import EncodedSet, train_action_lstm
 
 
-@pytest.mark.parametrize(("kind", "variant"), MODEL_CASES)
-def test_every_model_builds_with_defaults(kind: str, variant: str) -> None:
-    model = build_model(kind, ActionLSTMConfig(variant=variant), domain())
+@pytest.mark.parametrize("kind", MODEL_CASES)
+def test_every_model_builds_with_defaults(kind: str) -> None:
+    model = build_model(kind, ActionLSTMConfig(), domain())
     assert model.kind == kind
     if kind != "nn":
         assert sum(p.numel() for p in model.parameters()) > 0
 
 
 @pytest.mark.parametrize("kind", ["mlp", "joint", "nn"])
-def test_paper_only_baselines_refuse_ours(kind: str) -> None:
-    with pytest.raises(ValueError, match="paper's variant only"):
-        build_model(kind, ActionLSTMConfig(variant="ours"), domain())
+def test_the_papers_baselines_exist_in_its_version_only(kind: str) -> None:
+    with pytest.raises(ValueError, match=f"unknown model kind '{kind}_ours'"):
+        build_model(f"{kind}_ours", ActionLSTMConfig(), domain())
 
 
 def test_unknown_kind_is_named() -> None:

@@ -11,7 +11,7 @@ from action_helpers import MODEL_CASES, domain, splits, tiny_config
 
 from ml.checkpoint import CheckpointError, load_checkpoint, read_checkpoint, save_checkpoint
 from ml.domain.domain import Domain
-from ml.models.aog_lstm import AOGLSTMConfig
+from ml.models.config import AOGLSTMConfig
 from ml.planner import Planner
 from ml.train.action_lstm import train_action_lstm
 from ml.train.aog_lstm import train_aog_lstm
@@ -23,9 +23,9 @@ def _items(n: int = 12) -> list:
     ]
 
 
-def _trained(kind: str, variant: str):  # type: ignore[no-untyped-def]
+def _trained(kind: str):  # type: ignore[no-untyped-def]
     data = splits()
-    config = tiny_config(variant, epochs=1)
+    config = tiny_config(epochs=1)
     return train_action_lstm(
         domain(), data["train"][:40], [], data["val"][:8], config, seed=0, kind=kind
     ).model
@@ -36,9 +36,9 @@ def _plans(model, decoder: str) -> list:  # type: ignore[no-untyped-def]
     return [(r.feasible, [(str(a), round(p, 6)) for a, p in r.steps]) for r in results]
 
 
-@pytest.mark.parametrize(("kind", "variant"), MODEL_CASES)
-def test_save_then_load_gives_identical_outputs(kind: str, variant: str, tmp_path: Path) -> None:
-    model = _trained(kind, variant)
+@pytest.mark.parametrize("kind", MODEL_CASES)
+def test_save_then_load_gives_identical_outputs(kind: str, tmp_path: Path) -> None:
+    model = _trained(kind)
     path = tmp_path / "model.pt"
     digest = save_checkpoint(path, model, domain=domain(), step=7, metrics={"acc": 0.5})
     assert digest == hashlib.sha256(path.read_bytes()).hexdigest()
@@ -49,8 +49,8 @@ def test_save_then_load_gives_identical_outputs(kind: str, variant: str, tmp_pat
         assert _plans(loaded, decoder) == _plans(model, decoder)
 
 
-@pytest.mark.parametrize("variant", ["paper", "ours"])
-def test_aog_lstm_round_trip(variant: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize("kind", ["aog_lstm", "aog_lstm_ours"])
+def test_aog_lstm_round_trip(kind: str, tmp_path: Path) -> None:
     data = splits()
     annotated = [domain().tasks[s.task].aog.choices_for_plan(s.plan) for s in data["train"][:30]]
     from ml.samples import AnnotatedSample
@@ -59,15 +59,15 @@ def test_aog_lstm_round_trip(variant: str, tmp_path: Path) -> None:
         AnnotatedSample(s.task, s.scene, tuple(c))
         for s, c in zip(data["train"][:30], annotated, strict=True)
     ]
-    config = AOGLSTMConfig(variant=variant, epochs=1, hidden=16, feature_hidden=16)
-    model = train_aog_lstm(domain(), samples, [], config, seed=0).model
+    config = AOGLSTMConfig(epochs=1, hidden=16, feature_hidden=16)
+    model = train_aog_lstm(domain(), samples, [], config, seed=0, kind=kind).model
     save_checkpoint(tmp_path / "aog.pt", model, domain=domain(), step=1, metrics={})
     loaded = load_checkpoint(tmp_path / "aog.pt", domain())
     assert _plans(loaded, "aog") == _plans(model, "aog")
 
 
 def test_refuses_a_domain_with_another_hash(tmp_path: Path) -> None:
-    model = _trained("action_lstm", "paper")
+    model = _trained("action_lstm")
     save_checkpoint(tmp_path / "m.pt", model, domain=domain(), step=0, metrics={})
     data = domain().to_dict()
     data["tasks"][0]["title"] = "a different first task"
@@ -79,19 +79,19 @@ def test_refuses_a_domain_with_another_hash(tmp_path: Path) -> None:
 
 
 def test_rebuilds_from_the_file_alone(tmp_path: Path) -> None:
-    model = _trained("action_lstm", "ours")
+    model = _trained("action_lstm_ours")
     save_checkpoint(tmp_path / "m.pt", model, domain=domain(), step=3, metrics={})
     payload = read_checkpoint(tmp_path / "m.pt")
     assert {"kind", "config", "spec", "vocabulary", "domain_hash", "state_dict", "step"} <= set(
         payload
     )
-    assert payload["kind"] == "action_lstm" and payload["config"]["variant"] == "ours"
+    assert payload["kind"] == "action_lstm_ours" and "variant" not in payload["config"]
     loaded = load_checkpoint(tmp_path / "m.pt")  # no domain given: the stored one
     assert _plans(loaded, "constrained") == _plans(model, "constrained")
 
 
 def test_write_is_atomic_and_leaves_no_temporary_files(tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
-    model = _trained("mlp", "paper")
+    model = _trained("mlp")
     path = tmp_path / "m.pt"
     save_checkpoint(path, model, domain=domain(), step=0, metrics={})
     before = path.read_bytes()

@@ -54,8 +54,12 @@ def test_trainer_sees_the_curriculum_samples_per_epoch() -> None:
         for s, u in zip(data["val"][:30], [0.1] * 10 + [0.3] * 10 + [0.6] * 10, strict=True)
     ]
     config = tiny_config(epochs=4, curriculum_k=2, eval_every=4)
-    result = train_action_lstm(domain(), annotated, generated, data["val"][:8], config, seed=0)
+    result = train_action_lstm(
+        domain(), annotated, generated, data["val"][:8], config, seed=0, kind="action_lstm"
+    )
     assert [h["n_samples"] for h in result.history] == [30, 30, 40, 40]
     no_cl = tiny_config(epochs=2, curriculum=False, eval_every=2)
-    result = train_action_lstm(domain(), annotated, generated, data["val"][:8], no_cl, seed=0)
+    result = train_action_lstm(
+        domain(), annotated, generated, data["val"][:8], no_cl, seed=0, kind="action_lstm"
+    )
     assert [h["n_samples"] for h in result.history] == [50, 50]

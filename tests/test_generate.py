@@ -9,9 +9,11 @@ import pytest
 import torch
 from aog_helpers import household_split, tiny_domain
 
+from ml.encode.parses import encode_batch
 from ml.generate import entropy, generate_samples, predict_parses
 from ml.household import load_household
-from ml.models.aog_lstm import AOGLSTMConfig, build_aog_lstm, encode_batch
+from ml.models import build_model
+from ml.models.config import AOGLSTMConfig
 from ml.samples import PoolItem
 from ml.train.aog_lstm import train_aog_lstm
 
@@ -71,17 +73,16 @@ def test_the_batch_size_does_not_change_the_samples(trained):
 
 
 @pytest.mark.parametrize(
-    ("variant", "options"), [("paper", {}), ("ours", {}), ("ours", {"lstm_in_scorer": True})]
+    ("kind", "options"),
+    [("aog_lstm", {}), ("aog_lstm_ours", {}), ("aog_lstm_ours", {"lstm_in_scorer": True})],
 )
-def test_step_by_step_decoding_matches_teacher_forcing_on_its_own_choices(
-    variant, options, tmp_path
-):
+def test_step_by_step_decoding_matches_teacher_forcing_on_its_own_choices(kind, options, tmp_path):
     """The incremental decoder (one or-node a step, states looked up) and the teacher-forced
     forward pass must be the same function: fed the decoder's choices, forward reproduces
     its distributions. Checked on a domain with a 3-way or-node too."""
     for domain in (load_household(), tiny_domain(tmp_path / "tiny")):
-        config = AOGLSTMConfig(variant=variant, **SMALL, **options)
-        model = build_aog_lstm(config, domain, seed=3).eval()
+        config = AOGLSTMConfig(**SMALL, **options)
+        model = build_model(kind, config, domain, seed=3).eval()
         scene_source = household_split(1, 7)
         tasks = [domain.task_names[i % len(domain.task_names)] for i in range(len(scene_source))]
         scenes = [s.scene for s in scene_source]

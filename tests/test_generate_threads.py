@@ -9,14 +9,16 @@ from aog_helpers import household_split
 
 from ml.generate import generate_samples
 from ml.household import load_household
-from ml.models.aog_lstm import AOGLSTMConfig, build_aog_lstm
+from ml.models import build_model
+from ml.models.config import AOGLSTMConfig
 from ml.samples import PoolItem
 
 
 @pytest.fixture(scope="module")
 def model_and_pool():
     domain = load_household()
-    model = build_aog_lstm(AOGLSTMConfig(hidden=16, feature_hidden=16), domain, seed=0)
+    config = AOGLSTMConfig(hidden=16, feature_hidden=16)
+    model = build_model("aog_lstm_ours", config, domain, seed=0)
     pool = [
         PoolItem(s.task, s.scene, sample_id=str(i)) for i, s in enumerate(household_split(1, 3))
     ]

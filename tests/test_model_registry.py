@@ -28,22 +28,19 @@ def test_every_decoder_runs_a_served_family() -> None:
 def test_every_kind_builds_with_its_default_config_and_names_itself(kind: str) -> None:
     from ml.household import load_household
 
-    info = kind_info(kind)
-    config = info.config_class()()
-    if kind in ("mlp", "joint", "nn"):  # the paper's comparisons exist in its config only
-        config = info.config_class().paper()
-    model = build_model(kind, config, load_household(), seed=0)
+    model = build_model(kind, kind_info(kind).config_class()(), load_household(), seed=0)
     assert model_kind(model) == kind
 
 
 def test_an_unknown_kind_is_named_with_the_known_ones() -> None:
-    with pytest.raises(ValueError, match=r"unknown model kind 'gpt'; kinds: aog_lstm, action_lstm"):
+    known = r"kinds: aog_lstm, aog_lstm_ours, action_lstm, action_lstm_ours, rnn, "
+    with pytest.raises(ValueError, match=rf"unknown model kind 'gpt'; {known}"):
         kind_info("gpt")
 
 
 def test_a_config_of_another_model_is_refused() -> None:
     from ml.household import load_household
-    from ml.models.aog_lstm import AOGLSTMConfig
+    from ml.models.config import AOGLSTMConfig
 
     with pytest.raises(ValueError, match="action_lstm model takes a ActionLSTMConfig"):
         build_model("action_lstm", AOGLSTMConfig(), load_household())

@@ -9,7 +9,7 @@ from action_helpers import domain, splits, tiny_config
 
 from ml.domain.aog import TASK_FAIL_ACTION
 from ml.metrics import evaluate
-from ml.models.aog_lstm import AOGLSTMConfig
+from ml.models.config import AOGLSTMConfig
 from ml.planner import Planner
 from ml.samples import AnnotatedSample
 from ml.train.action_lstm import train_action_lstm
@@ -20,7 +20,7 @@ from ml.train.aog_lstm import train_aog_lstm
 def ours():  # type: ignore[no-untyped-def]
     data = splits()
     return train_action_lstm(
-        domain(), data["train"][:60], [], data["val"][:10], tiny_config("ours", epochs=2), seed=0
+        domain(), data["train"][:60], [], data["val"][:10], tiny_config(epochs=2), seed=0
     ).model
 
 
@@ -102,7 +102,6 @@ def test_fixed_seed_end_to_end_run_learns() -> None:
     nn = train_action_lstm(d, data["train"], kind="nn").model
     nn_acc = evaluate(nn, d, held_out, with_success=False)["sequence_accuracy"]
     config = tiny_config(
-        "ours",
         hidden=64,
         feature_hidden=32,
         object_hidden=32,

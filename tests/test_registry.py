@@ -27,10 +27,11 @@ REPO = Path(__file__).resolve().parent.parent
 def tiny_model():  # type: ignore[no-untyped-def]
     """An untrained AOG-LSTM: the registry does not care how good a model is."""
     from ml.household import load_household
-    from ml.models.aog_lstm import AOGLSTMConfig, build_aog_lstm
+    from ml.models import build_model
+    from ml.models.config import AOGLSTMConfig
 
     config = AOGLSTMConfig(hidden=8, feature_hidden=8, scorer_hidden=8)
-    return build_aog_lstm(config, load_household(), seed=0)
+    return build_model("aog_lstm_ours", config, load_household(), seed=0)
 
 
 def other_model(seed: int):  # type: ignore[no-untyped-def]
@@ -141,11 +142,12 @@ CRASH_SCRIPT = textwrap.dedent(
     from app.db import Database
     from app import registry
     from ml.household import load_household
-    from ml.models.aog_lstm import AOGLSTMConfig, build_aog_lstm
+    from ml.models.config import AOGLSTMConfig
+    from ml.models import build_model
 
     settings = Settings(data_dir=sys.argv[1], database_url=sys.argv[2], environment="test")
     config = AOGLSTMConfig(hidden=8, feature_hidden=8, scorer_hidden=8)
-    model = build_aog_lstm(config, load_household())
+    model = build_model("aog_lstm_ours", config, load_household())
     def die(path):
         print(path, flush=True)
         os.kill(os.getpid(), signal.SIGKILL)   # the checkpoint is on disk, its row is not

@@ -10,6 +10,7 @@ from app.db import Database
 from app.models import ModelVersion
 from app.registry import active_version, get_version, load_version_file
 from app.storage.errors import NotFound
+from ml.models import DEFAULT_KIND, kinds_of
 
 
 def build_config(config_class: type, overrides: dict[str, Any]) -> Any:
@@ -25,6 +26,21 @@ def build_config(config_class: type, overrides: dict[str, Any]) -> Any:
         return config_class(**overrides)
     except TypeError as exc:
         raise ValueError(f"{config_class.__name__}: {exc}") from None
+
+
+def model_kind_of(family: str, kind: str | None, overrides: dict[str, Any]) -> str:
+    """The registry kind a training job builds: `kind` (one of the family's kinds), or, as
+    configs said before the kinds named the architecture, `config.variant` ("paper" or
+    "ours", taken out of `overrides`); the family's default otherwise. ValueError naming the
+    allowed kinds."""
+    allowed = kinds_of(family)
+    variant = overrides.pop("variant", None)
+    if kind is None and variant is not None:
+        kind = family if variant == "paper" else f"{family}_{variant}"
+    kind = kind or DEFAULT_KIND[family]
+    if kind not in allowed:
+        raise ValueError(f"unknown {family} kind {kind!r}; allowed: {', '.join(allowed)}")
+    return kind
 
 
 def load_model(

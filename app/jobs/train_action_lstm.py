@@ -13,7 +13,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.jobs.common import build_config, model_ref
+from app.jobs.common import build_config, model_kind_of, model_ref
 from app.jobs.context import JobContext
 from app.jobs.data import training_data
 from app.registry import save_model
@@ -24,6 +24,9 @@ class Params(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     seed: int = 0
+    kind: str | None = Field(
+        default=None, description="the model kind to train (ml.models.KINDS); default: ours"
+    )
     config: dict[str, Any] = Field(default_factory=dict, description="ActionLSTMConfig fields")
     use_generated: bool = Field(default=True, description="False: annotations only")
     activate: bool = True
@@ -31,11 +34,13 @@ class Params(BaseModel):
 
 def run(ctx: JobContext, params: Params) -> dict[str, Any]:
     # Deferred: torch loads only in the process that runs this job, not with the job list.
-    from ml.models.action_lstm import ActionLSTMConfig
+    from ml.models.config import ActionLSTMConfig
     from ml.train.action_lstm import train_action_lstm
 
     started = time.perf_counter()
-    config = build_config(ActionLSTMConfig, params.config)
+    overrides = dict(params.config)
+    kind = model_kind_of("action_lstm", params.kind, overrides)
+    config = build_config(ActionLSTMConfig, overrides)
     with ctx.database.transaction(readonly=True) as session:
         domain = current_domain(session)
         data = training_data(session, domain, use_generated=params.use_generated)
@@ -55,6 +60,7 @@ def run(ctx: JobContext, params: Params) -> dict[str, Any]:
         config,
         seed=params.seed,
         callbacks=ctx.callbacks("train_action_lstm"),
+        kind=kind,
     )
     ctx.check_stop()
     version = save_model(

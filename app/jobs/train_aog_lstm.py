@@ -12,7 +12,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.jobs.common import build_config, model_ref
+from app.jobs.common import build_config, model_kind_of, model_ref
 from app.jobs.context import JobContext
 from app.jobs.data import training_data
 from app.registry import save_model
@@ -23,17 +23,22 @@ class Params(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     seed: int = 0
+    kind: str | None = Field(
+        default=None, description="the model kind to train (ml.models.KINDS); default: ours"
+    )
     config: dict[str, Any] = Field(default_factory=dict, description="AOGLSTMConfig fields")
     activate: bool = True
 
 
 def run(ctx: JobContext, params: Params) -> dict[str, Any]:
     # Deferred: torch loads only in the process that runs this job, not with the job list.
-    from ml.models.aog_lstm import AOGLSTMConfig
+    from ml.models.config import AOGLSTMConfig
     from ml.train.aog_lstm import train_aog_lstm
 
     started = time.perf_counter()
-    config = build_config(AOGLSTMConfig, params.config)
+    overrides = dict(params.config)
+    kind = model_kind_of("aog_lstm", params.kind, overrides)
+    config = build_config(AOGLSTMConfig, overrides)
     with ctx.database.transaction(readonly=True) as session:
         domain = current_domain(session)
         data = training_data(session, domain, use_generated=False)
@@ -54,6 +59,7 @@ def run(ctx: JobContext, params: Params) -> dict[str, Any]:
         config,
         seed=params.seed,
         callbacks=ctx.callbacks("train_aog_lstm"),
+        kind=kind,
     )
     ctx.check_stop()
     version = save_model(

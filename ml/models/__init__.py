@@ -1,13 +1,16 @@
 """The registry of model kinds and decoders: the one list every other part reads.
 
     from ml.models import KINDS, SERVED_KINDS, DECODERS, build_model, model_kind
-    model = build_model("action_lstm", ActionLSTMConfig(), domain, seed=0)
-    model_kind(model)  # "action_lstm": what a checkpoint stores and rebuilds from
+    model = build_model("action_lstm_ours", ActionLSTMConfig(), domain, seed=0)
+    model_kind(model)  # "action_lstm_ours": what a checkpoint stores and rebuilds from
 
-A kind is one architecture. Its family says what it predicts: "aog_lstm" (a branch at every
-or-node of the task's AOG) or "action_lstm" (the plan's atomic actions, one at a time; the
-baselines are of this family). The service stores and serves one model per family
-(`SERVED_KINDS`, a model version's kind); a decoder needs a model of one family (`DECODERS`).
+A kind is one architecture, in one file: "aog_lstm" and "action_lstm" are the paper's,
+"aog_lstm_ours" and "action_lstm_ours" ours, "rnn", "mlp", "joint" and "nn" the paper's
+baselines ("rnn_ours": the RNN on ours). Its family says what it predicts: "aog_lstm" (a
+branch at every or-node of the task's AOG) or "action_lstm" (the plan's atomic actions, one
+at a time). The service stores and serves one model per family (`SERVED_KINDS`, a model
+version's kind; it trains `DEFAULT_KIND`); a decoder needs a model of one family
+(`DECODERS`).
 
 Reading the names loads no torch: the web app and the CLI validate requests and arguments
 against them without importing the models; `build_model` imports the kind's module.
@@ -35,60 +38,71 @@ class Kind:
         return _load(self.config)
 
 
-_AOG = "ml.models.aog_lstm"
-_ACTION = "ml.models.action_lstm"
-_BASELINES = "ml.models.baselines"
+_AOG_CONFIG = "ml.models.config:AOGLSTMConfig"
+_ACTION_CONFIG = "ml.models.config:ActionLSTMConfig"
+
+
+def _aog(name: str, model: str, summary: str) -> Kind:
+    return Kind(name, "aog_lstm", model, _AOG_CONFIG, summary)
+
+
+def _action(name: str, model: str, summary: str) -> Kind:
+    return Kind(name, "action_lstm", model, _ACTION_CONFIG, summary)
+
 
 KINDS: dict[str, Kind] = {
     k.name: k
     for k in (
-        Kind(
+        _aog(
             "aog_lstm",
-            "aog_lstm",
-            f"{_AOG}:AOGLSTM",
-            f"{_AOG}:AOGLSTMConfig",
-            "the AOG-LSTM (eq. 1): a branch at every or-node",
+            "ml.models.aog_lstm:AOGLSTM",
+            "the paper's AOG-LSTM (eq. 1): an LSTM over the pruned graph, a softmax per or-node",
         ),
-        Kind(
-            "action_lstm",
-            "action_lstm",
-            f"{_ACTION}:ActionLSTM",
-            f"{_ACTION}:ActionLSTMConfig",
-            "the Action-LSTM (eq. 5): primitive action and object at every step",
+        _aog(
+            "aog_lstm_ours",
+            "ml.models.aog_lstm_ours:AOGLSTMOurs",
+            "ours: branches scored from leaf feasibility, distances and object states",
         ),
-        Kind(
+        _action(
+            "action_lstm",
+            "ml.models.action_lstm:ActionLSTM",
+            "the paper's Action-LSTM (eq. 5): primitive action and object at every step",
+        ),
+        _action(
+            "action_lstm_ours",
+            "ml.models.action_lstm_ours:ActionLSTMOurs",
+            "ours: the Action-LSTM with object tokens, a candidate scorer and AOG feasibility",
+        ),
+        _action(
             "rnn",
-            "action_lstm",
-            f"{_BASELINES}:RNNBaseline",
-            f"{_ACTION}:ActionLSTMConfig",
-            "baseline: the Action-LSTM with a plain tanh recurrent unit",
+            "ml.models.rnn:RNNBaseline",
+            "the paper's RNN baseline: its Action-LSTM with a plain tanh recurrent unit",
         ),
-        Kind(
+        _action(
+            "rnn_ours", "ml.models.rnn:RNNOurs", "our Action-LSTM with a plain tanh recurrent unit"
+        ),
+        _action(
             "mlp",
-            "action_lstm",
-            f"{_BASELINES}:MLPBaseline",
-            f"{_ACTION}:ActionLSTMConfig",
-            "baseline: two FC layers over task, image and the plan so far",
+            "ml.models.mlp:MLPBaseline",
+            "the paper's MLP baseline: two FC layers over task, image and the plan so far",
         ),
-        Kind(
+        _action(
             "joint",
-            "action_lstm",
-            f"{_BASELINES}:JointActionLSTM",
-            f"{_ACTION}:ActionLSTMConfig",
-            "ablation: one softmax over the AOGs' atomic actions instead of two heads",
+            "ml.models.joint:JointActionLSTM",
+            "the paper's ablation: one softmax over the AOGs' atomic actions, not two heads",
         ),
-        Kind(
+        _action(
             "nn",
-            "action_lstm",
-            f"{_BASELINES}:NearestNeighbour",
-            f"{_ACTION}:ActionLSTMConfig",
-            "baseline: the plan of the nearest training sample of the same task",
+            "ml.models.nearest:NearestNeighbour",
+            "the paper's NN baseline: the plan of the nearest training sample of the same task",
         ),
     )
 }
 
 # The families the service trains, stores and serves: a model version's kind.
 SERVED_KINDS: tuple[str, ...] = ("aog_lstm", "action_lstm")
+# The kind the service trains for each family.
+DEFAULT_KIND: dict[str, str] = {"aog_lstm": "aog_lstm_ours", "action_lstm": "action_lstm_ours"}
 # The decoders /plan offers, and the family of model each one runs.
 DECODERS: dict[str, str] = {
     "constrained": "action_lstm",
@@ -114,6 +128,20 @@ def kind_info(kind: str) -> Kind:
 
 def family(kind: str) -> str:
     return kind_info(kind).family
+
+
+def kinds_of(family_name: str) -> tuple[str, ...]:
+    """The kinds of one family, the paper's first."""
+    return tuple(k for k, info in KINDS.items() if info.family == family_name)
+
+
+def legacy_kind(kind: str, variant: str) -> str:
+    """The kind of a model saved with a `variant` in its config (paper or ours), before the
+    kinds named the architecture: ("action_lstm", "ours") -> "action_lstm_ours"."""
+    name = kind if variant == "paper" else f"{kind}_{variant}"
+    if name not in KINDS:
+        raise ValueError(f"no model kind for kind {kind!r} with variant {variant!r}")
+    return name
 
 
 def check_decoder(decoder: str) -> str:
@@ -146,9 +174,9 @@ def build_model(
             f"a {kind} model takes a {info.config_class().__name__}, got {type(config).__name__}"
         )
     if info.family == "aog_lstm":
-        from ml.models.aog_lstm import build_aog_lstm  # with torch; see the module docstring
+        from ml.models.ensemble import build_aog_lstm  # with torch; see the module docstring
 
-        return build_aog_lstm(config, domain, 0 if seed is None else seed)
+        return build_aog_lstm(info.model_class(), config, domain, 0 if seed is None else seed)
     import torch  # deferred with the models: reading the registry loads no torch
 
     from ml.encode.plans import model_spec

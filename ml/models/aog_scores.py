@@ -1,4 +1,4 @@
-"""The two scoring parts of the AOG-LSTM's "ours" variant (see ml.models.aog_lstm):
+"""The two scoring parts of our AOG-LSTM (ml.models.aog_lstm_ours):
 per-leaf feasibility in the scene, and per-branch scores at an or-node.
 
 Both are linear models over generic inputs (object states, distances, the AOG's structure),
@@ -17,7 +17,7 @@ from torch import nn
 from ml.encode.graphs import GraphTables
 
 if TYPE_CHECKING:
-    from ml.models.aog_lstm import AOGLSTMConfig
+    from ml.models.config import AOGLSTMConfig
 
 # The starting logit of "a leaf acting on an object the scene lacks can be done": sigmoid(-10)
 # ~ 5e-5, i.e. "it cannot", in any domain (a plan step needs its object). A prior, learnt from
@@ -26,7 +26,7 @@ ABSENT_PRIOR = -10.0
 
 
 class LeafFeasibility(nn.Module):
-    """ "ours": the log-odds that each leaf of the task's graph can be carried out in the scene.
+    """The log-odds that each leaf of the task's graph can be carried out in the scene.
 
     A logistic model per atomic action over its object's state (present + attribute one-hots)
     and the atomic actions that precede the leaf in the graph (a step may be made possible by
@@ -96,7 +96,7 @@ class LeafFeasibility(nn.Module):
 
 
 class BranchScorer(nn.Module):
-    """ "ours": one score per branch, linear in what the branch is about, by kind of branch.
+    """One score per branch, linear in what the branch is about, by kind of branch.
 
     Kinds: a single leaf (one kind per primitive action: every `move_to` branch is scored
     alike, whichever object it is about), an empty branch, a subtree among subtrees, a

@@ -1,4 +1,4 @@
-"""The relational parts of the Action-LSTM's "ours" variant (see ml.models.action_lstm).
+"""The parts of our Action-LSTM (ml.models.action_lstm_ours), all relational:
 
 - `ObjectTokens`: every scene object (and the agent) as a token: its row, its distances to
   every other token, which token it is; encoded and pooled.
@@ -25,7 +25,7 @@ from ml.encode.plans import ModelSpec
 from ml.models.aog_logic import aggregate_feasibility
 
 if TYPE_CHECKING:
-    from ml.models.action_lstm import ActionLSTMConfig
+    from ml.models.config import ActionLSTMConfig
 
 NEG = -1e9  # the score of an atomic action a model cannot produce
 
@@ -47,7 +47,7 @@ def candidate_ids(spec: ModelSpec) -> tuple[list[int], list[int], list[int]]:
 
 
 class ObjectTokens(nn.Module):
-    """ "ours": each scene object (features + relations) as a token; masked mean/max pooled."""
+    """Each scene object (features + relations) as a token; masked mean/max pooled."""
 
     def __init__(self, config: ActionLSTMConfig, spec: ModelSpec) -> None:
         super().__init__()
@@ -65,7 +65,7 @@ class ObjectTokens(nn.Module):
 
 
 class CandidateScorer(nn.Module):
-    """ "ours": a score for every candidate atomic action at every step (see the module doc).
+    """A score for every candidate atomic action at every step (see the module doc).
 
     The first layer is split by what its inputs vary over — per candidate and sample
     (`prepare`), per step, per candidate and step (the relations) — so that the (batch,
@@ -189,7 +189,7 @@ def track_plan(
 
 
 class Feasibility(nn.Module):
-    """ "ours": soft-logic feasibility of each sample's task graph, from its leaves up.
+    """Soft-logic feasibility of each sample's task graph, from its leaves up.
 
     Returns (batch,) the log-odds that some branch of the root other than task_fail can be
     carried out. Built from the domain's graphs (their leaves and structure), nothing else.

@@ -26,8 +26,8 @@ import torch
 from ml.decode import compile_domain, decode
 from ml.encode.plans import ModelSpec, encode_features, encode_plans, model_spec
 from ml.encode.scenes import SceneEncoder
-from ml.models import build_model
-from ml.models.action_lstm import ActionLSTMConfig
+from ml.models import DEFAULT_KIND, build_model, family, kinds_of
+from ml.models.config import ActionLSTMConfig
 from ml.models.relational import candidate_ids
 from ml.samples import PlanSample
 from ml.train.context import DEFAULT_THREADS, eval_mode, torch_threads
@@ -39,8 +39,6 @@ from ml.train.loop import (
     make_optimizer,
     report_epoch,
 )
-
-PAPER_ONLY = ("mlp", "joint", "nn")  # the paper's comparisons: its configuration only
 
 
 class EncodedSet:
@@ -136,13 +134,18 @@ def train_action_lstm(
     seed: int = 0,
     callbacks: TrainCallbacks | None = None,
     *,
-    kind: str = "action_lstm",
+    kind: str = DEFAULT_KIND["action_lstm"],
     threads: int | None = None,
 ) -> TrainResult:
     """Train a sequence model of `kind` on annotated (always) + generated (by curriculum)
-    samples; returns the model selected on `val`, its metrics and the per-epoch history."""
-    if config is None:  # the baselines the paper has only in its own variant get its config
-        config = ActionLSTMConfig.paper() if kind in PAPER_ONLY else ActionLSTMConfig()
+    samples; returns the model selected on `val`, its metrics and the per-epoch history.
+    Without a config, ours get our defaults and the paper's models the paper's."""
+    if family(kind) != "action_lstm":
+        raise ValueError(
+            f"{kind!r} is no sequence model; kinds: {', '.join(kinds_of('action_lstm'))}"
+        )
+    if config is None:
+        config = ActionLSTMConfig() if kind.endswith("_ours") else ActionLSTMConfig.paper()
     samples = list(annotated) + list(generated)
     if not samples:
         raise ValueError("no training samples: need at least one annotated or generated sample")

@@ -21,16 +21,13 @@ from typing import Any
 import torch
 
 from ml.domain.domain import Domain
+from ml.encode.parses import AOGBatch, encode_batch
+from ml.encode.plans import IGNORE
 from ml.generate import predict_parses
-from ml.models import build_model
-from ml.models.aog_lstm import (
-    AOGLSTM,
-    IGNORE,
-    AOGBatch,
-    AOGLSTMConfig,
-    AOGLSTMEnsemble,
-    encode_batch,
-)
+from ml.models import DEFAULT_KIND, build_model, family, kinds_of
+from ml.models.aog_lstm import AOGLSTM
+from ml.models.config import AOGLSTMConfig
+from ml.models.ensemble import AOGLSTMEnsemble
 from ml.samples import AnnotatedSample
 from ml.train.context import eval_mode, torch_threads
 from ml.train.loop import (
@@ -200,19 +197,23 @@ def train_aog_lstm(
     config: AOGLSTMConfig | None = None,
     seed: int = 0,
     callbacks: TrainCallbacks | None = None,
+    *,
+    kind: str = DEFAULT_KIND["aog_lstm"],
 ) -> TrainResult:
-    """Train an AOG-LSTM (an ensemble when config.ensemble > 1) and select it on val.
+    """Train an AOG-LSTM of `kind` (an ensemble when config.ensemble > 1), select it on val.
 
     Raises ValueError for no annotations, an unknown task, or choices that are not a parse
     of their task's AOG; TrainingCancelled when the callbacks ask to stop.
     """
+    if family(kind) != "aog_lstm":
+        raise ValueError(f"{kind!r} is no AOG-LSTM; kinds: {', '.join(kinds_of('aog_lstm'))}")
     config = config or AOGLSTMConfig()
     if not annotated:
         raise ValueError("no annotated samples to train the AOG-LSTM on")
     started = time.perf_counter()
     # One thread unless config.threads says otherwise: ml/train/context.py says why.
     with torch_threads(config.threads):
-        model = build_model("aog_lstm", config, domain, seed=seed)
+        model = build_model(kind, config, domain, seed=seed)
         members = list(model.members) if isinstance(model, AOGLSTMEnsemble) else [model]
         train, targets = _encode(model, list(annotated))
         val = list(val)

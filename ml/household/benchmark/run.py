@@ -38,8 +38,7 @@ from ml.household.benchmark.report import write_report
 from ml.household.dataset import build_samples, extra_train, read_split
 from ml.household.oracle import annotate
 from ml.metrics import evaluate
-from ml.models.action_lstm import ActionLSTMConfig
-from ml.models.aog_lstm import AOGLSTMConfig
+from ml.models.config import ActionLSTMConfig, AOGLSTMConfig
 from ml.planner import Planner
 from ml.samples import AnnotatedSample, PlanSample
 from ml.train.action_lstm import train_action_lstm
@@ -101,6 +100,12 @@ def action_config(name: str, schedule: Schedule, **overrides: Any) -> ActionLSTM
 
 def aog_config(name: str, epochs: int) -> AOGLSTMConfig:
     return AOGLSTMConfig.paper(epochs=epochs) if name == "paper" else AOGLSTMConfig(epochs=epochs)
+
+
+def kind_of(name: str, base: str) -> str:
+    """The registry kind of a configuration's model: the paper's ("action_lstm") or ours
+    ("action_lstm_ours")."""
+    return base if name == "paper" else f"{base}_ours"
 
 
 def decoder_of(name: str) -> str:
@@ -205,7 +210,7 @@ class Bench:
         annotated: Sequence[PlanSample],
         generated: Sequence[PlanSample],
         config: ActionLSTMConfig,
-        kind: str = "action_lstm",
+        kind: str,
     ) -> Any:
         with self.stage(f"train {key}"):
             result = train_action_lstm(
@@ -235,6 +240,7 @@ class Bench:
                 to_annotated(self.domain, val),
                 aog_config(name, s.aog_epochs[name]),
                 seed=self.seed,
+                kind=kind_of(name, "aog_lstm"),
             ).model
         self.score(f"{name}/aog_lstm", aog, data, ("aog",))
         with self.stage(f"{name}: generation"):
@@ -256,11 +262,13 @@ class Bench:
                 to_annotated(self.domain, val),
                 aog_config(name, s.aog_aug_epochs[name]),
                 seed=self.seed,
+                kind=kind_of(name, "aog_lstm"),
             ).model
         self.score(f"{name}/aog_lstm_aug", aog_aug, data, ("aog",))
 
         config = action_config(name, s)
-        main = self.train_seq(f"{name}/w_aog", data, train, gen_plans, config)
+        kind = kind_of(name, "action_lstm")
+        main = self.train_seq(f"{name}/w_aog", data, train, gen_plans, config, kind)
         self.score(f"{name}/w_aog", main, data, decoders)
         models = self.out / "models"
         save_checkpoint(
@@ -281,12 +289,12 @@ class Bench:
         no_cl = replace(config, curriculum=False)
         self.score(
             f"{name}/no_cl",
-            self.train_seq(f"{name}/no_cl", data, train, gen_plans, no_cl),
+            self.train_seq(f"{name}/no_cl", data, train, gen_plans, no_cl, kind),
             data,
             decoders,
         )
         small = replace(config, epochs=s.small_epochs, curriculum_k=max(1, s.small_epochs))
-        wo_aog = self.train_seq(f"{name}/wo_aog", data, train, [], small)
+        wo_aog = self.train_seq(f"{name}/wo_aog", data, train, [], small, kind)
         self.score(f"{name}/wo_aog", wo_aog, data, decoders)
         with self.stage(f"{name}: self labels"):
             results = Planner(self.domain, action_model=wo_aog).plan_batch(
@@ -298,13 +306,13 @@ class Bench:
             ]
         self.score(
             f"{name}/self_aug",
-            self.train_seq(f"{name}/self_aug", data, train, self_labeled, config),
+            self.train_seq(f"{name}/self_aug", data, train, self_labeled, config, kind),
             data,
             decoders,
         )
         self.score(
             f"{name}/rnn",
-            self.train_seq(f"{name}/rnn", data, train, [], small, "rnn"),
+            self.train_seq(f"{name}/rnn", data, train, [], small, kind_of(name, "rnn")),
             data,
             decoders,
         )
@@ -317,7 +325,7 @@ class Bench:
             )
 
     def baselines(self, data: dict[str, list[Any]]) -> None:
-        """NN and MLP exist in the paper's variant only: trained once, scored by both decoders."""
+        """NN and MLP are the paper's only: trained once, scored by both decoders."""
         decoders = ("greedy", "constrained")
         small = action_config(
             "paper",
