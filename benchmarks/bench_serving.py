@@ -371,7 +371,7 @@ def _models(args: argparse.Namespace, domain: Any, data_dir: Path) -> tuple[dict
         models = {kind: load_checkpoint(path, domain) for kind, path in paths.items()}
         return models, {"source": "checkpoints", **{k: str(p) for k, p in paths.items()}}
     if args.untrained:
-        from ml.household.benchmark.run import QUICK, action_config, aog_config
+        from ml.household.benchmark.schedule import QUICK, action_config, aog_config
         from ml.models import build_model
 
         action = build_model("action_lstm", action_config("ours", QUICK), domain)

@@ -80,7 +80,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def configs(quick: bool) -> tuple[Any, Any]:
     """The product configuration's AOG-LSTM and Action-LSTM ("ours" of `aogplan bench`)."""
-    from ml.household.benchmark.run import FULL, QUICK, action_config, aog_config
+    from ml.household.benchmark.schedule import FULL, QUICK, action_config, aog_config
 
     schedule = QUICK if quick else FULL
     epochs = schedule.aog_epochs
@@ -90,7 +90,7 @@ def configs(quick: bool) -> tuple[Any, Any]:
 
 def run_pipeline(domain: Any, data: dict[str, list[Any]], quick: bool, seed: int) -> dict:
     from ml.generate import generate_samples
-    from ml.household.benchmark.run import to_annotated
+    from ml.household.benchmark.schedule import to_annotated
     from ml.samples import PlanSample
     from ml.train.action_lstm import train_action_lstm
     from ml.train.aog_lstm import train_aog_lstm

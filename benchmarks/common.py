@@ -151,7 +151,7 @@ def find_checkpoints(folder: Path) -> dict[str, Path]:
 def quick_models(domain: Any, data_dir: Path, seed: int) -> dict[str, Any]:
     """A few epochs of the product's configuration ("ours"): serving speed depends on the
     architecture, not on how well trained it is, so a short schedule is enough here."""
-    from ml.household.benchmark.run import QUICK, action_config, aog_config, to_annotated
+    from ml.household.benchmark.schedule import QUICK, action_config, aog_config, to_annotated
     from ml.train.action_lstm import train_action_lstm
     from ml.train.aog_lstm import train_aog_lstm
 

@@ -58,7 +58,7 @@ def test_pour_water_first_parse_is_the_longest_dispenser_plan():
 
 def test_or_nodes_are_visited_only_inside_chosen_branches():
     aog = DOMAIN.task("pour_water").aog
-    labels = [aog.or_node_label(i) for i in aog.or_nodes_of_parse([0, 0, 0, 1, 0])]
+    labels = [aog.or_node_label(i) for i in aog.walk([0, 0, 0, 1, 0]).or_nodes]
     assert labels == ["Task", "Reach(cup)", "EmptyCup", "AddWater", "Reach(pot)"]
     assert aog.walk([0, 0, 0]).next_or_node is not None
     assert aog.or_node_label(aog.walk([0, 0, 0]).next_or_node) == "AddWater"

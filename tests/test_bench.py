@@ -8,9 +8,9 @@ import pytest
 from PIL import Image
 
 from app.cli import main
+from ml.household.benchmark.charts import line_chart
 from ml.household.benchmark.paper_tables import TABLE_I_ACTIONS, TABLE_III
-from ml.household.benchmark.report import line_chart
-from ml.household.benchmark.run import FULL, QUICK, _subset
+from ml.household.benchmark.schedule import FULL, QUICK, subset
 
 
 def test_bad_arguments_get_one_readable_line(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
@@ -35,7 +35,7 @@ def test_subset_keeps_every_task() -> None:
             self.task = task
 
     rows = [S("a")] * 10 + [S("b")] * 10 + [S("c")] * 2
-    picked = _subset(rows, 7)
+    picked = subset(rows, 7)
     assert [s.task for s in picked] == ["a", "b", "c", "a", "b", "c", "a"]
 
 

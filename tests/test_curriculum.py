@@ -21,7 +21,6 @@ def test_inclusion_follows_tau_schedule() -> None:
     assert curriculum.included(uncertainties, 3).tolist() == [True, True, True, False, False]
     assert curriculum.included(uncertainties, 6).tolist() == [True, True, True, True, False]
     assert curriculum.included(uncertainties, 9).tolist() == [True] * 5
-    assert curriculum.epochs_until_all(uncertainties) == 9
 
 
 def test_threshold_is_strict_and_paper_defaults() -> None:
@@ -37,7 +36,6 @@ def test_disabled_curriculum_takes_everything_from_the_start() -> None:
     curriculum = Curriculum(enabled=False)
     assert curriculum.threshold(0) == math.inf
     assert curriculum.included([None, 5.0], 0).tolist() == [True, True]
-    assert curriculum.epochs_until_all([5.0]) == 0
 
 
 def test_bad_schedule_is_refused_with_its_name() -> None:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ml.domain.errors import SceneError
-from ml.domain.scene import Scene, image_features, object_feature_dim, task_features
+from ml.domain.scene import Scene, image_features, object_feature_dim
 from ml.household import load_household
 
 VOCAB = load_household().vocabulary
@@ -82,9 +82,3 @@ def test_image_features_are_in_canonical_order_and_padded():
     assert np.allclose(cup[-4:], [0.1, 0.5, 0.08, 0.12])
     assert not f[2 * dim : -2].any()  # zero padding
     assert np.allclose(f[-2:], [0.25, 0.75])
-
-
-def test_task_features_are_one_hot():
-    assert task_features(3, 15).tolist() == [0, 0, 1] + [0] * 12
-    with pytest.raises(ValueError):
-        task_features(16, 15)

@@ -85,10 +85,10 @@ def _run(args: argparse.Namespace) -> int:
 
     results = run_bench(seed=args.seed, quick=args.quick, out=args.out, data_dir=args.data, log=log)
     print((__import__("pathlib").Path(args.out) / "report.md").read_text(encoding="utf-8"))
-    log(
-        f"wrote {args.out}/bench.json, report.md, training_curves.png, learning_curve.png "
-        f"({results['wall_seconds'] / 60:.1f} min)"
-    )
+    from ml.household.benchmark.charts import charts_available
+
+    charts = ", training_curves.png, learning_curve.png" if charts_available() else ""
+    log(f"wrote {args.out}/bench.json, report.md{charts} ({results['wall_seconds'] / 60:.1f} min)")
     return 0
 
 

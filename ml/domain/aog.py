@@ -153,9 +153,6 @@ class AOG:
                 f"0..{self.n_branches(walk.next_or_node) - 1}"
             )
 
-    def or_nodes_of_parse(self, choices: Sequence[int]) -> tuple[int, ...]:
-        return self.walk(choices).or_nodes
-
     def plan(self, choices: Sequence[int]) -> list[AtomicAction]:
         self.validate_choices(choices)
         return list(self.walk(choices).plan)

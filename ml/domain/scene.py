@@ -184,12 +184,3 @@ def image_features(scene: Scene, vocabulary: Vocabulary) -> np.ndarray:
         out[slot * dim : (slot + 1) * dim] = object_features(obj, vocabulary)
     out[-2:] = scene.agent
     return out
-
-
-def task_features(index: int, n_tasks: int) -> np.ndarray:
-    """The paper's f^T: a one-hot of the 1-based task number."""
-    if not 1 <= index <= n_tasks:
-        raise ValueError(f"task number {index} outside 1..{n_tasks}")
-    out = np.zeros(n_tasks, dtype=np.float32)
-    out[index - 1] = 1.0
-    return out

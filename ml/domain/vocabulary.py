@@ -24,7 +24,7 @@ class AttributeSpec:
 
 
 # The derived tuples are cached_property: scene encoding reads them per object, and rebuilding
-# them each time was most of the cost of encoding a scene (issue 7). A frozen dataclass still
+# them each time was most of the cost of encoding a scene. A frozen dataclass still
 # has a __dict__, which is where cached_property stores them; eq and hash use the fields only.
 @dataclass(frozen=True)
 class Vocabulary:

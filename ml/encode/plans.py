@@ -88,17 +88,18 @@ class ModelSpec:
     row_dim: int = 0  # the scene row of one object (ml.encode.scenes.object_row_dim)
     max_plan_len: int = 0
 
+    @functools.cached_property
+    def index(self) -> AtomicIndex:
+        """The atomic-id space of the tokens (built once: the decoders read it every step)."""
+        return AtomicIndex(self.action_tokens, self.object_tokens)
+
     @property
     def n_actions(self) -> int:
-        return len(self.action_tokens)
+        return self.index.n_actions
 
     @property
     def n_objects(self) -> int:
-        return len(self.object_tokens)
-
-    @property
-    def index(self) -> AtomicIndex:
-        return AtomicIndex(self.action_tokens, self.object_tokens)
+        return self.index.n_objects
 
     def to_dict(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}

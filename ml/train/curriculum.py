@@ -41,13 +41,3 @@ class Curriculum:
         """Boolean mask (n,) of the samples in the curriculum at `epoch` (eq. 6's indicator)."""
         tau = self.threshold(epoch)
         return np.array([u is None or u < tau for u in uncertainties], dtype=bool)
-
-    def epochs_until_all(self, uncertainties: Sequence[float | None]) -> int:
-        """The first epoch at which every sample is in (0 without generated samples)."""
-        worst = max((u for u in uncertainties if u is not None), default=None)
-        if worst is None or not self.enabled:
-            return 0
-        if self.tau_step == 0:
-            return 0 if worst < self.tau_start else -1
-        steps = max(0, math.floor((worst - self.tau_start) / self.tau_step) + 1)
-        return steps * self.k_epochs

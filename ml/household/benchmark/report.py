@@ -1,146 +1,31 @@
-"""The benchmark's report: the paper's tables with our numbers beside them, as markdown, plus
-the training-curve and learning-curve figures (drawn with Pillow: no plotting dependency).
+"""The benchmark's report: the paper's tables with our numbers beside them, as markdown.
 
-`write_report(results, out)` writes out/report.md, out/training_curves.png and
-out/learning_curve.png from what ml.household.benchmark.run.Bench.run() returned.
+`write_report(results, out)` writes out/report.md and (ml.household.benchmark.charts)
+out/training_curves.png and out/learning_curve.png from what
+ml.household.benchmark.run.Bench.run() returned.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ml.household import load_household
 from ml.household.benchmark import paper_tables as paper
-
-CONFIG_TITLES = {"paper": "paper config", "ours": "ours config"}
-DECODER = {"paper": "greedy", "ours": "constrained"}
-SEEN = tuple(range(1, 13))
-UNSEEN = (13, 14, 15)
-# The paper's method rows -> our model keys ({c} = the configuration).
-METHOD_KEYS = {
-    "NN": "nn",
-    "MLP": "mlp",
-    "RNN": "{c}/rnn",
-    "Ours w/ self aug": "{c}/self_aug",
-    "Ours w/o AOG": "{c}/wo_aog",
-    "Ours w/ AOG": "{c}/w_aog",
-}
-TARGETS = {"test": 0.95, "test_unseen": 0.90, "valid": 1.0, "success": 0.95}
+from ml.household.benchmark.charts import charts_available, write_charts
+from ml.household.benchmark.tables import (
+    CONFIG_TITLES,
+    METHOD_KEYS,
+    SEEN,
+    TARGETS,
+    UNSEEN,
+    Tables,
+    pct,
+    table,
+)
 
 
-def _pct(x: float | None) -> str:
-    return "–" if x is None else f"{100 * x:.1f}"
-
-
-def _num(x: float | None) -> str:
-    return "–" if x is None else f"{x:.1f}"
-
-
-def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines)
-
-
-class Report:
-    def __init__(self, results: dict[str, Any]) -> None:
-        self.r = results
-        self.models = results["models"]
-        self.tasks = {t.index: t.name for t in load_household().tasks.values()}
-
-    def metrics(self, key: str, config: str, split: str = "test") -> dict[str, Any] | None:
-        key = key.format(c=config)
-        entry = self.models.get(key)
-        if entry is None:
-            return None
-        decoder = "aog" if "aog_lstm" in key else DECODER[config]
-        return entry.get(f"{split}/{decoder}")
-
-    def value(self, key: str, config: str, field: str, split: str = "test") -> float | None:
-        m = self.metrics(key, config, split)
-        return None if m is None else m.get(field)
-
-    # -- the paper's tables -------------------------------------------------------------
-
-    def table_i(self, kind: str) -> str:
-        classes = paper.ACTION_CLASSES if kind == "action" else paper.OBJECT_CLASSES
-        published = paper.TABLE_I_ACTIONS if kind == "action" else paper.TABLE_I_OBJECTS
-        rows = []
-        for method, key in METHOD_KEYS.items():
-            if method in published:
-                rows.append([f"{method} (paper)", *(_num(v) for v in published[method])])
-            for config in ("paper", "ours"):
-                m = self.metrics(key, config)
-                if m is None:
-                    continue
-                per = m[f"{kind}_accuracy_per_class"]
-                rows.append(
-                    [
-                        f"{method} ({CONFIG_TITLES[config]})",
-                        *(_pct(per.get(c)) for c in classes),
-                        _pct(m[f"{kind}_accuracy"]),
-                    ]
-                )
-        return _table(["method", *classes, "overall"], rows)
-
-    def by_method(self, published: dict[str, float], field: str, split: str = "test") -> str:
-        rows = []
-        for method, key in METHOD_KEYS.items():
-            rows.append(
-                [
-                    method,
-                    _num(published.get(method)),
-                    *(_pct(self.value(key, c, field, split)) for c in ("paper", "ours")),
-                ]
-            )
-        return _table(["method", "paper", "paper config", "ours config"], rows)
-
-    def per_task(
-        self,
-        published: dict[str, Sequence[float]],
-        tasks: Sequence[int],
-        split: str,
-        methods: Sequence[str],
-    ) -> str:
-        rows = []
-        for method in methods:
-            key = METHOD_KEYS[method]
-            if method in published:
-                rows.append([f"{method} (paper)", *(_num(v) for v in published[method])])
-            for config in ("paper", "ours"):
-                m = self.metrics(key, config, split)
-                if m is None:
-                    continue
-                per = m["sequence_accuracy_per_task"]
-                rows.append(
-                    [
-                        f"{method} ({CONFIG_TITLES[config]})",
-                        *(_pct(per.get(self.tasks[t])) for t in tasks),
-                        _pct(m["sequence_accuracy"]),
-                    ]
-                )
-        return _table(["method", *(f"task {t}" for t in tasks), "overall"], rows)
-
-    def simple(self, rows_spec: Sequence[tuple[str, float | None, str, str]]) -> str:
-        """rows: (label, paper value, model key, split) -> paper | paper config | ours config."""
-        rows = [
-            [
-                label,
-                _num(published),
-                *(
-                    # a model of one configuration only (the joint softmax) has no other column
-                    _pct(self.value(key, c, "sequence_accuracy", split))
-                    if "{c}" in key or key.startswith(f"{c}/") or "/" not in key
-                    else "–"
-                    for c in ("paper", "ours")
-                ),
-            ]
-            for label, published, key, split in rows_spec
-        ]
-        return _table(["method", "paper", "paper config", "ours config"], rows)
+class Report(Tables):
+    """The tables (ml.household.benchmark.tables) with the text around them."""
 
     # -- ours ---------------------------------------------------------------------------
 
@@ -167,14 +52,14 @@ class Report:
                             label if "{c}" not in key else f"{label} ({config})",
                             split,
                             decoder,
-                            _pct(m["sequence_accuracy"]),
-                            _pct(m["success_rate"]),
-                            _pct(m["valid_parse_rate"]),
-                            _pct(m["mean_atomic_accuracy"]),
+                            pct(m["sequence_accuracy"]),
+                            pct(m["success_rate"]),
+                            pct(m["valid_parse_rate"]),
+                            pct(m["mean_atomic_accuracy"]),
                             f"{m['plans_per_second']:.0f}",
                         ]
                     )
-        return _table(
+        return table(
             [
                 "model",
                 "split",
@@ -213,10 +98,10 @@ class Report:
         ]
         missed = [name for name, v, t in checks if v is None or v < t]
         rows = [
-            [name, _pct(v), f"≥ {_pct(t)}", "met" if v is not None and v >= t else "MISSED"]
+            [name, pct(v), f"≥ {pct(t)}", "met" if v is not None and v >= t else "MISSED"]
             for name, v, t in checks
         ]
-        return _table(["target (ours config, w/ AOG)", "ours", "target", ""], rows), missed
+        return table(["target (ours config, w/ AOG)", "ours", "target", ""], rows), missed
 
     def claims(self) -> str:
         def seq(key: str, c: str, split: str = "test") -> float | None:
@@ -257,54 +142,8 @@ class Report:
                 )
             for claim, a, b in pairs:
                 verdict = "–" if a is None or b is None else ("holds" if a > b else "does not hold")
-                rows.append([CONFIG_TITLES[c], claim, _pct(a), _pct(b), verdict])
-        return _table(["", "the paper's claim", "left", "right", "here"], rows)
-
-    def decisions(self, key: str, config: str, split: str, top: int = 12) -> str:
-        m = self.metrics(key, config, split) or {}
-        errors = m.get("decision_errors") or {}
-        rows = [
-            [label, str(e["reached"]), str(e["wrong"]), _pct(e["accuracy"])]
-            for label, e in list(errors.items())[:top]
-            if e["wrong"]
-        ]
-        if not rows:
-            return "(no wrong decision)"
-        return _table(["or-node", "reached", "wrong", "accuracy"], rows)
-
-    def curve(self) -> str:
-        curve = self.r.get("curve") or {}
-        sizes = sorted({int(n) for c in curve.values() for n in c})
-        rows = []
-        for c in ("paper", "ours"):
-            for model in ("action_lstm", "aog_lstm"):
-                for split in ("test", "test_unseen"):
-                    rows.append(
-                        [
-                            CONFIG_TITLES[c],
-                            model,
-                            split,
-                            *(
-                                _pct(curve.get(c, {}).get(str(n), {}).get(split, {}).get(model))
-                                for n in sizes
-                            ),
-                        ]
-                    )
-        return _table(["config", "model", "split", *(f"n={n}" for n in sizes)], rows)
-
-    def timings(self) -> str:
-        rows = [[name, f"{seconds:.1f}"] for name, seconds in self.r["stages"].items()]
-        rows.append(["total", f"{self.r['wall_seconds']:.1f}"])
-        return _table(["stage", "seconds"], rows)
-
-    def throughput(self) -> str:
-        rows = []
-        for key, t in self.r["training"].items():
-            sps = t.get("samples_per_second")
-            rows.append([f"train {key}", "—" if sps is None else f"{sps:.0f} samples/s"])
-        for name, g in (self.r.get("generation") or {}).items():
-            rows.append([f"generate {name}", f"{g['samples_per_second']:.0f} samples/s"])
-        return _table(["what", "throughput"], rows)
+                rows.append([CONFIG_TITLES[c], claim, pct(a), pct(b), verdict])
+        return table(["", "the paper's claim", "left", "right", "here"], rows)
 
     def markdown(self) -> str:
         meta = self.r["meta"]
@@ -438,7 +277,7 @@ class Report:
             "",
             "Generated samples: "
             + "; ".join(
-                f"{name}: {g['samples']} samples, {_pct(g['label_accuracy'])}% equal to the "
+                f"{name}: {g['samples']} samples, {pct(g['label_accuracy'])}% equal to the "
                 f"oracle's plan, uncertainty quantiles "
                 + ", ".join(f"{k} {v:.3f}" for k, v in g["uncertainty_quantiles"].items())
                 for name, g in gen.items()
@@ -468,116 +307,9 @@ class Report:
 
 # -- figures ---------------------------------------------------------------------------------
 
-COLORS = [
-    (31, 119, 180),
-    (214, 39, 40),
-    (44, 160, 44),
-    (255, 127, 14),
-    (148, 103, 189),
-    (140, 86, 75),
-]
-
-
-def _x(value: float, log_x: bool) -> float:
-
-    return math.log10(value) if log_x else value
-
-
-class _Mapper:
-    """Data coordinates -> pixels inside one panel's box."""
-
-    def __init__(self, log_x: bool, limits: tuple[float, ...], box: tuple[float, ...]) -> None:
-        self.log_x, self.limits, self.box = log_x, limits, box
-
-    def __call__(self, x: float, y: float) -> tuple[float, float]:
-        lo_x, hi_x, lo_y, hi_y = self.limits
-        x0, y0, x1, y1 = self.box
-        return (
-            x0 + (_x(x, self.log_x) - lo_x) / (hi_x - lo_x) * (x1 - x0),
-            y1 - (y - lo_y) / (hi_y - lo_y) * (y1 - y0),
-        )
-
-
-def line_chart(
-    path: Path,
-    panels: Sequence[tuple[str, str, dict[str, list[tuple[float, float]]]]],
-    *,
-    log_x: bool = False,
-    xlabel: str = "epoch",
-) -> None:
-    """Panels side by side: (title, y label, {series: [(x, y)]}); plain Pillow drawing."""
-    from PIL import Image, ImageDraw, ImageFont
-
-    width, height, pad = 520, 360, 50
-    image = Image.new("RGB", (width * len(panels), height), "white")
-    draw = ImageDraw.Draw(image)
-    font = ImageFont.load_default()
-    for p, (title, ylabel, series) in enumerate(panels):
-        x0, y0 = p * width + pad + 10, 30
-        x1, y1 = (p + 1) * width - 20, height - pad
-        points = [pt for s in series.values() for pt in s]
-        if not points:
-            continue
-        xs = [_x(x, log_x) for x, _ in points]
-        ys = [y for _, y in points]
-        lo_x, hi_x = min(xs), max(xs) if max(xs) > min(xs) else min(xs) + 1
-        lo_y, hi_y = min(0.0, min(ys)), max(ys) if max(ys) > 0 else 1.0
-        to_px = _Mapper(log_x, (lo_x, hi_x, lo_y, hi_y), (x0, y0, x1, y1))
-        draw.rectangle([x0, y0, x1, y1], outline="black")
-        draw.text((x0, 8), title, fill="black", font=font)
-        draw.text((x0, y1 + 28), xlabel, fill="black", font=font)
-        draw.text((p * width + 4, y0), ylabel, fill="black", font=font)
-        for k in range(5):
-            yv = lo_y + (hi_y - lo_y) * k / 4
-            _, py = to_px(10**lo_x if log_x else lo_x, yv)
-            draw.line([x0 - 4, py, x0, py], fill="black")
-            draw.text((x0 - 40, py - 6), f"{yv:.2f}", fill="black", font=font)
-        ticks = sorted({x for x, _ in points})
-        step = max(1, len(ticks) // 8)
-        for xv in ticks[::step]:
-            px, _ = to_px(xv, lo_y)
-            draw.line([px, y1, px, y1 + 4], fill="black")
-            draw.text((px - 8, y1 + 8), f"{xv:g}", fill="black", font=font)
-        for i, (name, pts) in enumerate(series.items()):
-            color = COLORS[i % len(COLORS)]
-            pixels = [to_px(x, y) for x, y in sorted(pts)]
-            if len(pixels) > 1:
-                draw.line(pixels, fill=color, width=2)
-            for px, py in pixels:
-                draw.ellipse([px - 2, py - 2, px + 2, py + 2], fill=color)
-            draw.text((x1 - 170, y0 + 6 + 14 * i), name, fill=color, font=font)
-    image.save(path)
-
 
 def write_report(results: dict[str, Any], out: Path) -> None:
-    report = Report(results)
-    (out / "report.md").write_text(report.markdown(), encoding="utf-8")
-    training = results["training"]
-    loss: dict[str, list[tuple[float, float]]] = {}
-    val: dict[str, list[tuple[float, float]]] = {}
-    for key in ("paper/w_aog", "paper/no_cl", "ours/w_aog", "ours/no_cl"):
-        history = training.get(key, {}).get("history", [])
-        loss[key] = [(h["epoch"], h["loss"]) for h in history]
-        val[key] = [
-            (h["epoch"], h["val_sequence_accuracy"])
-            for h in history
-            if "val_sequence_accuracy" in h
-        ]
-    line_chart(
-        out / "training_curves.png",
-        [
-            ("Action-LSTM training loss", "loss", loss),
-            ("validation sequence accuracy", "accuracy", val),
-        ],
-    )
-    curve = results.get("curve") or {}
-    panels = []
-    for split in ("test", "test_unseen"):
-        series = {}
-        for c in ("paper", "ours"):
-            for model in ("action_lstm", "aog_lstm"):
-                series[f"{c} {model}"] = [
-                    (float(n), v[split][model]) for n, v in curve.get(c, {}).items()
-                ]
-        panels.append((f"sequence accuracy on {split}", "accuracy", series))
-    line_chart(out / "learning_curve.png", panels, log_x=True, xlabel="annotations")
+    """out/report.md, and the charts where matplotlib is installed (else a line says so)."""
+    (out / "report.md").write_text(Report(results).markdown(), encoding="utf-8")
+    if charts_available():
+        write_charts(results, out)

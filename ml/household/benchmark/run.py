@@ -25,7 +25,7 @@ import os
 import platform
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -34,103 +34,28 @@ import torch
 from ml.checkpoint import save_checkpoint
 from ml.generate import generate_samples
 from ml.household import load_household
+from ml.household.benchmark.charts import INSTALL_HINT, charts_available
 from ml.household.benchmark.report import write_report
+from ml.household.benchmark.schedule import (
+    CONFIGS,
+    FULL,
+    QUICK,
+    Schedule,
+    action_config,
+    aog_config,
+    decoder_of,
+    kind_of,
+    subset,
+    to_annotated,
+)
 from ml.household.dataset import build_samples, extra_train, read_split
 from ml.household.oracle import annotate
 from ml.metrics import evaluate
-from ml.models.config import ActionLSTMConfig, AOGLSTMConfig
+from ml.models.config import ActionLSTMConfig
 from ml.planner import Planner
 from ml.samples import AnnotatedSample, PlanSample
 from ml.train.action_lstm import train_action_lstm
 from ml.train.aog_lstm import train_aog_lstm
-
-CONFIGS = ("paper", "ours")
-LEARNING_CURVE = (50, 100, 215, 430, 860)
-
-
-@dataclass(frozen=True)
-class Schedule:
-    aog_epochs: dict  # per configuration
-    aog_aug_epochs: dict  # the AOG-LSTM on annotations + generated samples (13x the data)
-    action_epochs: dict  # Action-LSTM on annotations + generated samples
-    curriculum_k: dict  # tau += 0.2 every K epochs
-    small_epochs: int  # sequence models on the annotations alone (13x fewer samples)
-    pool: int | None  # pool items used (None: all)
-    curve_sizes: tuple[int, ...]
-    curve_action_epochs: int
-    test_limit: int | None = None  # score on the first n of test (round-robin over tasks)
-
-
-# The paper trains for hundreds of epochs (tau grows every K = 100); on 2 CPU cores the full
-# run has an hour, so the schedule is compressed: tau still goes 0.2 -> 0.8 (every sample in)
-# within the first half of the epochs, and selection on val picks the best epoch.
-FULL = Schedule(
-    aog_epochs={"paper": 60, "ours": 150},
-    aog_aug_epochs={"paper": 15, "ours": 30},
-    action_epochs={"paper": 20, "ours": 30},
-    curriculum_k={"paper": 3, "ours": 5},
-    small_epochs=100,
-    pool=None,
-    curve_sizes=LEARNING_CURVE,
-    curve_action_epochs=15,
-)
-QUICK = Schedule(
-    aog_epochs={"paper": 10, "ours": 40},
-    aog_aug_epochs={"paper": 2, "ours": 6},
-    action_epochs={"paper": 3, "ours": 10},
-    curriculum_k={"paper": 1, "ours": 2},
-    small_epochs=20,
-    pool=520,
-    curve_sizes=(50, 215),
-    curve_action_epochs=5,
-    test_limit=240,
-)
-
-
-def action_config(name: str, schedule: Schedule, **overrides: Any) -> ActionLSTMConfig:
-    """The Action-LSTM of a configuration: `ActionLSTMConfig.paper()` or our defaults, on the
-    schedule's epochs."""
-    base: dict[str, Any] = dict(
-        epochs=schedule.action_epochs[name], curriculum_k=schedule.curriculum_k[name]
-    )
-    if name == "paper":
-        return ActionLSTMConfig.paper(**{**base, **overrides})
-    return ActionLSTMConfig(**{**base, **overrides})
-
-
-def aog_config(name: str, epochs: int) -> AOGLSTMConfig:
-    return AOGLSTMConfig.paper(epochs=epochs) if name == "paper" else AOGLSTMConfig(epochs=epochs)
-
-
-def kind_of(name: str, base: str) -> str:
-    """The registry kind of a configuration's model: the paper's ("action_lstm") or ours
-    ("action_lstm_ours")."""
-    return base if name == "paper" else f"{base}_ours"
-
-
-def decoder_of(name: str) -> str:
-    return "greedy" if name == "paper" else "constrained"
-
-
-def _subset(samples: Sequence[Any], n: int) -> list[Any]:
-    """The first n samples, taken round-robin over tasks (every task keeps its share)."""
-    by_task: dict[str, list[Any]] = {}
-    for s in samples:
-        by_task.setdefault(s.task, []).append(s)
-    out: list[Any] = []
-    queues = list(by_task.values())
-    while len(out) < n and any(queues):
-        for q in queues:
-            if q and len(out) < n:
-                out.append(q.pop(0))
-    return out
-
-
-def to_annotated(domain: Any, samples: Sequence[PlanSample]) -> list[AnnotatedSample]:
-    return [
-        AnnotatedSample(s.task, s.scene, tuple(domain.tasks[s.task].aog.choices_for_plan(s.plan)))
-        for s in samples
-    ]
 
 
 class Bench:
@@ -179,9 +104,9 @@ class Bench:
         }
         pool = [r.pool_item() for r in rows["pool"]]
         if self.schedule.pool is not None:
-            pool = _subset(pool, self.schedule.pool)
+            pool = subset(pool, self.schedule.pool)
         if self.schedule.test_limit is not None:
-            data["test"] = _subset(data["test"], self.schedule.test_limit)
+            data["test"] = subset(data["test"], self.schedule.test_limit)
         data["pool"] = pool
         self.results["data"] = {k: len(v) for k, v in data.items()}
         return data
@@ -349,7 +274,7 @@ class Bench:
             curve = self.results["curve"].setdefault(name, {})
             for n in s.curve_sizes:
                 if n <= len(data["train"]):
-                    train = _subset(data["train"], n)
+                    train = subset(data["train"], n)
                 else:
                     train = list(data["train"]) + extra[: n - len(data["train"])]
                 with self.stage(f"curve {name} n={n}"):
@@ -445,6 +370,8 @@ def run_bench(
     if data_path is not None and not (data_path / "train.jsonl").is_file():
         raise ValueError(f"--data {data_path} holds no train.jsonl (aogplan data build --out ...)")
     out.mkdir(parents=True, exist_ok=True)
+    if not charts_available():  # said first, not after the run: the numbers come without them
+        log(f"no charts: {INSTALL_HINT}")
     bench = Bench(load_household(), seed, QUICK if quick else FULL, out, log)
     results = bench.run(data_path)
     results["meta"]["command"] = (
