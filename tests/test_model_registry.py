@@ -50,3 +50,15 @@ def test_reading_the_registry_loads_no_torch() -> None:
     code = "import sys, ml.models; print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_a_training_job_takes_a_kind_or_the_variant_older_clients_send() -> None:
+    from app.jobs.common import model_kind_of
+
+    assert model_kind_of("aog_lstm", None, {}) == "aog_lstm_ours"
+    overrides = {"variant": "paper", "epochs": 3}
+    assert model_kind_of("action_lstm", None, overrides) == "action_lstm"
+    assert overrides == {"epochs": 3}  # what is left is the config's
+    assert model_kind_of("action_lstm", "rnn", {}) == "rnn"
+    with pytest.raises(ValueError, match="unknown aog_lstm kind 'rnn'; allowed: aog_lstm, "):
+        model_kind_of("aog_lstm", "rnn", {})

@@ -177,7 +177,8 @@ def build_model(
         from ml.models.ensemble import build_aog_lstm  # with torch; see the module docstring
 
         return build_aog_lstm(info.model_class(), config, domain, 0 if seed is None else seed)
-    import torch  # deferred with the models: reading the registry loads no torch
+    # Deferred with the models (both load torch): reading the registry loads no torch.
+    import torch
 
     from ml.encode.plans import model_spec
 
