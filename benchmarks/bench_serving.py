@@ -374,8 +374,8 @@ def _models(args: argparse.Namespace, domain: Any, data_dir: Path) -> tuple[dict
         from ml.household.benchmark.schedule import QUICK, action_config, aog_config
         from ml.models import build_model
 
-        action = build_model("action_lstm", action_config("ours", QUICK), domain)
-        aog = build_model("aog_lstm", aog_config("ours", 1), domain, seed=args.seed)
+        action = build_model("action_lstm_ours", action_config("ours", QUICK), domain)
+        aog = build_model("aog_lstm_ours", aog_config("ours", 1), domain, seed=args.seed)
         return {"action_lstm": action.eval(), "aog_lstm": aog.eval()}, {"source": "untrained"}
     log("training quick models (the product configuration, a few epochs)")
     return quick_models(domain, data_dir, args.seed), {"source": "quick training"}

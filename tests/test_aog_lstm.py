@@ -217,6 +217,6 @@ def test_a_small_split_is_learnt_well_above_chance_and_the_paper_config_trains()
     assert other["or_node_accuracy"] > 0.9 and other["sequence_accuracy"] > 0.6, other
     # The paper's architecture, with Adam (its SGD schedule needs far more epochs): it fits.
     paper_config = AOGLSTMConfig.paper(epochs=15, optimizer="adam", lr=3e-3, **SMALL)
-    paper = train_aog_lstm(domain, train, (), paper_config, seed=0)
+    paper = train_aog_lstm(domain, train, (), paper_config, seed=0, kind="aog_lstm")
     losses = [h["loss"] for h in paper.history]
     assert losses[-1] < 0.9 * losses[0], losses

@@ -36,11 +36,11 @@ def tiny_model():  # type: ignore[no-untyped-def]
 
 def other_model(seed: int):  # type: ignore[no-untyped-def]
     from ml.household import load_household
-    from ml.models.aog_lstm import AOGLSTMConfig, build_aog_lstm
+    from ml.models import build_model
+    from ml.models.config import AOGLSTMConfig
 
-    return build_aog_lstm(
-        AOGLSTMConfig(hidden=8, feature_hidden=8, scorer_hidden=8), load_household(), seed=seed
-    )
+    config = AOGLSTMConfig(hidden=8, feature_hidden=8, scorer_hidden=8)
+    return build_model("aog_lstm_ours", config, load_household(), seed=seed)
 
 
 def save(database: Database, settings: Settings, model, *, activate: bool = True, **kw):  # type: ignore[no-untyped-def]

@@ -8,8 +8,9 @@ The full run takes about 20 minutes on 2 cores (docs/benchmark.md is one); --qui
 same code on a small schedule in about a minute and a half (a smoke test: indicative numbers).
 
 `aogplan bench loop [--quick] [--seeds 0,1] [--k 50,100]`: the teaching loop instead
-(ml/bench_loop.py): rankings of the review queue, a simulated oracle reviewer, retraining,
-accuracy on test, test_unseen and a shifted test set, recall of wrong labels, calibration;
+(ml/household/benchmark/loop.py): rankings of the review queue, a simulated oracle
+reviewer, retraining, accuracy on test, test_unseen and a shifted test set, recall of wrong
+labels, calibration;
 writes DIR/loop.json and DIR/loop.md. About 25 minutes per seed for k = 50, 100 on 2 cores.
 """
 
@@ -94,7 +95,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def _run_loop(args: argparse.Namespace) -> int:
     # Deferred: torch loads only when the benchmark runs, not for `aogplan --help`.
-    from ml.bench_loop import run_loop_bench
+    from ml.household.benchmark.loop import run_loop_bench
 
     def log(line: str) -> None:
         print(line, file=sys.stderr, flush=True)

@@ -152,7 +152,7 @@ def train_committee(
     annotations (seeded), selected on val like the served one."""
     # Deferred: torch loads only in the process that runs this job, not with the job list.
     from ml.generate import generate_samples
-    from ml.models.aog_lstm import AOGLSTMConfig
+    from ml.models.config import AOGLSTMConfig
     from ml.train.aog_lstm import train_aog_lstm
 
     config = build_config(AOGLSTMConfig, params.aog_config)

@@ -287,6 +287,7 @@ class Bench:
                             name, min(s.aog_epochs[name], -(-s.aog_epochs[name] * 215 // n))
                         ),
                         seed=self.seed,
+                        kind=kind_of(name, "aog_lstm"),
                     ).model
                     generated = [
                         PlanSample(g.task, g.scene, g.plan, g.uncertainty)
@@ -294,7 +295,13 @@ class Bench:
                     ]
                     config = action_config(name, s, epochs=s.curve_action_epochs)
                     model = train_action_lstm(
-                        self.domain, train, generated, data["val"], config, seed=self.seed
+                        self.domain,
+                        train,
+                        generated,
+                        data["val"],
+                        config,
+                        seed=self.seed,
+                        kind=kind_of(name, "action_lstm"),
                     ).model
                 curve[str(n)] = {
                     split: {

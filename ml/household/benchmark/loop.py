@@ -33,9 +33,9 @@ from typing import Any
 import torch
 
 from ml.domain.aog import TASK_FAIL_ACTION
+from ml.encode.parses import encode_batch
 from ml.generate import generate_samples
-from ml.models.action_lstm import ActionLSTMConfig
-from ml.models.aog_lstm import AOGLSTMConfig, encode_batch
+from ml.models.config import ActionLSTMConfig, AOGLSTMConfig
 from ml.planner import Planner
 from ml.review_ranking import Coverage, rank, score_samples
 from ml.samples import AnnotatedSample, PlanSample, PoolItem
