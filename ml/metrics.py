@@ -140,11 +140,10 @@ def simulate(
     # Only the bundled domain has a simulator: imported here so that importing the generic
     # metrics never loads a domain package.
     from ml.household import load_household
+    from ml.household.simulator import execute
 
     if domain.hash() != load_household().hash():
         return None
-    from ml.household.simulator import execute
-
     return [
         bool(execute(s.task, s.scene, list(plan)).success)
         for s, plan in zip(samples, plans, strict=True)

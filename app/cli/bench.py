@@ -79,15 +79,14 @@ def _run(args: argparse.Namespace) -> int:
     if args.what == "loop":
         return _run_loop(args)
     # Deferred: torch loads only when the benchmark runs, not for `aogplan --help`.
+    from ml.household.benchmark.charts import charts_available
     from ml.household.benchmark.run import run_bench
 
     def log(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
     results = run_bench(seed=args.seed, quick=args.quick, out=args.out, data_dir=args.data, log=log)
-    print((__import__("pathlib").Path(args.out) / "report.md").read_text(encoding="utf-8"))
-    from ml.household.benchmark.charts import charts_available
-
+    print((Path(args.out) / "report.md").read_text(encoding="utf-8"))
     charts = ", training_curves.png, learning_curve.png" if charts_available() else ""
     log(f"wrote {args.out}/bench.json, report.md{charts} ({results['wall_seconds'] / 60:.1f} min)")
     return 0

@@ -35,6 +35,9 @@ import torch
 from ml.domain.aog import TASK_FAIL_ACTION
 from ml.encode.parses import encode_batch
 from ml.generate import generate_samples
+from ml.household import load_household
+from ml.household.dataset import build_samples, shifted_test
+from ml.household.oracle import annotate
 from ml.models.config import ActionLSTMConfig, AOGLSTMConfig
 from ml.planner import Planner
 from ml.review_ranking import Coverage, rank, score_samples
@@ -147,9 +150,6 @@ class LoopBench:
     # -- data ------------------------------------------------------------------------------
 
     def load(self) -> None:
-        from ml.household.dataset import build_samples, shifted_test
-        from ml.household.oracle import annotate
-
         s = self.schedule
         rows = build_samples(self.seed, domain=self.domain)
         self.train = [r.plan_sample() for r in rows["train"]]
@@ -305,8 +305,6 @@ def run_loop_bench(
     out: str | Path = "bench-loop",
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
-    from ml.household import load_household
-
     schedule = QUICK if quick else FULL
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -385,10 +383,11 @@ def report(results: dict[str, Any]) -> str:
 def _plot(results: dict[str, Any], out: Path) -> None:
     """The reliability diagram, where matplotlib is installed (it is optional here)."""
     try:
+        # Deferred: matplotlib is an extra (the `bench` one), and only a drawing run needs it.
         import matplotlib
 
         matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        import matplotlib.pyplot as plt  # after use("Agg"): no display is needed
     except ImportError:
         return
     bins = results["runs"][0]["before"]["calibration"]["bins"]
