@@ -86,10 +86,12 @@ def test_forward_shapes_and_loss(kind, options):
     assert targets.shape == (len(samples), longest)
     assert (targets[batch.mask] != IGNORE).all() and (targets[~batch.mask] == IGNORE).all()
     assert loss.ndim == 0 and torch.isfinite(loss)
-    # eq. 2: the mean negative log-likelihood of the annotated branches, padding excluded
+    # eq. 2: the negative log-likelihood of the annotated branches, padding excluded; the
+    # mean per or-node, or (the paper's config) the sum per sample, averaged over the samples
     log_p = logits.log_softmax(-1)
-    nll = -log_p[batch.mask].gather(1, targets[batch.mask].unsqueeze(1)).mean()
-    assert torch.allclose(loss, nll)
+    nll = -log_p[batch.mask].gather(1, targets[batch.mask].unsqueeze(1))
+    per_sample = model.config.loss_per == "sample"
+    assert torch.allclose(loss, nll.sum() / len(samples) if per_sample else nll.mean())
     loss.backward()
 
 

@@ -1,11 +1,14 @@
-"""`aogplan bench [--quick] [--seed S] [--out DIR] [--data DIR]`: the paper's experiments.
+"""`aogplan bench [--quick | --paper-schedule] [--seed S] [--out DIR] [--data DIR]`: the
+paper's experiments.
 
 Builds the benchmark splits for the seed (or reads them from --data, as `aogplan data build`
 wrote them), trains the AOG-LSTM, generates the pool's samples, trains the Action-LSTM with
 the curriculum, every ablation and baseline, in the paper's configuration and in ours, and a
 learning curve; prints the report and writes DIR/bench.json, DIR/report.md and the figures.
 The full run takes about 20 minutes on 2 cores (docs/benchmark.md is one); --quick runs the
-same code on a small schedule in about a minute and a half (a smoke test: indicative numbers).
+same code on a small schedule in about two minutes (a smoke test: indicative numbers);
+--paper-schedule trains the paper's configuration on the paper's own epoch counts (300 epochs,
+tau += 0.2 every K = 100; no learning curve): about 1 h 45 min on an idle 2-core box.
 
 `aogplan bench loop [--quick] [--seeds 0,1] [--k 50,100]`: the teaching loop instead
 (ml/household/benchmark/loop.py): rankings of the review queue, a simulated oracle
@@ -46,7 +49,13 @@ def register(subparsers: Any) -> None:
         default="paper",
         help="paper: the paper's tables (default); loop: the teaching loop",
     )
-    bench.add_argument("--quick", action="store_true", help="a small schedule (minutes)")
+    schedule = bench.add_mutually_exclusive_group()
+    schedule.add_argument("--quick", action="store_true", help="a small schedule (minutes)")
+    schedule.add_argument(
+        "--paper-schedule",
+        action="store_true",
+        help="paper: the paper's epoch counts and K = 100 for its configuration (hours)",
+    )
     bench.add_argument(
         "--seeds", type=_seeds, default=None, help="loop: comma-separated seeds (default: --seed)"
     )
@@ -85,9 +94,18 @@ def _run(args: argparse.Namespace) -> int:
     def log(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
-    results = run_bench(seed=args.seed, quick=args.quick, out=args.out, data_dir=args.data, log=log)
+    results = run_bench(
+        seed=args.seed,
+        quick=args.quick,
+        out=args.out,
+        data_dir=args.data,
+        log=log,
+        paper_schedule=args.paper_schedule,
+    )
     print((Path(args.out) / "report.md").read_text(encoding="utf-8"))
-    charts = ", training_curves.png, learning_curve.png" if charts_available() else ""
+    charts = (
+        ", training_curves.png, aog_training.png, learning_curve.png" if charts_available() else ""
+    )
     log(f"wrote {args.out}/bench.json, report.md{charts} ({results['wall_seconds'] / 60:.1f} min)")
     return 0
 

@@ -6,7 +6,9 @@
 
 f^AOG_t is the paper's encoding of the graph pruned by the choices before step t (the
 annotated ones in training, the predicted ones at inference; ml.encode.aog). Loss eq. 2: the
-negative log-likelihood of the chosen branches, averaged over the or-nodes of the batch.
+negative log-likelihood of the chosen branches, averaged over the or-nodes of the batch, or
+(config.loss_per="sample", the paper's scale) summed over each sample's or-nodes and averaged
+over the samples.
 
 Batches come from `ml.encode.parses.encode_batch`; `forward` is teacher forcing,
 `begin`/`step` decode one or-node at a time (ml.generate). Our AOG-LSTM, which scores each
@@ -30,6 +32,17 @@ from ml.encode.scenes import task_one_hot
 from ml.models.config import AOGLSTMConfig
 
 NEG_INF = -1e9  # logit of a branch the or-node does not have
+
+
+def branch_nll(logits: torch.Tensor, targets: torch.Tensor, per: str = "or_node") -> torch.Tensor:
+    """Eq. 2 for logits (B, T, n_b) and targets (B, T): the mean over the or-nodes, or
+    (per="sample") the sum over each sample's or-nodes, averaged over the samples."""
+    if per == "sample":
+        total = F.cross_entropy(
+            logits.flatten(0, 1), targets.flatten(), ignore_index=IGNORE, reduction="sum"
+        )
+        return total / max(targets.shape[0], 1)
+    return F.cross_entropy(logits.flatten(0, 1), targets.flatten(), ignore_index=IGNORE)
 
 
 class ImageTaskEncoder(nn.Module):
@@ -125,7 +138,7 @@ class AOGLSTM(nn.Module):
         logits = self._scores(ctx, batch.states, h)
         loss = None
         if targets is not None:
-            loss = F.cross_entropy(logits.flatten(0, 1), targets.flatten(), ignore_index=IGNORE)
+            loss = branch_nll(logits, targets, self.config.loss_per)
         return logits, loss
 
     # -- decoding, one or-node at a time ---------------------------------------------------

@@ -16,6 +16,8 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any, Self
 
 OPTIMIZERS = ("sgd", "adam")
+LOSS_PER = ("or_node", "sample")  # eq. 2's negative log-likelihood, averaged over either
+SELECT_ON = ("sequence", "or_node")
 
 
 @dataclass(frozen=True)
@@ -97,12 +99,21 @@ class AOGLSTMConfig(Config):
     grad_clip: float = 5.0
     l1: float = 3e-4  # ours: L1 penalty on the leaf feasibility weights (per pair)
     l1_scorer: float = 1e-3  # ours: L1 penalty on the branch scores' state weights
+    # "or_node": the mean over the batch's or-nodes; "sample": eq. 2 as written, the sum over
+    # each sample's or-nodes, then the mean over the batch's samples (the scale the paper's
+    # SGD learning rate of 0.1 is set for: about 6x the gradient of the per-or-node mean here)
+    loss_per: str = "or_node"
     val_every: int = 5  # epochs between model-selection checks on val
+    # which val score picks the epoch first: the greedy parse's "sequence" accuracy, or the
+    # teacher-forced "or_node" accuracy (the paper's "lowest validation error")
+    select_on: str = "sequence"
     threads: int = 1  # torch intra-op threads while training (ml/train/context.py)
 
     def problems(self) -> list[str]:
         problems: list[str] = []
         self._choice(problems, "optimizer", OPTIMIZERS)
+        self._choice(problems, "loss_per", LOSS_PER)
+        self._choice(problems, "select_on", SELECT_ON)
         counts = ("hidden", "feature_hidden", "ensemble", "epochs", "batch_size", "val_every")
         self._check(problems, (*counts, "threads"), integer=True, minimum=1)
         self._check(problems, ("scorer_hidden",), integer=True, minimum=0)
@@ -114,9 +125,23 @@ class AOGLSTMConfig(Config):
     @classmethod
     def paper(cls, **overrides: Any) -> AOGLSTMConfig:
         """The paper's schedule: SGD, momentum 0.9, weight decay 5e-4, batch 40, lr 0.1, no
-        dropout, one model."""
+        dropout, one model; eq. 2 summed over each sample's or-nodes, and the epoch with the
+        lowest validation or-node error.
+
+        At the per-or-node mean, lr 0.1 moves this model too little: after 60 epochs its
+        training loss was still 0.58 (train or-node accuracy 67%, gradient norms 0.1-0.2),
+        so its outputs stayed near uniform. At eq. 2's per-sample sum it fits the
+        annotations (100% by epoch ~110 of 150). docs/benchmark.md has the evidence."""
         base: dict[str, Any] = dict(
-            dropout=0.0, optimizer="sgd", lr=0.1, weight_decay=5e-4, batch_size=40, ensemble=1
+            dropout=0.0,
+            optimizer="sgd",
+            lr=0.1,
+            weight_decay=5e-4,
+            batch_size=40,
+            ensemble=1,
+            epochs=150,
+            loss_per="sample",
+            select_on="or_node",
         )
         return cls(**{**base, **overrides})
 

@@ -5,9 +5,13 @@
     result.model, result.metrics, result.history
 
 Samples are encoded once into tensors; an epoch is a seeded permutation sliced into
-minibatches, so the inner loop has no per-sample Python. Every `val_every` epochs the model
-parses val greedily; the epoch with the best (sequence accuracy, or-node accuracy, -loss) is
-kept. An ensemble trains its members one after another with seeds seed, seed + 1, ...
+minibatches, so the inner loop has no per-sample Python. After every epoch the history records
+the teacher-forced or-node accuracy on the training set and on val, overall and per or-node
+label (`train_per_or_node`, `val_per_or_node`): where a model fits, memorises or stalls.
+Every `val_every` epochs the model also parses val greedily; the epoch with the best
+(sequence accuracy, or-node accuracy, -loss) is kept, or with config.select_on="or_node"
+(or-node accuracy, sequence accuracy, -loss). An ensemble trains its members one after
+another with seeds seed, seed + 1, ...
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 
 from ml.domain.domain import Domain
 from ml.encode.parses import AOGBatch, encode_batch
@@ -74,9 +79,14 @@ def aog_metrics(
         for start in range(0, len(samples), batch_size):
             chunk = samples[start : start + batch_size]
             batch, targets = _encode(model, chunk)
-            logits, loss = model(batch, targets)
+            logits, _ = model(batch, targets)
             n = int(batch.mask.sum())
-            loss_sum += float(loss) * n
+            # per or-node, whatever scale the model trains at (config.loss_per)
+            loss_sum += float(
+                F.cross_entropy(
+                    logits.flatten(0, 1), targets.flatten(), ignore_index=IGNORE, reduction="sum"
+                )
+            )
             hit = (logits.argmax(-1) == targets) & batch.mask
             correct += int(hit.sum())
             total += n
@@ -110,8 +120,42 @@ def aog_metrics(
     }
 
 
-def _selection_key(metrics: dict[str, Any]) -> tuple[float, float, float]:
-    return (metrics["sequence_accuracy"], metrics["or_node_accuracy"], -metrics["loss"])
+def _selection_key(metrics: dict[str, Any], select_on: str) -> tuple[float, float, float]:
+    seq, or_node = metrics["sequence_accuracy"], metrics["or_node_accuracy"]
+    first, second = (or_node, seq) if select_on == "or_node" else (seq, or_node)
+    return (first, second, -metrics["loss"])
+
+
+class OrNodeTracker:
+    """Teacher-forced or-node accuracy of an encoded set, overall and per or-node label,
+    in one forward pass (cheap enough to run after every epoch)."""
+
+    def __init__(
+        self, model: AOGLSTM | AOGLSTMEnsemble, tasks: Sequence[str], batch: AOGBatch, targets
+    ) -> None:
+        self.batch, self.targets = batch, targets
+        or_nodes = model.states.tensors()["or_node"][batch.states].tolist()
+        mask = batch.mask.tolist()
+        index: dict[str, int] = {}
+        label = torch.full(batch.states.shape, -1, dtype=torch.long)
+        for i, task in enumerate(tasks):
+            aog = model.domain.task(task).aog
+            for t, real in enumerate(mask[i]):
+                if real:
+                    name = aog.or_node_label(or_nodes[i][t])
+                    label[i, t] = index.setdefault(name, len(index))
+        self.labels = list(index)
+        self.label = label[batch.mask]  # (n_or_nodes,)
+        self.counts = torch.bincount(self.label, minlength=len(self.labels)).clamp(min=1)
+
+    @torch.inference_mode()
+    def __call__(self, model: torch.nn.Module) -> tuple[float, dict[str, float]]:
+        with eval_mode(model):
+            logits, _ = model(self.batch, self.targets)
+        hit = (logits.argmax(-1) == self.targets)[self.batch.mask].float()
+        per = torch.bincount(self.label, weights=hit, minlength=len(self.labels)) / self.counts
+        overall = float(hit.mean()) if len(hit) else 0.0
+        return overall, {k: round(float(v), 4) for k, v in zip(self.labels, per, strict=True)}
 
 
 def _train_member(
@@ -126,6 +170,7 @@ def _train_member(
     total_epochs: int,
     history: list[dict],
     member_index: int,
+    trackers: dict[str, OrNodeTracker],
 ) -> dict[str, Any]:
     torch.manual_seed(seed)  # dropout draws
     order = torch.Generator().manual_seed(seed)
@@ -166,6 +211,10 @@ def _train_member(
             "epoch": epoch,
             "loss": loss_sum / max(steps, 1),
         }
+        for split, track in trackers.items():
+            overall, per_label = track(member)
+            record[f"{split}_or_node_accuracy"] = overall
+            record[f"{split}_per_or_node"] = per_label
         if val and (epoch % config.val_every == 0 or epoch == config.epochs):
             metrics = aog_metrics(member, val)
             record.update(
@@ -173,7 +222,7 @@ def _train_member(
                 val_or_node_accuracy=metrics["or_node_accuracy"],
                 val_sequence_accuracy=metrics["sequence_accuracy"],
             )
-            key = _selection_key(metrics)
+            key = _selection_key(metrics, config.select_on)
             if best is None or key > best[0]:
                 best = (key, copy.deepcopy(member.state_dict()), {**metrics, "epoch": epoch})
         history.append(record)
@@ -182,7 +231,7 @@ def _train_member(
             epoch_offset + epoch,
             total_epochs,
             record["loss"],
-            {k: v for k, v in record.items() if k.startswith("val_")},
+            {k: v for k, v in record.items() if k.startswith("val_") and not isinstance(v, dict)},
         )
     if best is None:  # no val split: the last epoch
         return {"epoch": config.epochs}
@@ -217,6 +266,10 @@ def train_aog_lstm(
         members = list(model.members) if isinstance(model, AOGLSTMEnsemble) else [model]
         train, targets = _encode(model, list(annotated))
         val = list(val)
+        trackers = {"train": OrNodeTracker(model, [s.task for s in annotated], train, targets)}
+        if val:
+            val_batch, val_targets = _encode(model, val)
+            trackers["val"] = OrNodeTracker(model, [s.task for s in val], val_batch, val_targets)
         history: list[dict] = []
         member_metrics = []
         total = config.epochs * len(members)
@@ -242,6 +295,7 @@ def train_aog_lstm(
                     total,
                     history,
                     k,
+                    trackers,
                 )
             )
         model.eval()

@@ -1,6 +1,6 @@
 """The benchmark's figures, drawn with matplotlib (the `bench` extra: pip install 'aogplan[bench]').
 
-    write_charts(results, out)   # out/training_curves.png, out/learning_curve.png
+    write_charts(results, out)   # out/training_curves.png, aog_training.png, learning_curve.png
 
 `line_chart` draws panels side by side, one line per series; the figures are files only
 (the non-interactive Agg backend), so the benchmark runs on a machine with no display.
@@ -63,7 +63,7 @@ def line_chart(
 
 
 def write_charts(results: dict[str, Any], out: Path) -> None:
-    """The training curves of the main Action-LSTMs and the learning curve."""
+    """The training curves of the main Action-LSTMs and AOG-LSTMs, and the learning curve."""
     training = results["training"]
     loss: Series = {}
     val: Series = {}
@@ -80,6 +80,29 @@ def write_charts(results: dict[str, Any], out: Path) -> None:
         [
             ("Action-LSTM training loss", "loss", loss),
             ("validation sequence accuracy", "accuracy", val),
+        ],
+    )
+    # The AOG-LSTMs' teacher-forced or-node accuracy per epoch: fitting vs generalising.
+    or_node: Series = {}
+    empty_cup: Series = {}
+    for key in ("paper/aog_lstm", "ours/aog_lstm"):
+        history = [h for h in training.get(key, {}).get("history", []) if h.get("member", 0) == 0]
+        for split in ("train", "val"):
+            or_node[f"{key} {split}"] = [
+                (h["epoch"], h[f"{split}_or_node_accuracy"])
+                for h in history
+                if f"{split}_or_node_accuracy" in h
+            ]
+            empty_cup[f"{key} {split}"] = [
+                (h["epoch"], h[f"{split}_per_or_node"]["EmptyCup"])
+                for h in history
+                if "EmptyCup" in h.get(f"{split}_per_or_node", {})
+            ]
+    line_chart(
+        out / "aog_training.png",
+        [
+            ("AOG-LSTM or-node accuracy (teacher forced)", "accuracy", or_node),
+            ("EmptyCup (answer: one bit of f^I)", "accuracy", empty_cup),
         ],
     )
     curve = results.get("curve") or {}

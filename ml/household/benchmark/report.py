@@ -12,6 +12,7 @@ from typing import Any
 
 from ml.household.benchmark import paper_tables as paper
 from ml.household.benchmark.charts import charts_available, write_charts
+from ml.household.benchmark.paper_config import PaperConfigSection
 from ml.household.benchmark.tables import (
     CONFIG_TITLES,
     METHOD_KEYS,
@@ -36,6 +37,7 @@ class Report(Tables):
             ("{c}/no_cl", "w/o CL"),
             ("{c}/wo_aog", "w/o AOG"),
             ("{c}/self_aug", "w/ self aug"),
+            ("{c}/oracle_extra", "w/ oracle labels"),
             ("{c}/aog_lstm", "AOG-LSTM"),
             ("{c}/rnn", "RNN"),
             ("mlp", "MLP"),
@@ -172,6 +174,10 @@ class Report(Tables):
             "",
             ("All targets met." if not missed else "Missed: " + "; ".join(missed) + "."),
             "",
+            "## The paper's configuration: targets, its AOG-LSTM's training, its teachers",
+            "",
+            PaperConfigSection(self.r).markdown(),
+            "",
             "## Table I: primitive-action accuracy per class",
             "",
             self.table_i("action"),
@@ -292,6 +298,8 @@ class Report(Tables):
             "## Training curves",
             "",
             "![training curves](training_curves.png)",
+            "",
+            "![AOG-LSTM training](aog_training.png)",
             "",
             "## Wall time per stage",
             "",

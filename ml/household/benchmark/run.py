@@ -11,10 +11,11 @@ baselines NN, MLP, RNN (annotations only, as the paper's commented-out setup say
 learning curve: the main pipeline for 50, 100, 215, 430 and 860 annotations. Model selection
 is on val only; test and test_unseen are scored once, at the end.
 
-Writes DIR/bench.json, DIR/report.md, DIR/training_curves.png, DIR/learning_curve.png and the
-main models' checkpoints under DIR/models/. `--quick` runs the same code paths on a smaller
-schedule (a fifth of the pool, a quarter of test, a few epochs): a couple of minutes, for a
-smoke test; its numbers are indicative only.
+Writes DIR/bench.json, DIR/report.md, DIR/training_curves.png, DIR/aog_training.png,
+DIR/learning_curve.png and the main models' checkpoints under DIR/models/. `--quick` runs the
+same code paths on a smaller schedule (a fifth of the pool, a quarter of test, a few epochs):
+a couple of minutes, for a smoke test; its numbers are indicative only. `--paper-schedule`
+trains the paper's configuration on the paper's epoch counts (schedule.PAPER).
 """
 
 from __future__ import annotations
@@ -35,10 +36,12 @@ from ml.checkpoint import save_checkpoint
 from ml.generate import generate_samples
 from ml.household import load_household
 from ml.household.benchmark.charts import INSTALL_HINT, charts_available
+from ml.household.benchmark.evidence import aog_training_record, label_accuracy, quantiles
 from ml.household.benchmark.report import write_report
 from ml.household.benchmark.schedule import (
     CONFIGS,
     FULL,
+    PAPER,
     QUICK,
     Schedule,
     action_config,
@@ -49,7 +52,6 @@ from ml.household.benchmark.schedule import (
     to_annotated,
 )
 from ml.household.dataset import build_samples, extra_train, read_split
-from ml.household.oracle import annotate
 from ml.metrics import evaluate
 from ml.models.config import ActionLSTMConfig
 from ml.planner import Planner
@@ -159,22 +161,28 @@ class Bench:
         decoders = ("greedy", "constrained")
         train, val = data["train"], data["val"]
         with self.stage(f"{name}: AOG-LSTM"):
-            aog = train_aog_lstm(
+            aog_cfg = aog_config(name, s.aog_epochs[name])
+            annotated = to_annotated(self.domain, train)
+            result = train_aog_lstm(
                 self.domain,
-                to_annotated(self.domain, train),
+                annotated,
                 to_annotated(self.domain, val),
-                aog_config(name, s.aog_epochs[name]),
+                aog_cfg,
                 seed=self.seed,
                 kind=kind_of(name, "aog_lstm"),
-            ).model
+            )
+            aog = result.model
+        self.results["training"][f"{name}/aog_lstm"] = aog_training_record(
+            result, aog_cfg, kind_of(name, "aog_lstm"), annotated
+        )
         self.score(f"{name}/aog_lstm", aog, data, ("aog",))
         with self.stage(f"{name}: generation"):
             generated = generate_samples(aog, self.domain, data["pool"])
         self.results.setdefault("generation", {})[name] = {
             "samples": len(generated),
             "samples_per_second": len(generated) / self.stages[f"{name}: generation"],
-            "label_accuracy": _label_accuracy(self.domain, generated),
-            "uncertainty_quantiles": _quantiles([g.uncertainty for g in generated]),
+            "label_accuracy": label_accuracy(self.domain, generated),
+            "uncertainty_quantiles": quantiles([g.uncertainty for g in generated]),
         }
         gen_plans = [PlanSample(g.task, g.scene, g.plan, g.uncertainty) for g in generated]
         with self.stage(f"{name}: AOG-LSTM w/ aug"):
@@ -218,7 +226,8 @@ class Bench:
             data,
             decoders,
         )
-        small = replace(config, epochs=s.small_epochs, curriculum_k=max(1, s.small_epochs))
+        small_epochs = s.small_epochs[name]
+        small = replace(config, epochs=small_epochs, curriculum_k=max(1, small_epochs))
         wo_aog = self.train_seq(f"{name}/wo_aog", data, train, [], small, kind)
         self.score(f"{name}/wo_aog", wo_aog, data, decoders)
         with self.stage(f"{name}: self labels"):
@@ -248,6 +257,22 @@ class Bench:
                 data,
                 decoders,
             )
+            # The same Action-LSTM on as many oracle-labelled samples as the pool has: what
+            # the paper's features allow with a perfect teacher (the tasks 1-12 only, as
+            # extra_train draws them), beside what its AOG-LSTM teaches ("w/ AOG").
+            oracle = [
+                PlanSample(x.task, x.scene, x.plan, 0.0)
+                for x in (
+                    e.plan_sample()
+                    for e in extra_train(len(data["pool"]), self.seed, domain=self.domain)
+                )
+            ]
+            self.score(
+                "paper/oracle_extra",
+                self.train_seq("paper/oracle_extra", data, train, oracle, config, kind),
+                data,
+                decoders,
+            )
 
     def baselines(self, data: dict[str, list[Any]]) -> None:
         """NN and MLP are the paper's only: trained once, scored by both decoders."""
@@ -255,8 +280,8 @@ class Bench:
         small = action_config(
             "paper",
             self.schedule,
-            epochs=self.schedule.small_epochs,
-            curriculum_k=max(1, self.schedule.small_epochs),
+            epochs=self.schedule.small_epochs["paper"],
+            curriculum_k=max(1, self.schedule.small_epochs["paper"]),
         )
         self.score("nn", self.train_seq("nn", data, data["train"], [], small, "nn"), data, decoders)
         self.score(
@@ -265,6 +290,8 @@ class Bench:
 
     def learning_curve(self, data: dict[str, list[Any]]) -> None:
         s = self.schedule
+        if not s.curve_sizes:
+            return
         most = max(s.curve_sizes)
         extra = [
             x.plan_sample()
@@ -339,35 +366,19 @@ class Bench:
         return self.results
 
 
-def _label_accuracy(domain: Any, generated: Sequence[Any]) -> float | None:
-    """How many generated plans equal the oracle's (household only; a diagnostic the method
-    never sees)."""
-    if domain.hash() != load_household().hash() or not generated:
-        return None
-    right = sum(
-        tuple(annotate(domain.tasks[g.task], g.scene).plan) == tuple(g.plan) for g in generated
-    )
-    return right / len(generated)
-
-
-def _quantiles(values: Sequence[float]) -> dict[str, float]:
-    ordered = sorted(values)
-    if not ordered:
-        return {}
-    return {
-        f"q{q}": ordered[min(len(ordered) - 1, int(q / 100 * len(ordered)))]
-        for q in (10, 25, 50, 75, 90)
-    }
-
-
 def run_bench(
     seed: int = 0,
     quick: bool = False,
     out: str | Path = "bench-out",
     data_dir: str | Path | None = None,
     log: Callable[[str], None] = print,
+    paper_schedule: bool = False,
 ) -> dict[str, Any]:
-    """Run the benchmark and write its JSON, markdown report and figures into `out`."""
+    """Run the benchmark and write its JSON, markdown report and figures into `out`.
+
+    `paper_schedule` trains the paper's configuration on the paper's epoch counts (PAPER)."""
+    if quick and paper_schedule:
+        raise ValueError("--quick and --paper-schedule exclude each other: pick one schedule")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     out = Path(out)
@@ -379,11 +390,12 @@ def run_bench(
     out.mkdir(parents=True, exist_ok=True)
     if not charts_available():  # said first, not after the run: the numbers come without them
         log(f"no charts: {INSTALL_HINT}")
-    bench = Bench(load_household(), seed, QUICK if quick else FULL, out, log)
+    schedule = QUICK if quick else PAPER if paper_schedule else FULL
+    bench = Bench(load_household(), seed, schedule, out, log)
     results = bench.run(data_path)
-    results["meta"]["command"] = (
-        f"aogplan bench{' --quick' if quick else ''} --seed {seed} --out {out}"
-        + (f" --data {data_path}" if data_path is not None else "")
+    flag = " --quick" if quick else " --paper-schedule" if paper_schedule else ""
+    results["meta"]["command"] = f"aogplan bench{flag} --seed {seed} --out {out}" + (
+        f" --data {data_path}" if data_path is not None else ""
     )
     (out / "bench.json").write_text(json.dumps(results, indent=1, default=float) + "\n")
     write_report(results, out)

@@ -2,7 +2,8 @@
 
 "paper" is the paper's models, SGD schedule and greedy decoding; "ours" our models, Adam and
 constrained decoding. `FULL` is the recorded benchmark's schedule, `QUICK` the smoke test's
-(a fifth of the pool, a quarter of test, a few epochs).
+(a fifth of the pool, a quarter of test, a few epochs), `PAPER` the paper's own epoch counts
+for its configuration (`aogplan bench --paper-schedule`).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ class Schedule:
     aog_aug_epochs: dict  # the AOG-LSTM on annotations + generated samples (13x the data)
     action_epochs: dict  # Action-LSTM on annotations + generated samples
     curriculum_k: dict  # tau += 0.2 every K epochs
-    small_epochs: int  # sequence models on the annotations alone (13x fewer samples)
+    small_epochs: dict  # sequence models on the annotations alone (13x fewer samples)
     pool: int | None  # pool items used (None: all)
     curve_sizes: tuple[int, ...]
     curve_action_epochs: int
@@ -33,27 +34,43 @@ class Schedule:
 
 # The paper trains for hundreds of epochs (tau grows every K = 100); on 2 CPU cores the full
 # run has an hour, so the schedule is compressed: tau still goes 0.2 -> 0.8 (every sample in)
-# within the first half of the epochs, and selection on val picks the best epoch.
+# within the first half of the epochs, and selection on val picks the best epoch. The paper's
+# AOG-LSTM gets the 150 epochs its per-sample loss needs to fit the annotations (about 110).
 FULL = Schedule(
-    aog_epochs={"paper": 60, "ours": 150},
+    aog_epochs={"paper": 150, "ours": 150},
     aog_aug_epochs={"paper": 15, "ours": 30},
     action_epochs={"paper": 20, "ours": 30},
     curriculum_k={"paper": 3, "ours": 5},
-    small_epochs=100,
+    small_epochs={"paper": 100, "ours": 100},
     pool=None,
     curve_sizes=LEARNING_CURVE,
     curve_action_epochs=15,
 )
 QUICK = Schedule(
-    aog_epochs={"paper": 10, "ours": 40},
+    aog_epochs={"paper": 40, "ours": 40},
     aog_aug_epochs={"paper": 2, "ours": 6},
     action_epochs={"paper": 3, "ours": 10},
     curriculum_k={"paper": 1, "ours": 2},
-    small_epochs=20,
+    small_epochs={"paper": 20, "ours": 20},
     pool=520,
     curve_sizes=(50, 215),
     curve_action_epochs=5,
     test_limit=240,
+)
+# The paper's own schedule for its configuration (§VI-A): tau from 0.2, + 0.2 after every
+# K = 100 epochs, 300 epochs for the Action-LSTMs (ActionLSTMConfig.paper()) so that tau
+# reaches 0.8; the paper gives no epoch count for the AOG-LSTM, which gets the same 300. Ours
+# keeps FULL's schedule; no learning curve (five more pipelines at these epochs). About
+# 1 h 45 min on an idle 2-core box (FULL's stage times scaled by the epochs).
+PAPER = Schedule(
+    aog_epochs={"paper": 300, "ours": 150},
+    aog_aug_epochs={"paper": 300, "ours": 30},
+    action_epochs={"paper": 300, "ours": 30},
+    curriculum_k={"paper": 100, "ours": 5},
+    small_epochs={"paper": 300, "ours": 100},
+    pool=None,
+    curve_sizes=(),
+    curve_action_epochs=15,
 )
 
 

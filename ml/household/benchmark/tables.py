@@ -178,6 +178,8 @@ class Tables:
     def throughput(self) -> str:
         rows = []
         for key, t in self.r["training"].items():
+            if "samples_per_second" not in t:  # an AOG-LSTM's record: its history only
+                continue
             sps = t.get("samples_per_second")
             rows.append([f"train {key}", "—" if sps is None else f"{sps:.0f} samples/s"])
         for name, g in (self.r.get("generation") or {}).items():
