@@ -1,5 +1,5 @@
-"""`aogplan bench [--quick | --paper-schedule] [--seed S] [--out DIR] [--data DIR]`: the
-paper's experiments.
+"""`aogplan bench [--quick | --paper-schedule] [--only paper|ours] [--seed S] [--out DIR]
+[--data DIR]`: the paper's experiments.
 
 Builds the benchmark splits for the seed (or reads them from --data, as `aogplan data build`
 wrote them), trains the AOG-LSTM, generates the pool's samples, trains the Action-LSTM with
@@ -57,6 +57,12 @@ def register(subparsers: Any) -> None:
         help="paper: the paper's epoch counts and K = 100 for its configuration (hours)",
     )
     bench.add_argument(
+        "--only",
+        choices=["paper", "ours"],
+        default=None,
+        help="paper: one configuration's pipeline and learning curve (default: both)",
+    )
+    bench.add_argument(
         "--seeds", type=_seeds, default=None, help="loop: comma-separated seeds (default: --seed)"
     )
     bench.add_argument(
@@ -101,6 +107,7 @@ def _run(args: argparse.Namespace) -> int:
         data_dir=args.data,
         log=log,
         paper_schedule=args.paper_schedule,
+        only=args.only,
     )
     print((Path(args.out) / "report.md").read_text(encoding="utf-8"))
     charts = (

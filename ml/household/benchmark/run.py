@@ -68,6 +68,7 @@ class Bench:
         schedule: Schedule,
         out: Path,
         log: Callable[[str], None] = print,
+        configs: Sequence[str] = CONFIGS,
     ) -> None:
         self.domain, self.seed, self.schedule, self.out, self.log = (
             domain,
@@ -76,6 +77,7 @@ class Bench:
             out,
             log,
         )
+        self.configs = tuple(configs)
         self.stages: dict[str, float] = {}
         self.results: dict[str, Any] = {"models": {}, "training": {}, "curve": {}}
         self.started = time.perf_counter()
@@ -297,7 +299,7 @@ class Bench:
             x.plan_sample()
             for x in extra_train(max(0, most - len(data["train"])), self.seed, domain=self.domain)
         ]
-        for name in CONFIGS:
+        for name in self.configs:
             curve = self.results["curve"].setdefault(name, {})
             for n in s.curve_sizes:
                 if n <= len(data["train"]):
@@ -344,7 +346,7 @@ class Bench:
 
     def run(self, data_dir: Path | None = None) -> dict[str, Any]:
         data = self.load_data(data_dir)
-        for name in CONFIGS:
+        for name in self.configs:
             self.pipeline(name, data)
         self.baselines(data)
         self.learning_curve(data)
@@ -352,6 +354,7 @@ class Bench:
         self.results["wall_seconds"] = time.perf_counter() - self.started
         self.results["meta"] = {
             "seed": self.seed,
+            "configs": list(self.configs),
             "schedule": asdict(self.schedule),
             "torch": torch.__version__,
             "torch_threads": torch.get_num_threads(),
@@ -373,12 +376,17 @@ def run_bench(
     data_dir: str | Path | None = None,
     log: Callable[[str], None] = print,
     paper_schedule: bool = False,
+    only: str | None = None,
 ) -> dict[str, Any]:
     """Run the benchmark and write its JSON, markdown report and figures into `out`.
 
-    `paper_schedule` trains the paper's configuration on the paper's epoch counts (PAPER)."""
+    `paper_schedule` trains the paper's configuration on the paper's epoch counts (PAPER);
+    `only` ("paper" or "ours") runs one configuration's pipeline and learning curve (the
+    baselines NN and MLP run either way)."""
     if quick and paper_schedule:
         raise ValueError("--quick and --paper-schedule exclude each other: pick one schedule")
+    if only is not None and only not in CONFIGS:
+        raise ValueError(f"--only {only!r}: allowed: {', '.join(CONFIGS)}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     out = Path(out)
@@ -391,9 +399,10 @@ def run_bench(
     if not charts_available():  # said first, not after the run: the numbers come without them
         log(f"no charts: {INSTALL_HINT}")
     schedule = QUICK if quick else PAPER if paper_schedule else FULL
-    bench = Bench(load_household(), seed, schedule, out, log)
+    bench = Bench(load_household(), seed, schedule, out, log, (only,) if only else CONFIGS)
     results = bench.run(data_path)
     flag = " --quick" if quick else " --paper-schedule" if paper_schedule else ""
+    flag += f" --only {only}" if only else ""
     results["meta"]["command"] = f"aogplan bench{flag} --seed {seed} --out {out}" + (
         f" --data {data_path}" if data_path is not None else ""
     )
