@@ -15,8 +15,8 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
 
-from fastapi import FastAPI, HTTPException
-from fastapi.routing import APIRoute
+from fastapi import FastAPI, HTTPException, params
+from fastapi.routing import APIRoute, iter_route_contexts
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 
@@ -71,10 +71,18 @@ graphs (AOGs) of "Neural Task Planning with And-Or Graph Representations".
 
 
 class BodySizeLimit:
-    """Refuses a request body over the limit with a JSON 413, whether or not it is chunked."""
+    """Refuses a request body over the limit with a JSON 413, whether or not it is chunked.
 
-    def __init__(self, app: ASGIApp, json_limit: int, upload_limit: int) -> None:
+    The larger upload limit holds only for the routes that take files (`upload_paths`), and
+    only for a multipart body: what a client declares as its Content-Type cannot buy a JSON
+    route 64 MiB of reading before the permission check.
+    """
+
+    def __init__(
+        self, app: ASGIApp, json_limit: int, upload_limit: int, upload_paths: frozenset[str]
+    ) -> None:
         self.app, self.json_limit, self.upload_limit = app, json_limit, upload_limit
+        self.upload_paths = upload_paths
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -82,7 +90,8 @@ class BodySizeLimit:
             return
         headers = dict(scope.get("headers") or [])
         content_type = headers.get(b"content-type", b"").decode("latin-1")
-        limit = self.upload_limit if content_type.startswith("multipart/") else self.json_limit
+        uploading = content_type.startswith("multipart/") and scope["path"] in self.upload_paths
+        limit = self.upload_limit if uploading else self.json_limit
         declared = headers.get(b"content-length")
         if declared is not None and declared.isdigit() and int(declared) > limit:
             await self._refuse(send, limit)
@@ -120,6 +129,16 @@ class BodySizeLimit:
 
 def _too_large(limit: int) -> str:
     return f"request body over the limit of {limit} bytes"
+
+
+def _upload_paths(app: FastAPI) -> frozenset[str]:
+    """The paths of the routes that take a file (an `UploadFile` body field)."""
+    return frozenset(
+        context.path
+        for context in iter_route_contexts(app.routes)
+        if isinstance(context.original_route, APIRoute)
+        and any(isinstance(p.field_info, params.File) for p in context.dependant.body_params)
+    )
 
 
 def _include_routers(app: FastAPI) -> None:
@@ -225,7 +244,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     install_error_handlers(app)
     _include_routers(app)
-    app.add_middleware(BodySizeLimit, json_limit=MAX_JSON_BYTES, upload_limit=MAX_UPLOAD_BYTES)
+    app.add_middleware(
+        BodySizeLimit,
+        json_limit=MAX_JSON_BYTES,
+        upload_limit=MAX_UPLOAD_BYTES,
+        upload_paths=_upload_paths(app),
+    )
     # Last, so that its headers middleware wraps every response (413s included).
     install_security(app, settings)
     if settings.trusted_proxies:

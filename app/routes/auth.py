@@ -9,7 +9,6 @@ HttpOnly, SameSite=Lax, and Secure when the request came over HTTPS.
 
 from __future__ import annotations
 
-import hmac
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Form, Request
@@ -106,7 +105,7 @@ def login(
     """Check the credentials (rate-limited per account and address); start a session."""
     next_url = safe_next(next)
     nonce = request.cookies.get(LOGIN_CSRF_COOKIE, "")
-    if not nonce or not hmac.compare_digest(csrf_token, _login_csrf(request, nonce)):
+    if not nonce or not tokens.same(csrf_token, _login_csrf(request, nonce)):
         return _login_page(
             request,
             next_url=next_url,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 from fastapi import APIRouter
@@ -12,6 +13,7 @@ from app.deps import DatabaseDep, ModelCacheDep
 from app.schemas import Health, Readiness
 from ml.models import SERVED_KINDS
 
+log = logging.getLogger(__name__)
 router = APIRouter(tags=["health"])
 
 
@@ -29,17 +31,24 @@ def readyz(database: DatabaseDep, cache: ModelCacheDep) -> Any:
     try:
         with database.transaction(readonly=True) as session:
             session.execute(text("SELECT 1"))
-    except Exception as exc:  # noqa: BLE001 - any failure means "not ready", said in words
+    except Exception:  # noqa: BLE001 - any failure means "not ready", said in words
+        # The route is public: the exception's text (host names, paths) goes to the log only.
+        log.exception("readyz: the database did not answer")
         database_ok = False
-        problems.append(f"database unreachable: {type(exc).__name__}: {exc}"[:300])
+        problems.append("database unreachable (the server log has why)")
     models: dict[str, int | None] = {}
     status = cache.status() if hasattr(cache, "status") else {}
     for kind in SERVED_KINDS:
         loaded = cache.get(kind)
         models[kind] = int(loaded.version) if loaded is not None else None
         if loaded is None:
-            reason = (status.get(kind) or {}).get("error")
-            problems.append(reason or f"no active {kind} model loaded (run the 'pipeline' job)")
+            # ModelCache logged why it did not load (with the checkpoint's path); not said here.
+            failed = (status.get(kind) or {}).get("error")
+            problems.append(
+                f"the active {kind} model did not load (the server log has why)"
+                if failed
+                else f"no active {kind} model loaded (run the 'pipeline' job)"
+            )
     ready = database_ok and not problems
     body = {"ready": ready, "database": database_ok, "models": models, "problems": problems}
     return JSONResponse(body, status_code=200 if ready else 503)

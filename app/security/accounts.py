@@ -12,7 +12,7 @@ import re
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from sqlalchemy import delete, func, select
+from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session
 
 from app.models import ROLES, SCOPES, ApiKey, LoginAttempt, LoginSession, User, utcnow
@@ -90,9 +90,16 @@ def set_password(session: Session, user: User, password: str) -> None:
 
 
 def set_active(session: Session, user: User, active: bool) -> None:
+    """Enable or disable an account. Disabling ends its sessions and revokes the API keys it
+    created: a key made by someone who may no longer sign in must not outlive them."""
     user.active = active
     if not active:
         session.execute(delete(LoginSession).where(LoginSession.user_id == user.id))
+        session.execute(
+            update(ApiKey)
+            .where(ApiKey.created_by == user.username, ApiKey.revoked_at.is_(None))
+            .values(revoked_at=utcnow())
+        )
 
 
 def list_users(session: Session) -> list[User]:

@@ -39,7 +39,7 @@ def unsign_session(secret: str, cookie: str) -> str | None:
     token, sep, mac = cookie.rpartition(".")
     if not sep or not token or len(cookie) > 200:
         return None
-    if not hmac.compare_digest(mac, _mac(secret, "session", token)):
+    if not same(mac, _mac(secret, "session", token)):
         return None
     return token
 
@@ -51,7 +51,13 @@ def csrf_token(secret: str, session_token: str) -> str:
 def csrf_matches(secret: str, session_token: str, presented: str | None) -> bool:
     if not presented:
         return False
-    return hmac.compare_digest(presented, csrf_token(secret, session_token))
+    return same(presented, csrf_token(secret, session_token))
+
+
+def same(presented: str, expected: str) -> bool:
+    """Constant-time equality of a value a client sent and the one expected. As bytes:
+    `hmac.compare_digest` raises on a str that is not ASCII, and a client may send any."""
+    return hmac.compare_digest(presented.encode("utf-8", "surrogatepass"), expected.encode())
 
 
 def new_api_key() -> str:

@@ -217,7 +217,7 @@ class AOG:
         compared with each parse only as far as that parse goes (a plan of any length costs no
         more than the AOG's parses to refuse).
         """
-        steps = tuple(a if isinstance(a, AtomicAction) else AtomicAction.parse(a) for a in plan)
+        steps = tuple(self._step(i, a) for i, a in enumerate(plan))
         found = self._choices_by_plan.get(steps)
         if found is not None:
             return list(found)
@@ -236,6 +236,14 @@ class AOG:
             f"task {self.task!r}: step {k + 1} {str(steps[k])!r} is not allowed here; "
             f"allowed: {', '.join(names)}{ending}"
         )
+
+    def _step(self, index: int, step: AtomicAction | str) -> AtomicAction:
+        if isinstance(step, AtomicAction):
+            return step
+        try:
+            return AtomicAction.parse(step)
+        except ValueError as exc:
+            raise PlanError(f"task {self.task!r}: step {index + 1}: {exc}") from None
 
     @functools.cached_property
     def _plans(self) -> tuple[tuple[AtomicAction, ...], ...]:

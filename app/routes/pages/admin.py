@@ -15,6 +15,7 @@ from fastapi.responses import HTMLResponse, Response
 from app.deps import ReadSessionDep, SessionDep, require
 from app.errors import ApiError
 from app.routes.accounts import KeyScope, Role, UserUpdate, key_public, update_user, user_public
+from app.schemas import IdPath
 from app.security import accounts
 from app.templating import render
 
@@ -104,7 +105,7 @@ def admin_create_key(
 
 
 @router.post("/admin/keys/{key_id}/revoke", response_class=HTMLResponse, include_in_schema=False)
-def admin_revoke_key(request: Request, session: SessionDep, key_id: int) -> Response:
+def admin_revoke_key(request: Request, session: SessionDep, key_id: IdPath) -> Response:
     try:
         key = accounts.revoke_api_key(session, key_id)
     except LookupError as exc:

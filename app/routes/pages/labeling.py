@@ -30,6 +30,7 @@ from app.routes.pages.common import (
     tasks_of,
     vocabulary_json,
 )
+from app.schemas import IdPath, IdQuery
 from app.storage.domain import current_domain
 from app.storage.scenes import to_ml_scene
 from app.templating import render
@@ -123,7 +124,7 @@ def _neighbours(
 @router.get("/scenes/{scene_id}", response_class=HTMLResponse, dependencies=ReadPage)
 def label_objects(
     request: Request,
-    scene_id: int,
+    scene_id: IdPath,
     session: ReadSessionDep,
     domain: DomainDep,
     split: Annotated[str, Query(max_length=20)] = "",
@@ -161,12 +162,12 @@ def label_objects(
 )
 def label_or_nodes(
     request: Request,
-    scene_id: int,
+    scene_id: IdPath,
     task_name: str,
     session: ReadSessionDep,
     domain: DomainDep,
     models: ModelCacheDep,
-    sample: Annotated[int | None, Query(ge=1)] = None,
+    sample: Annotated[IdQuery | None, Query()] = None,
 ) -> HTMLResponse:
     """Or-node labeling: the task's AOG, one branch per or-node of the parse, the plan."""
     scene = session.get(Scene, scene_id)

@@ -36,6 +36,7 @@ from app.routes.pages.common import (
     tasks_of,
     vocabulary_json,
 )
+from app.schemas import IdQuery
 from app.templating import render
 
 router = APIRouter(include_in_schema=False)
@@ -312,7 +313,7 @@ def try_plan(
     request: Request,
     session: ReadSessionDep,
     domain: DomainDep,
-    scene: Annotated[int | None, Query(ge=1)] = None,
+    scene: Annotated[IdQuery | None, Query()] = None,
     task: Annotated[str, Query(max_length=100)] = "",
 ) -> HTMLResponse:
     """Try it: a scene (picked or pasted) and a task; the active model's plan, step by step."""
