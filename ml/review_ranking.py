@@ -20,7 +20,7 @@ a reason a reviewer can read, and a combined priority:
 - `priority` (the default order) = disagreement + coverage + uncertainty / the pool's
   largest uncertainty, so a sample that is both novel and disputed comes first and
   uncertainty breaks ties. (On the household benchmark, seed 0: of 54 wrong labels among
-  2,600, the first 100 by uncertainty hold 13, by priority 28; docs/benchmark.md.)
+  2,600, the first 100 by uncertainty hold 13, by priority 21; docs/benchmark.md.)
 
 `random` is a seeded shuffle (the baseline a ranking must beat). Everything here is pure
 Python over the domain objects: the service stores the scores when samples are generated,
