@@ -183,3 +183,15 @@ def test_macros_are_shared_by_the_folders_files(cli, garden, capsys):
     (garden / "more.aog").write_text("Go(X) = O{ walk_to(X) | take(X) }\n")
     assert main(["domain", "validate", str(garden)]) == 1
     assert "macro Go is also defined, differently, in" in capsys.readouterr().err
+
+
+def test_serve_with_a_domain_installs_it_into_an_empty_database(cli, garden, capsys):
+    from app.cli.serve import _install_domain
+    from app.storage.domain import domain_row
+
+    _install_domain(get_settings(), garden)
+    assert "10 tasks added" in capsys.readouterr().out
+    with cli.transaction(readonly=True) as session:
+        assert domain_row(session).name == "garden"
+    assert main(["serve", "--demo", "--domain", str(garden)]) == 1
+    assert "pick one" in capsys.readouterr().err
