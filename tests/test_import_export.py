@@ -17,7 +17,8 @@ from app.models import Annotation, Scene
 from app.storage.coco import import_coco
 from app.storage.domain import install_domain
 from app.storage.errors import InvalidInput
-from app.storage.transfer import export_jsonl, import_jsonl, import_jsonl_file
+from app.storage.export import export_jsonl
+from app.storage.transfer import import_jsonl, import_jsonl_file
 from ml.household.dataset import read_split
 
 

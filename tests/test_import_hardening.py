@@ -6,11 +6,16 @@ from __future__ import annotations
 import json
 
 import pytest
+from api_helpers import CUP_AND_POT, make_settings, prepare_database
 from factories import write_benchmark
+from fastapi.testclient import TestClient
+from security_helpers import add_user, sign_in
 from sqlalchemy import event, func, select
 
+from app.main import create_app
 from app.models import Scene
 from app.storage.transfer import import_jsonl
+from ml.household import load_household
 
 
 def _good_row(domain, tmp_path) -> dict:  # type: ignore[no-untyped-def]
@@ -80,3 +85,49 @@ def test_images_are_decoded_before_the_write_lock_is_taken(settings, database, d
     # The import's one write transaction for this chunk began with its 3 images already stored.
     assert images_at_begin and images_at_begin[-1] == 3
     assert images_at_begin[0] == 3
+
+
+def test_an_api_import_follows_the_apis_rules_for_names_and_versions(tmp_path) -> None:
+    """Annotations are filed under whoever imports them; a re-import that changes a stored
+    annotation needs the version its export gave, like PUT /api/annotations."""
+    settings = make_settings(tmp_path / "svc")
+    prepare_database(settings)
+    add_user(settings, "ann", "annotator")
+    domain = load_household()
+    aog = domain.task("pour_water").aog
+    first, other = aog.parses()[0], aog.parses()[1]
+    row = {
+        "id": "kitchen-1",
+        "split": "train",
+        "task": "pour_water",
+        "scene": CUP_AND_POT,
+        "choices": first,
+        "annotator": "somebody else",
+    }
+
+    def send(client, rows):  # type: ignore[no-untyped-def]
+        body = "\n".join(json.dumps(r) for r in rows).encode()
+        files = {"file": ("rows.jsonl", body, "application/x-ndjson")}
+        response = client.post("/api/import/jsonl", files=files)
+        assert response.status_code == 200, response.text
+        return response.json()
+
+    with TestClient(create_app(settings)) as client:
+        sign_in(client, "ann")
+        assert send(client, [row])["annotations"] == 1
+        [stored] = client.get("/api/annotations").json()["data"]
+        assert stored["annotator"] == "ann"  # not the name the file gave
+
+        changed = send(client, [{**row, "choices": other}])
+        assert changed["annotations"] == 0
+        [rejected] = changed["rejected"]
+        assert rejected["reason"].startswith("annotation_version:")
+        assert f"version {stored['version']}" in rejected["reason"]
+
+        exported = [json.loads(line) for line in client.get("/api/export.jsonl").text.splitlines()]
+        assert exported[0]["annotation_version"] == stored["version"]
+        edited = {**exported[0], "choices": other, "plan": None, "feasible": None}
+        again = send(client, [edited])
+        assert again["annotations"] == 1 and not again["rejected"], again["rejected"]
+        [now] = client.get("/api/annotations").json()["data"]
+        assert now["choices"] == other and now["version"] == stored["version"] + 1

@@ -1,7 +1,12 @@
 """Schemathesis against the app's own OpenAPI spec: every operation, a bounded number of
-generated requests each (valid and invalid), authenticated as a program would be (an
-api-scope key; an admin session for people and keys). Zero 5xx, zero responses outside their
-documented status codes, content types and schemas, and invalid input always refused.
+generated requests each (valid and invalid), twice: authenticated as a program would be (an
+api-scope key; an admin session for what keys may not do: people, keys, the domain, the
+deletions log), and as a signed-in person (an admin's session cookie with its CSRF token).
+Zero 5xx, zero responses outside their documented status codes, content types and schemas,
+and invalid input always refused.
+
+It runs on a database of its own (a fresh file, tiny models, no in-process worker): the jobs
+it queues are never run, and nobody's data is touched.
 
 A real uvicorn server on loopback answers, so the whole stack (middleware, limits, error
 handlers) is what is tested. `SCHEMATHESIS_EXAMPLES` is not read: the bound is fixed here.
@@ -27,7 +32,7 @@ MAX_EXAMPLES = 10
 # The spec is the app's own; building the app does not start it (no database is touched).
 _SPEC_APP = create_app(make_settings(Path(tempfile.mkdtemp(prefix="aogplan-spec-"))))
 schema = schemathesis.openapi.from_dict(_SPEC_APP.openapi())
-ADMIN_PATHS = ("/api/users", "/api/keys", "/api/domain")
+ADMIN_PATHS = ("/api/users", "/api/keys", "/api/domain", "/api/deletions")
 CHECKS = [
     st_checks.not_a_server_error,
     st_checks.status_code_conformance,
@@ -64,7 +69,22 @@ def test_the_api_keeps_its_own_contract(case, server) -> None:
     admin = case.path.startswith(ADMIN_PATHS) or (
         case.path.startswith("/api/tasks") and case.method.upper() != "GET"
     )
-    headers = dict(admin_headers if admin else key_headers)
+    _check(case, base, dict(admin_headers if admin else key_headers))
+
+
+@schema.parametrize()
+@settings(
+    max_examples=MAX_EXAMPLES,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=list(HealthCheck),
+)
+def test_the_api_keeps_its_own_contract_for_a_signed_in_person(case, server) -> None:
+    base, _, admin_headers = server
+    _check(case, base, dict(admin_headers))
+
+
+def _check(case, base: str, headers: dict[str, str]) -> None:  # type: ignore[no-untyped-def]
     response = case.call(base_url=base, headers=headers, timeout=30)
     checks = CHECKS
     if case.path == "/plan/batch":

@@ -16,7 +16,8 @@ from typing import Any
 
 from app.cli.jobs import service_context
 from app.storage.coco import import_coco as run_import
-from app.storage.transfer import export_jsonl, import_jsonl_file
+from app.storage.export import export_jsonl
+from app.storage.transfer import import_jsonl_file
 
 SPLITS = ("train", "val", "test", "test_unseen", "pool")
 

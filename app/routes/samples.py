@@ -35,7 +35,12 @@ router = APIRouter(prefix="/api/samples", tags=["samples"])
 NOT_FOUND = {404: {"model": ErrorResponse, "description": "No sample with that id."}}
 
 
-@router.get("", response_model=SamplesPublic, dependencies=[Depends(require("read"))])
+@router.get(
+    "",
+    response_model=SamplesPublic,
+    dependencies=[Depends(require("read"))],
+    responses={404: {"model": ErrorResponse, "description": "No such model version (`model`)."}},
+)
 def list_samples(
     session: ReadSessionDep,
     domain: DomainDep,

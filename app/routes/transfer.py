@@ -14,13 +14,14 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, File, Form, Query, UploadFile
+from fastapi import APIRouter, Depends, File, Form, Query, Request, UploadFile
 from fastapi.responses import StreamingResponse
 
 from app.deps import DatabaseDep, SettingsDep, require
 from app.errors import invalid
 from app.schemas import ErrorResponse, ImportReportPublic, Split
-from app.storage import coco, transfer
+from app.security.enforce import recorded_as
+from app.storage import coco, export, transfer
 
 router = APIRouter(tags=["import/export"])
 
@@ -67,6 +68,7 @@ def _text_of(upload: UploadFile, what: str) -> str:
     responses=ERRORS,
 )
 def import_jsonl(
+    request: Request,
     database: DatabaseDep,
     settings: SettingsDep,
     file: Annotated[UploadFile, File(description="JSONL: one scene (+ annotation) per line.")],
@@ -74,11 +76,24 @@ def import_jsonl(
         list[UploadFile], File(description="The images the rows name (`images/<name>`).")
     ] = [],  # noqa: B006 - FastAPI reads the default, never mutates it
 ) -> dict[str, Any]:
-    """Import scenes and annotations; rows that fail are reported, the others imported."""
+    """Import scenes and annotations; rows that fail are reported, the others imported.
+
+    The API's rules hold: annotations are filed under the caller (a signed-in person is
+    always themselves), and a row that changes a stored scene or annotation needs the
+    `scene_version` / `annotation_version` an export gave it."""
     text = _text_of(file, "JSONL")
+    rules = transfer.ImportRules(
+        recorded_as=lambda claimed: recorded_as(request, claimed) or "",
+        require_versions=True,
+    )
     with _staged_images(images) as base:
         report = transfer.import_jsonl(
-            database, settings, text.splitlines(), base_dir=base, trusted_images=False
+            database,
+            settings,
+            text.splitlines(),
+            base_dir=base,
+            trusted_images=False,
+            rules=rules,
         )
     return report.to_dict()
 
@@ -122,7 +137,7 @@ def export_jsonl(
 
     def rows() -> Iterator[str]:
         with database.transaction(readonly=True) as session:
-            for row in transfer.export_rows(session, splits=split or None):
+            for row in export.export_rows(session, splits=split or None):
                 yield json.dumps(row) + "\n"
 
     return StreamingResponse(

@@ -13,7 +13,7 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from app.schemas.base import MAX_SCENE_OBJECTS, MAX_TEXT, Name
+from app.schemas.base import MAX_INT, MAX_SCENE_OBJECTS, MAX_TEXT, Name
 from app.schemas.plan import Agent, SceneObjectIn
 from app.schemas.resources import Annotator, Choices, Plan, Split, Text
 
@@ -51,6 +51,10 @@ class ImportRow(BaseModel):
     name: Text | None = None
     annotator: Annotator | None = None
     comment: Annotated[str, Field(max_length=MAX_TEXT)] | None = None
+    # The versions an export read: an API client's re-import that changes a stored scene or
+    # annotation must name them (app.storage.transfer.ImportRules).
+    scene_version: Annotated[int, Field(ge=0, le=MAX_INT)] | None = None
+    annotation_version: Annotated[int, Field(ge=0, le=MAX_INT)] | None = None
 
     @field_validator("id", mode="before")
     @classmethod

@@ -11,8 +11,7 @@ alone when nothing changed), so an import can be re-run. Rows with `choices` (or
 `plan`) carry an annotation of (scene, task); pool rows have `choices: null`. `image` is a
 path relative to the JSONL file's folder (for an upload: the folder its images are staged in);
 it may not leave that folder.
-Export writes the same rows (plus `name`, `annotator`, `comment`), one per annotation, and
-one per scene without any; a scene collected for no particular task exports `task: null`.
+Export (app.storage.export) writes the same rows.
 
 Every bad row is skipped and reported with its line number and the reason; the good rows are
 imported, in chunks of one transaction each so an import never holds the write lock long.
@@ -20,15 +19,14 @@ imported, in chunks of one transaction each so an import never holds the write l
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import os
 import secrets
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 from PIL import Image, UnidentifiedImageError
 from pydantic import ValidationError
@@ -38,7 +36,7 @@ from sqlalchemy.orm import Session
 from app.config import Settings
 from app.db import Database
 from app.errors import validation_fields, where
-from app.models import SPLITS, Annotation, Scene
+from app.models import SPLITS, Scene
 from app.schemas import ImportRow
 from app.storage import blobs
 from app.storage.annotations import find_annotation, plan_of, save_annotation
@@ -151,6 +149,8 @@ class SceneRow:
     annotator: str
     comment: str
     image: StoredImage | None
+    scene_version: int | None = None
+    annotation_version: int | None = None
     # The local file of `image`: its bytes go into the shared store with the row.
     image_file: Path | None = None
 
@@ -243,11 +243,43 @@ def check_row(
         annotator=row.annotator or "",
         comment=row.comment or "",
         image=image,
+        scene_version=row.scene_version,
+        annotation_version=row.annotation_version,
         image_file=settings.data_dir / image[0] if image else None,
     )
 
 
-def apply_row(session: Session, domain: Domain, row: SceneRow, report: ImportReport) -> None:
+@dataclass(frozen=True)
+class ImportRules:
+    """How an import follows the API's rules when an API client sends it (POST
+    /api/import/jsonl). The operator's own imports (`aogplan data import`, the demo seed) keep
+    the defaults: the file's annotators, and re-imports that update what they name."""
+
+    # The name an annotation is filed under, given the one the row names
+    # (app.security.enforce.recorded_as: a signed-in person is always themselves).
+    recorded_as: Callable[[str], str] | None = None
+    # A row that changes a stored scene or annotation must carry the version it was read at
+    # (`scene_version`, `annotation_version`, as exports write them), like PATCH and PUT.
+    require_versions: bool = False
+
+
+def _check_version(what: str, field: str, current: int, given: int | None) -> None:
+    if given != current:
+        raise InvalidInput(
+            field,
+            f"{what} exists at version {current}"
+            + (f", not {given}" if given is not None else "")
+            + f": export it again and import the row with its {field}, or leave it out",
+        )
+
+
+def apply_row(
+    session: Session,
+    domain: Domain,
+    row: SceneRow,
+    report: ImportReport,
+    rules: ImportRules = ImportRules(),  # noqa: B008 - frozen, never mutated
+) -> None:
     if row.image is not None:
         if row.image_file is None:
             raise RuntimeError(f"row {row.line}: an image without its local file")
@@ -281,6 +313,10 @@ def apply_row(session: Session, domain: Domain, row: SceneRow, report: ImportRep
             and scene.split == row.split
             and (scene.task.name if scene.task else None) == task
         )
+        if not same and rules.require_versions:
+            _check_version(
+                f"scene {row.external_id!r}", "scene_version", scene.version, row.scene_version
+            )
         if not same:
             update_scene(
                 session,
@@ -305,12 +341,18 @@ def apply_row(session: Session, domain: Domain, row: SceneRow, report: ImportRep
     existing = find_annotation(session, scene.id, task_row.id)
     if existing is not None and list(existing.choices) == row.choices:
         return
+    if existing is not None and rules.require_versions:
+        what = f"the annotation of scene {row.external_id!r} for {row.task!r}"
+        _check_version(what, "annotation_version", existing.version, row.annotation_version)
+    annotator = row.annotator or ("oracle" if row.source == "synthetic" else "")
+    if rules.recorded_as is not None:
+        annotator = rules.recorded_as(row.annotator)
     save_annotation(
         session,
         scene_id=scene.id,
         task=row.task,  # type: ignore[arg-type]
         choices=row.choices,
-        annotator=row.annotator or ("oracle" if row.source == "synthetic" else ""),
+        annotator=annotator,
         comment=row.comment,
         source=ANNOTATION_SOURCE.get(row.source, "import"),
         expected_version=existing.version if existing else None,
@@ -325,9 +367,10 @@ def import_jsonl(
     *,
     base_dir: Path | None = None,
     trusted_images: bool = False,
+    rules: ImportRules = ImportRules(),  # noqa: B008 - frozen, never mutated
 ) -> ImportReport:
     """Import rows (see the module docstring); `base_dir` is where relative image paths start
-    (and the only folder they may name)."""
+    (and the only folder they may name); `rules` those an API client's import follows."""
     report = ImportReport()
     roots = [base_dir] if base_dir is not None else []
     chunk: list[tuple[int, str]] = []
@@ -346,7 +389,7 @@ def import_jsonl(
                 savepoint = session.begin_nested()
                 try:
                     row = check_row(line_no, checked, image, domain, session, settings)
-                    apply_row(session, domain, row, report)
+                    apply_row(session, domain, row, report, rules)
                     savepoint.commit()
                 except ValueError as exc:
                     savepoint.rollback()
@@ -378,76 +421,3 @@ def import_jsonl_file(
         raise FileNotFoundError(f"no such file: {path}")
     with path.open(encoding="utf-8") as f:
         return import_jsonl(database, settings, f, base_dir=path.parent, **options)
-
-
-# JSONL export ----------------------------------------------------------------------------
-
-
-def export_rows(session: Session, *, splits: list[str] | None = None) -> Iterator[dict[str, Any]]:
-    """Every scene as rows of the import format, one per annotation (or one if none)."""
-    query = select(Scene).order_by(Scene.id)
-    if splits:
-        query = query.where(Scene.split.in_(splits))
-    # All annotations in one query (thousands of small rows), not one query per scene.
-    by_scene: dict[int, list[Annotation]] = {}
-    annotation_query = select(Annotation).join(Scene, Scene.id == Annotation.scene_id)
-    if splits:
-        annotation_query = annotation_query.where(Scene.split.in_(splits))
-    for annotation in session.scalars(annotation_query.order_by(Annotation.id)):
-        by_scene.setdefault(annotation.scene_id, []).append(annotation)
-    for scene in session.scalars(query):
-        annotations = by_scene.get(scene.id, [])
-        base = {
-            "id": scene.external_id or f"scene-{scene.id}",
-            "split": scene.split,
-            "scene": scene_payload(scene),
-            "image": scene.image,
-            "image_size": [scene.width, scene.height] if scene.width else None,
-            "source": scene.source,
-            "name": scene.name,
-        }
-        if not annotations:
-            yield {
-                **base,
-                "task": scene.task.name if scene.task else None,
-                "choices": None,
-                "plan": None,
-                "feasible": None,
-            }
-        for annotation in annotations:
-            yield {
-                **base,
-                "task": annotation.task.name,
-                "choices": list(annotation.choices),
-                "plan": list(annotation.plan),
-                "feasible": annotation.feasible,
-                "annotator": annotation.annotator,
-                "comment": annotation.comment,
-            }
-
-
-def export_jsonl(
-    session: Session,
-    out: IO[str],
-    *,
-    splits: list[str] | None = None,
-    settings: Settings | None = None,
-    images_to: Path | None = None,
-) -> int:
-    """Write the rows to `out`; with `images_to`, copy the images there (paths relative to it)."""
-    count = 0
-    for row in export_rows(session, splits=splits):
-        if images_to is not None and settings is not None and row["image"]:
-            source = settings.data_dir / row["image"]
-            target = images_to / "images" / source.name
-            target.parent.mkdir(parents=True, exist_ok=True)
-            key = blobs.image_key(row["image"])
-            if key is not None and not target.exists():
-                with contextlib.suppress(blobs.MissingBlob):
-                    blobs.cached_file(session, key, source)
-            if source.is_file() and not target.exists():
-                target.write_bytes(source.read_bytes())
-            row["image"] = f"images/{source.name}"
-        out.write(json.dumps(row, separators=(", ", ": ")) + "\n")
-        count += 1
-    return count
