@@ -33,6 +33,7 @@ from app.jobs.queue import check_lease
 from app.models import MODEL_KINDS, ModelVersion, utcnow
 from app.storage import blobs
 from app.storage.errors import Conflict, InvalidInput, NotFound
+from ml.models import describe, model_kind
 
 if TYPE_CHECKING:
     from app.jobs.queue import Claim
@@ -164,10 +165,19 @@ def save_model(
 ) -> ModelVersion:
     """Write the checkpoint, then store and record the version (see the module docstring).
 
+    The stored config also names the model's kind and what that is (`model`, `architecture`:
+    ml.models.describe), so that a version says which architecture it is where people look.
+
     `lease`: the job's claim; the version is recorded only while it still holds (LeaseLost
     otherwise, and nothing is recorded). `before_record` runs between the two steps (tests use
     it to crash, or to lose the lease, right there).
     """
+    model_name = model_kind(model)
+    config = {
+        **config,
+        "model": model_name,
+        "architecture": describe(model_name, getattr(model, "config", None)),
+    }
     relative, checksum, size = write_checkpoint(
         settings, kind, model, domain=domain, step=step, metrics=metrics.get("val", metrics)
     )

@@ -100,3 +100,22 @@ def test_the_paper_targets_compare_each_in_input_or_node_with_the_mlp():
     assert "AOG-LSTM on test, EmptyCup" in missed  # 90% < the MLP's 100%
     assert "AOG-LSTM plans right, test" not in missed  # 35% >= 30%
     assert not any("Reach" in m for m in missed)  # distances are not in the input as a bit
+
+
+def test_each_model_version_says_which_architecture_it_is(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """The stored config names the kind and what it is; the Models page shows it."""
+    from api_helpers import api_client, make_settings, register_model
+
+    from app import registry
+    from app.db import get_database
+    from ml.models import describe
+
+    settings = make_settings(tmp_path)
+    with api_client(settings) as client:
+        register_model(settings, "aog_lstm")
+        with get_database(settings).transaction() as session:
+            config = registry.get_version(session, "aog_lstm", 1).config
+        assert config["model"] == "aog_lstm_ours"  # what the service trains
+        assert config["architecture"] == describe("aog_lstm_ours") + " (this one: no LSTM)"
+        page = client.get("/models").text
+        assert "<code>aog_lstm_ours</code>: ours: a branch scorer" in page

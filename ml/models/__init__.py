@@ -61,7 +61,8 @@ KINDS: dict[str, Kind] = {
         _aog(
             "aog_lstm_ours",
             "ml.models.aog_lstm_ours:AOGLSTMOurs",
-            "ours: branches scored from leaf feasibility, distances and object states",
+            "ours: a branch scorer, no LSTM unless lstm_in_scorer: leaf feasibility, the AOG's "
+            "and/or logic, distances and object states",
         ),
         _action(
             "action_lstm",
@@ -124,6 +125,19 @@ def kind_info(kind: str) -> Kind:
         return KINDS[kind]
     except KeyError:
         raise ValueError(f"unknown model kind {kind!r}; kinds: {', '.join(KINDS)}") from None
+
+
+def describe(kind: str, config: Any = None) -> str:
+    """What a model of `kind` is, in a sentence, for people (the Models page, a version's
+    stored config): the registry's summary, and for ours' AOG-LSTM whether its config puts
+    the LSTM in at all."""
+    text = kind_info(kind).summary
+    if kind == "aog_lstm_ours" and config is not None:
+        if getattr(config, "lstm_in_scorer", False):
+            text += " (this one: with the LSTM's h_t in the branch scores)"
+        else:
+            text += " (this one: no LSTM)"
+    return text
 
 
 def family(kind: str) -> str:
