@@ -16,6 +16,11 @@ PAPER_TARGETS = {"train_or_node": 0.95, "aog_test_sequence": 0.30, "unseen_gain"
 HISTORY_ROWS = 12  # epochs shown in the per-epoch table (evenly spaced, plus the chosen one)
 
 
+def cell(text: str) -> str:
+    """A markdown table cell: the optional steps' labels O{x | ε} hold a pipe."""
+    return text.replace("|", "\\|")
+
+
 def answer_in_input(label: str) -> bool:
     """Household or-nodes decided by one attribute of one object, a bit of f^I: whether the
     cup holds water (EmptyCup) and the optional steps O{open(tea_box) | ε}, O{heat(pot) | ε},
@@ -46,7 +51,7 @@ class PaperConfigSection:
 
         def check(name: str, value: float | None, target: float, shown: str) -> None:
             met = value is not None and value >= target
-            rows.append([name, pct(value), shown, "met" if met else "MISSED"])
+            rows.append([cell(name), pct(value), shown, "met" if met else "MISSED"])
             if not met:
                 missed.append(name)
 
@@ -124,7 +129,7 @@ class PaperConfigSection:
         labels = sorted(set(train) | set(val) | set(aog), key=lambda k: (k.startswith("Reach"), k))
         rows = [
             [
-                label,
+                cell(label),
                 "yes" if answer_in_input(label) else "",
                 pct(train.get(label)),
                 pct(val.get(label)),

@@ -47,7 +47,7 @@ FULL = Schedule(
     curve_action_epochs=15,
 )
 QUICK = Schedule(
-    aog_epochs={"paper": 40, "ours": 40},
+    aog_epochs={"paper": 20, "ours": 40},
     aog_aug_epochs={"paper": 2, "ours": 6},
     action_epochs={"paper": 3, "ours": 10},
     curriculum_k={"paper": 1, "ours": 2},

@@ -142,7 +142,7 @@ class Tables:
         m = self.metrics(key, config, split) or {}
         errors = m.get("decision_errors") or {}
         rows = [
-            [label, str(e["reached"]), str(e["wrong"]), pct(e["accuracy"])]
+            [label.replace("|", "\\|"), str(e["reached"]), str(e["wrong"]), pct(e["accuracy"])]
             for label, e in list(errors.items())[:top]
             if e["wrong"]
         ]
