@@ -36,6 +36,7 @@ from ml.domain.aog import TASK_FAIL_ACTION
 from ml.encode.parses import encode_batch
 from ml.generate import generate_samples
 from ml.household import load_household
+from ml.household.benchmark.schedule import subset, to_annotated
 from ml.household.dataset import build_samples, shifted_test
 from ml.household.oracle import annotate
 from ml.models.config import ActionLSTMConfig, AOGLSTMConfig
@@ -80,25 +81,7 @@ QUICK = LoopSchedule(
 
 def _subset(samples: Sequence[Any], n: int | None) -> list[Any]:
     """The first n, round-robin over tasks (every task keeps its share); all when None."""
-    if n is None:
-        return list(samples)
-    by_task: dict[str, list[Any]] = {}
-    for s in samples:
-        by_task.setdefault(s.task, []).append(s)
-    out: list[Any] = []
-    queues = list(by_task.values())
-    while len(out) < n and any(queues):
-        for q in queues:
-            if q and len(out) < n:
-                out.append(q.pop(0))
-    return out
-
-
-def _annotated(domain: Any, plans: Sequence[PlanSample]) -> list[AnnotatedSample]:
-    return [
-        AnnotatedSample(s.task, s.scene, tuple(domain.task(s.task).aog.choices_for_plan(s.plan)))
-        for s in plans
-    ]
+    return list(samples) if n is None else subset(samples, n)
 
 
 def _plans(domain: Any, annotated: Sequence[AnnotatedSample]) -> list[PlanSample]:
@@ -172,10 +155,10 @@ class LoopBench:
 
     def pipeline(self, reviews: Sequence[AnnotatedSample], pool: Sequence[PoolItem]) -> dict:
         s = self.schedule
-        annotated = _annotated(self.domain, self.train) + [
+        annotated = to_annotated(self.domain, self.train) + [
             r for r in reviews for _ in range(REVIEW_WEIGHT)
         ]
-        val = _annotated(self.domain, self.val)
+        val = to_annotated(self.domain, self.val)
         aog = train_aog_lstm(
             self.domain, annotated, val, AOGLSTMConfig(epochs=s.aog_epochs), seed=self.seed
         ).model
@@ -215,7 +198,7 @@ class LoopBench:
             entry["auto"] = entry[auto]
             out[name] = entry
         out["calibration"] = expected_calibration_error(
-            run["aog"], _annotated(self.domain, self.sets["test"])
+            run["aog"], to_annotated(self.domain, self.sets["test"])
         )
         return out
 
@@ -226,8 +209,8 @@ class LoopBench:
         coverage = Coverage.of(self.domain, [(a.task, a.scene) for a in run["annotated"]])
         planner = Planner(self.domain, action_model=run["action"])
         student = [r.plan for r in planner.plan_batch([(g.task, g.scene) for g in generated])]
-        train = _annotated(self.domain, self.train)
-        val = _annotated(self.domain, self.val)
+        train = to_annotated(self.domain, self.train)
+        val = to_annotated(self.domain, self.val)
         items = [PoolItem(g.task, g.scene, str(i)) for i, g in enumerate(generated)]
         committee = []
         for k in range(self.schedule.committee):
