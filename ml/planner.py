@@ -20,6 +20,7 @@ from typing import Any
 
 import torch
 
+from ml import trie_decode
 from ml.decode import compile_domain, decode
 from ml.domain.aog import TASK_FAIL_ACTION, AtomicAction
 from ml.domain.scene import Scene
@@ -102,9 +103,16 @@ class Planner:
             if resolved == "nn":
                 steps = [[(a, 1.0) for a in plan] for plan in model.predict(features)]
                 return self._results(tasks, steps)
-            decoded = decode(
-                model, features, tasks, self.index, decoder=resolved, automaton=self.automaton
-            )
+            if resolved == "constrained" and trie_decode.fits(model, self.automaton, tasks):
+                # One pass over the tasks' prefix tries: the same plans and p, without a
+                # sequential step per plan step (ml/trie_decode.py says when it pays).
+                decoded = trie_decode.decode_trie(
+                    model, features, tasks, self.index, self.automaton
+                )
+            else:
+                decoded = decode(
+                    model, features, tasks, self.index, decoder=resolved, automaton=self.automaton
+                )
         # The answer "infeasible" is the one step task_fail, whatever a greedy decoder adds.
         fail_first = decoded.atomic_ids[:, 0] == self.index.id_of(TASK_FAIL_ACTION)
         decoded.lengths = torch.where(fail_first & (decoded.lengths > 0), 1, decoded.lengths)
