@@ -42,9 +42,7 @@ def _items(per_task: int = 6) -> list:
 
 
 @pytest.mark.parametrize("batch", [1, 7])
-def test_the_one_pass_decoder_gives_the_step_decoders_plans_and_probabilities(
-    model, batch
-) -> None:  # type: ignore[no-untyped-def]
+def test_the_one_pass_decoder_gives_the_step_decoders_plans_and_probabilities(model, batch) -> None:  # type: ignore[no-untyped-def]
     planner = Planner(domain(), action_model=model)
     index, automaton = compile_domain(domain())
     items = _items()
