@@ -1,24 +1,29 @@
-"""Serving speed (issue 7): the HTTP floor, POST /plan with micro-batching on and off, POST
-/plan/batch, and the service's memory. Loopback only; bounded in clients, time and count.
+"""Serving speed: the production path (an API key on every /plan request) beside the demo
+path (`AOGPLAN_PLAN_REQUIRES_KEY=false`, no key), with GET /healthz and POST /plan/validate as
+floors, POST /plan/batch, and the service's memory. Loopback only; bounded in clients, time and
+count.
 
     .venv/bin/python benchmarks/bench_serving.py [--checkpoints DIR] [--seconds 5]
-        [--repeats 3] [--clients 1,8,64] [--seed 0] [--json OUT.json]
+        [--repeats 3] [--clients 1,8,64] [--modes ...] [--seed 0] [--json OUT.json]
 
 What it does: builds the benchmark data (`ml.household.dataset.build_benchmark(seed)`, no
 images; or `--data DIR`), turns pool scenes into 10-object POST /plan bodies, registers an
 AOG-LSTM and an Action-LSTM through app.registry in a throwaway data folder (the models of
 `--checkpoints DIR`, e.g. what `bench_training.py --save DIR` wrote; else a few epochs of the
 product configuration, since serving speed depends on the architecture, not the weights) and
-starts two `aogplan serve` processes (one uvicorn worker each, 127.0.0.1, free ports, no job
-worker): one with micro-batching (the defaults), one with `AOGPLAN_PLAN_BATCHING=false` (one
-forward pass per request). Every request carries a `plan` API key, as a robot's would.
+starts `aogplan serve` processes (one uvicorn worker each, 127.0.0.1, free ports, no job
+worker) on that folder: "production" (the defaults: /plan needs a key), "demo" (no key
+needed) and, with the `naive` mode, one with `AOGPLAN_PLAN_BATCHING=false`.
 
-Then, `--repeats` times, interleaved so that a change in the machine's load hits every
-configuration alike: for each client count, POST /plan/validate (the floor: same body, same
-auth and validation, no model), POST /plan batched, POST /plan naive, each for `--seconds`
-with wrk (Debian's `wrk`, if installed) or a bounded async httpx client. Then POST /plan/batch
-with 1,000 bodies, `--repeats` + 1 times (the first is a warm-up). Reported: medians over the
-repeats of requests/s, p50 and p99, the ratios of issue 7's targets, and each server's RSS.
+Modes (`--modes`, default all but naive): healthz (GET /healthz, production), validate (POST
+/plan/validate with a `plan` key, production), validate_demo (the same without a key, demo),
+plan (POST /plan with a key, production), plan_demo (without, demo), naive (with a key, no
+micro-batching). `--repeats` times, interleaved so that a change in the machine's load hits
+every mode alike: for each client count, each mode for `--seconds` with wrk (Debian's `wrk`,
+if installed) or a bounded async httpx client. Then POST /plan/batch with 1,000 bodies on the
+production server, `--repeats` + 1 times (the first is a warm-up). Reported: medians over the
+repeats of requests/s, p50 and p99, server CPU per request (from /proc), the targets' ratios
+(each taken per repeat between modes that ran back to back, then the median), and RSS.
 """
 
 from __future__ import annotations
@@ -56,15 +61,28 @@ MAX_CLIENTS = 256
 MAX_SECONDS = 60
 MAX_REPEATS = 10
 MAX_REQUESTS = 500_000  # per run, httpx client only (wrk is bounded by time)
-MODES = ("floor", "batched", "naive")
+# mode -> (server, method, path, whether the request carries the API key)
+MODES = {
+    "healthz": ("production", "GET", "/healthz", False),
+    "validate_demo": ("demo", "POST", "/plan/validate", False),
+    "validate": ("production", "POST", "/plan/validate", True),
+    "plan_demo": ("demo", "POST", "/plan", False),
+    "plan": ("production", "POST", "/plan", True),
+    "naive": ("naive", "POST", "/plan", True),
+}
+DEFAULT_MODES = "healthz,validate_demo,validate,plan_demo,plan"
 N_BODIES = 256
 BATCH_ITEMS = 1000
 
+# The targets, all on the production path (a key on every request).
 TARGETS = {
-    "plan_vs_floor_64": 0.6,
-    "batched_vs_naive_64": 5.0,
-    "p99_ms_8": 25.0,
-    "batch_plans_per_s": 5000.0,
+    "validate_key_vs_demo": 0.9,  # POST /plan/validate at the most clients, key vs none
+    "validate_vs_healthz": 0.4,  # the same with a key vs GET /healthz
+    "plan_vs_validate": 0.6,  # POST /plan vs POST /plan/validate, both with a key
+    "p99_ms_8": 15.0,  # POST /plan at 8 clients
+    "cpu_ms_alone": 2.5,  # server CPU of one POST /plan at a time (1 client)
+    "batch_plans_per_s": 10000.0,  # POST /plan/batch with 1,000 scenes
+    "batched_vs_naive": 5.0,  # micro-batching vs one forward per request (naive mode)
 }
 
 
@@ -88,8 +106,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     parser.add_argument(
         "--modes",
-        default=",".join(MODES),
-        help="what to load: floor (POST /plan/validate), batched, naive (default: all)",
+        default=DEFAULT_MODES,
+        help=f"what to load, of {', '.join(MODES)} (default: {DEFAULT_MODES})",
     )
     parser.add_argument("--tool", choices=("auto", "wrk", "httpx"), default="auto")
     parser.add_argument(
@@ -97,13 +115,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help="extra environment for both servers (e.g. OMP_NUM_THREADS=1); repeatable",
+        help="extra environment for every server (e.g. OMP_NUM_THREADS=1); repeatable",
     )
     parser.add_argument(
         "--profile",
         type=Path,
         metavar="OUT.txt",
-        help="also py-spy the batched server under the largest client count (collapsed stacks)",
+        help="also py-spy the production server under the largest client count (collapsed stacks)",
     )
     parser.add_argument("--json", type=Path, help="write the results here")
     parser.add_argument("--keep", action="store_true", help="keep the scratch folder")
@@ -139,7 +157,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 # -- load generators ---------------------------------------------------------------------
 
 
-def run_wrk(url: str, path: str, key: str, bodies: Path, clients: int, seconds: float) -> dict:
+def run_wrk(
+    url: str, method: str, path: str, key: str, bodies: Path, clients: int, seconds: float
+) -> dict:
     command = [
         "wrk",
         "-t1",  # one client thread: on a 2-core machine every other core serves
@@ -152,8 +172,9 @@ def run_wrk(url: str, path: str, key: str, bodies: Path, clients: int, seconds: 
         url,
         "--",
         path,
-        key,
+        key or "-",
         str(bodies),
+        method,
     ]
     done = subprocess.run(command, capture_output=True, text=True, timeout=seconds + 60)
     line = next((x for x in done.stdout.splitlines() if x.startswith("WRK_JSON ")), None)
@@ -174,7 +195,7 @@ def run_wrk(url: str, path: str, key: str, bodies: Path, clients: int, seconds: 
 
 
 def run_httpx(
-    url: str, path: str, key: str, bodies: list[dict], clients: int, seconds: float
+    url: str, method: str, path: str, key: str, bodies: list[dict], clients: int, seconds: float
 ) -> dict:
     import httpx
     import numpy as np
@@ -182,7 +203,9 @@ def run_httpx(
     latencies: list[float] = []
     errors = 0
     encoded = [json.dumps(b).encode() for b in bodies]
-    headers = {"Authorization": f"Bearer {key}", "Content-Type": "application/json"}
+    headers = {"Content-Type": "application/json"}
+    if key:
+        headers["Authorization"] = f"Bearer {key}"
 
     async def client(http: httpx.AsyncClient, offset: int, until: float) -> None:
         nonlocal errors
@@ -191,7 +214,10 @@ def run_httpx(
             i = (i + 1) % len(encoded)
             started = time.perf_counter()
             try:
-                response = await http.post(path, content=encoded[i], headers=headers)
+                if method == "GET":
+                    response = await http.get(path)
+                else:
+                    response = await http.post(path, content=encoded[i], headers=headers)
                 ok = response.status_code == 200
             except httpx.HTTPError:
                 ok = False
@@ -223,10 +249,11 @@ def run_httpx(
 
 
 def check_server(server: Server, key: str, body: dict) -> None:
-    """One request of each kind answers per the contract before any load is put on it."""
+    """One request of each kind answers per the contract before any load is put on it; the
+    production server refuses /plan without a key (so what is measured there is the key path)."""
     import httpx
 
-    headers = {"Authorization": f"Bearer {key}"}
+    headers = {"Authorization": f"Bearer {key}"} if key else {}
     valid = httpx.post(f"{server.url}/plan/validate", json=body, headers=headers, timeout=30)
     if valid.status_code != 200 or valid.json() != {"valid": True}:
         raise SystemExit(f"{server.name}: POST /plan/validate {valid.status_code} {valid.text}")
@@ -238,6 +265,10 @@ def check_server(server: Server, key: str, body: dict) -> None:
             raise SystemExit(
                 f"{server.name}: POST /plan ({decoder}) {plan.status_code} {plan.text}"
             )
+    if key:
+        anonymous = httpx.post(f"{server.url}/plan", json=body, timeout=30)
+        if anonymous.status_code != 401:
+            raise SystemExit(f"{server.name}: POST /plan without a key got {anonymous.status_code}")
 
 
 def run_batch(server: Server, key: str, bodies: list[dict], items: int) -> dict:
@@ -313,25 +344,31 @@ def main(argv: list[str] | None = None) -> int:
         del models
         extra = dict(item.split("=", 1) for item in args.server_env)
         results["server_torch_threads"] = _torch_threads({**os.environ, **extra})
-        # The floor and /plan/batch run on the batched server (the service's defaults).
-        servers = {
-            "batched": Server(service_dir, {**extra, "AOGPLAN_PLAN_BATCHING": "true"}, "batched")
+        # /plan/batch and the py-spy profile run on the production server.
+        wanted = {MODES[m][0] for m in args.mode_list} | {"production"}
+        server_env = {
+            "production": {"AOGPLAN_PLAN_BATCHING": "true", "AOGPLAN_PLAN_REQUIRES_KEY": "true"},
+            "demo": {"AOGPLAN_PLAN_BATCHING": "true", "AOGPLAN_PLAN_REQUIRES_KEY": "false"},
+            "naive": {"AOGPLAN_PLAN_BATCHING": "false", "AOGPLAN_PLAN_REQUIRES_KEY": "true"},
         }
-        if "naive" in args.mode_list:
-            servers["naive"] = Server(
-                service_dir, {**extra, "AOGPLAN_PLAN_BATCHING": "false"}, "naive"
-            )
+        servers = {
+            name: Server(service_dir, {**extra, **env}, name)
+            for name, env in server_env.items()
+            if name in wanted
+        }
         try:
             for server in servers.values():  # one after the other: they share the data folder
                 server.start()
             results["memory_idle"] = {n: s.memory() for n, s in servers.items()}
-            for server in servers.values():
-                check_server(server, key, bodies[0])
-                _load(args, server.url, "/plan", key, bodies_file, bodies, 8, min(2, args.seconds))
+            for name, server in servers.items():
+                server_key = "" if name == "demo" else key
+                check_server(server, server_key, bodies[0])
+                warm = min(2, args.seconds)
+                _load(args, server.url, "POST", "/plan", server_key, bodies_file, bodies, 8, warm)
             results["memory_warm"] = {n: s.memory() for n, s in servers.items()}
             log("servers ready and warm")
             results["runs"] = _measure(args, servers, key, bodies_file, bodies)
-            batch = servers["batched"]
+            batch = servers["production"]
             run_batch(batch, key, bodies, args.batch_items)  # warm-up
             batches = [run_batch(batch, key, bodies, args.batch_items) for _ in range(args.repeats)]
             results["plan_batch"] = {
@@ -343,7 +380,7 @@ def main(argv: list[str] | None = None) -> int:
             log(f"POST /plan/batch: {results['plan_batch']['plans_per_s']:.0f} plans/s")
             results["memory_end"] = {n: s.memory() for n, s in servers.items()}
             if args.profile is not None:
-                results["profile"] = _profile(args, servers["batched"], key, bodies_file, bodies)
+                results["profile"] = _profile(args, servers["production"], key, bodies_file, bodies)
         finally:
             for server in servers.values():
                 server.stop()
@@ -384,6 +421,7 @@ def _models(args: argparse.Namespace, domain: Any, data_dir: Path) -> tuple[dict
 def _load(
     args: argparse.Namespace,
     url: str,
+    method: str,
     path: str,
     key: str,
     bodies_file: Path,
@@ -392,29 +430,38 @@ def _load(
     seconds: float,
 ) -> dict:
     if args.tool == "wrk":
-        return run_wrk(url, path, key, bodies_file, clients, seconds)
-    return run_httpx(url, path, key, bodies, clients, seconds)
+        return run_wrk(url, method, path, key, bodies_file, clients, seconds)
+    return run_httpx(url, method, path, key, bodies, clients, seconds)
 
 
 def _measure(
     args: argparse.Namespace, servers: dict[str, Server], key: str, bodies_file: Path, bodies: list
 ) -> dict[str, dict]:
-    where = {"floor": ("batched", "/plan/validate"), "batched": ("batched", "/plan")}
-    where["naive"] = ("naive", "/plan")
-    configs = [(mode, servers[where[mode][0]], where[mode][1]) for mode in args.mode_list]
     runs: dict[str, list[dict]] = {}
     for repeat in range(args.repeats):
         for clients in args.client_counts:
-            for name, server, path in configs:
+            for name in args.mode_list:
+                where, method, path, with_key = MODES[name]
+                server = servers[where]
                 cpu = server.cpu_seconds()
-                run = _load(args, server.url, path, key, bodies_file, bodies, clients, args.seconds)
+                run = _load(
+                    args,
+                    server.url,
+                    method,
+                    path,
+                    key if with_key else "",
+                    bodies_file,
+                    bodies,
+                    clients,
+                    args.seconds,
+                )
                 run["cpu_ms_per_request"] = (
                     (server.cpu_seconds() - cpu) * 1000 / max(run["requests"], 1)
                 )
                 run["load_average"] = load_average()[0]
                 runs.setdefault(f"{name}@{clients}", []).append(run)
                 log(
-                    f"repeat {repeat + 1}/{args.repeats} {name:7s} {clients:3d} clients: "
+                    f"repeat {repeat + 1}/{args.repeats} {name:13s} {clients:3d} clients: "
                     f"{run['rps']:7.0f} req/s  p50 {run['p50_ms']:6.1f} ms  "
                     f"p99 {run['p99_ms']:6.1f} ms  server CPU {run['cpu_ms_per_request']:.2f} "
                     f"ms/request  errors {run['errors']}"
@@ -425,7 +472,7 @@ def _measure(
 def _profile(
     args: argparse.Namespace, server: Server, key: str, bodies_file: Path, bodies: list
 ) -> dict:
-    """Where the batched server's time goes under the largest client count (py-spy)."""
+    """Where the production server's time goes under the largest client count (py-spy)."""
     from common import start_profile, summarize_profile
 
     assert server.process is not None
@@ -433,7 +480,7 @@ def _profile(
     args.profile.parent.mkdir(parents=True, exist_ok=True)
     spy = start_profile(server.process.pid, args.seconds, args.profile)
     time.sleep(0.5)  # py-spy attaches
-    run = _load(args, server.url, "/plan", key, bodies_file, bodies, clients, args.seconds)
+    run = _load(args, server.url, "POST", "/plan", key, bodies_file, bodies, clients, args.seconds)
     _, err = spy.communicate(timeout=args.seconds + 60)
     if spy.returncode != 0 or not args.profile.exists():
         raise SystemExit(f"py-spy failed: {err.decode()[-1000:]}")
@@ -449,20 +496,38 @@ def _summary(results: dict, client_counts: list[int]) -> dict:
     top = max(client_counts)
     out: dict[str, Any] = {"clients_max": top}
 
-    def paired(a: str, b: str) -> float:
+    def paired(a: str, b: str) -> float | None:
         # Ratios per repeat (the two ran back to back), then the median.
+        if a not in runs or b not in runs:
+            return None
         pairs = zip(runs[a]["runs"], runs[b]["runs"], strict=True)
         return median([x["rps"] / y["rps"] for x, y in pairs])
 
-    if f"batched@{top}" in runs and f"floor@{top}" in runs:
-        out["plan_vs_floor"] = paired(f"batched@{top}", f"floor@{top}")
-    if f"batched@{top}" in runs and f"naive@{top}" in runs:
-        out["batched_vs_naive"] = paired(f"batched@{top}", f"naive@{top}")
-    if "batched@8" in runs:
-        out["p99_ms_8"] = runs["batched@8"]["p99_ms"]
+    ratios = {
+        "validate_key_vs_demo": paired(f"validate@{top}", f"validate_demo@{top}"),
+        "validate_vs_healthz": paired(f"validate@{top}", f"healthz@{top}"),
+        "plan_vs_validate": paired(f"plan@{top}", f"validate@{top}"),
+        "plan_demo_vs_validate_demo": paired(f"plan_demo@{top}", f"validate_demo@{top}"),
+        "batched_vs_naive": paired(f"plan@{top}", f"naive@{top}"),
+    }
+    out.update({name: value for name, value in ratios.items() if value is not None})
+    if "plan@8" in runs:
+        out["p99_ms_8"] = runs["plan@8"]["p99_ms"]
+    if "plan@1" in runs:
+        out["cpu_ms_alone"] = runs["plan@1"]["cpu_ms_per_request"]
     out["batch_plans_per_s"] = results["plan_batch"]["plans_per_s"]
     out["rss_mib"] = max(m["rss_mib"] for m in results["memory_end"].values())
     return out
+
+
+NAMES = {
+    "healthz": "GET /healthz",
+    "validate_demo": "POST /plan/validate, no key (demo)",
+    "validate": "POST /plan/validate, key (production)",
+    "plan_demo": "POST /plan, no key (demo)",
+    "plan": "POST /plan, key (production)",
+    "naive": "POST /plan, key, one forward per request",
+}
 
 
 def report(results: dict) -> str:
@@ -472,50 +537,50 @@ def report(results: dict) -> str:
         f"machine: {results['machine']['nproc']} cores ({results['machine']['cpu']}), "
         f"load average at start {results['machine']['load_average']}, "
         f"at end {results['load_average_end']}; load tool {results['tool']}; "
-        f"models: {results['models']['source']}",
+        f"models: {results['models']['source']}; seed {results['seed']}",
         "",
         "| endpoint | clients | requests/s | p50 ms | p99 ms | server CPU ms/request | errors |",
         "|---|---:|---:|---:|---:|---:|---:|",
     ]
-    names = {
-        "floor": "POST /plan/validate (floor)",
-        "batched": "POST /plan, micro-batching",
-        "naive": "POST /plan, one forward per request",
-    }
-    order = list(names)
+    order = list(NAMES)
     for key in sorted(runs, key=lambda k: (int(k.split("@")[1]), order.index(k.split("@")[0]))):
         name, clients = key.split("@")
         r = runs[key]
         lines.append(
-            f"| {names[name]} | {clients} | {r['rps']:.0f} | {r['p50_ms']:.1f} | "
+            f"| {NAMES[name]} | {clients} | {r['rps']:.0f} | {r['p50_ms']:.1f} | "
             f"{r['p99_ms']:.1f} | {r['cpu_ms_per_request']:.2f} | {r['errors']} |"
         )
     batch = results["plan_batch"]
     lines += [
         "",
-        f"POST /plan/batch, {batch['items']} scenes: {batch['plans_per_s']:.0f} plans/s, "
+        f"POST /plan/batch, {batch['items']} scenes, key: {batch['plans_per_s']:.0f} plans/s, "
         f"server CPU {batch['cpu_ms_per_plan']:.3f} ms/plan (median of {len(batch['runs'])})",
         "",
+        "| target | measured | met |",
+        "|---|---:|:---:|",
     ]
-    if "plan_vs_floor" in summary:
+    top = summary["clients_max"]
+    rows = [
+        ("validate_key_vs_demo", f"POST /plan/validate@{top} with a key vs without", ">=", "x"),
+        ("validate_vs_healthz", f"POST /plan/validate@{top} with a key vs GET /healthz", ">=", "x"),
+        ("plan_vs_validate", f"POST /plan@{top} vs POST /plan/validate@{top} (keys)", ">=", "x"),
+        ("p99_ms_8", "p99 of POST /plan at 8 clients (key), ms", "<=", ""),
+        ("cpu_ms_alone", "server CPU of one POST /plan alone (key), ms", "<=", ""),
+        ("batch_plans_per_s", f"POST /plan/batch of {batch['items']}, plans/s", ">=", ""),
+        ("batched_vs_naive", f"POST /plan@{top} micro-batched vs naive", ">=", "x"),
+    ]
+    for name, text, op, unit in rows:
+        if name not in summary:
+            continue
+        value, target = summary[name], TARGETS[name]
+        met = value >= target if op == ">=" else value <= target
+        shown = f"{value:.2f}{unit}" if unit or value < 100 else f"{value:.0f}"
+        lines.append(f"| {text} {op} {target:g}{unit} | {shown} | {'yes' if met else 'no'} |")
+    if "plan_demo_vs_validate_demo" in summary:
         lines.append(
-            f"- /plan at {summary['clients_max']} clients vs the floor: "
-            f"{summary['plan_vs_floor']:.2f}x (target >= {TARGETS['plan_vs_floor_64']})"
+            f"\n- without a key (demo): POST /plan@{top} vs POST /plan/validate@{top}: "
+            f"{summary['plan_demo_vs_validate_demo']:.2f}x"
         )
-    if "batched_vs_naive" in summary:
-        lines.append(
-            f"- micro-batching vs naive at {summary['clients_max']} clients: "
-            f"{summary['batched_vs_naive']:.2f}x (target >= {TARGETS['batched_vs_naive_64']})"
-        )
-    if "p99_ms_8" in summary:
-        lines.append(
-            f"- /plan p99 at 8 clients: {summary['p99_ms_8']:.1f} ms "
-            f"(target <= {TARGETS['p99_ms_8']})"
-        )
-    lines.append(
-        f"- /plan/batch: {summary['batch_plans_per_s']:.0f} plans/s "
-        f"(target >= {TARGETS['batch_plans_per_s']:.0f})"
-    )
     for stage in ("memory_idle", "memory_warm", "memory_end"):
         mem = results[stage]
         lines.append(

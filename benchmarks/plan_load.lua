@@ -1,18 +1,23 @@
 -- wrk script of benchmarks/bench_serving.py: POSTs JSON bodies read from a file, one per line,
 -- in turn, and prints a one-line JSON summary that the script parses.
---   wrk -t1 -c8 -d5s --latency -s plan_load.lua http://127.0.0.1:PORT -- /plan KEY bodies.jsonl
+--   wrk -t1 -c8 -d5s --latency -s plan_load.lua http://127.0.0.1:PORT -- /plan KEY bodies.jsonl POST
+-- KEY "-" sends no Authorization header; method GET sends no body (GET /healthz).
 local requests = {}
 local next_index = 0
 
 function init(args)
-  local path, key, file = args[1], args[2], args[3]
+  local path, key, file, method = args[1], args[2], args[3], args[4] or "POST"
   local headers = { ["Content-Type"] = "application/json" }
-  if key ~= nil and key ~= "" then
+  if key ~= nil and key ~= "" and key ~= "-" then
     headers["Authorization"] = "Bearer " .. key
   end
   -- Formatted once: building a request per call would load the client, not the server.
   for line in io.lines(file) do
-    requests[#requests + 1] = wrk.format("POST", path, headers, line)
+    if method == "GET" then
+      requests[#requests + 1] = wrk.format("GET", path, {})
+    else
+      requests[#requests + 1] = wrk.format(method, path, headers, line)
+    end
   end
   next_index = math.random(#requests) - 1
 end

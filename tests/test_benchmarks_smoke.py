@@ -37,19 +37,31 @@ def test_bench_serving_runs_and_reports_every_figure(data, tmp_path) -> None:
     out = tmp_path / "serving.json"
     done = _run(
         "bench_serving.py",
-        *("--data", str(data), "--untrained", "--tool", "httpx", "--modes", "floor,batched"),
+        *("--data", str(data), "--untrained", "--tool", "httpx"),
+        *("--modes", "healthz,validate,validate_demo,plan,plan_demo"),
         *("--clients", "1,2", "--seconds", "0.5", "--repeats", "1", "--batch-items", "20"),
         *("--json", str(out)),
     )
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     results = json.loads(out.read_text())
-    assert set(results["runs"]) == {"floor@1", "floor@2", "batched@1", "batched@2"}
+    modes = ("healthz", "validate", "validate_demo", "plan", "plan_demo")
+    assert set(results["runs"]) == {f"{m}@{c}" for m in modes for c in (1, 2)}
     for run in results["runs"].values():
         assert run["requests"] > 0 and run["errors"] == 0
         assert run["rps"] > 0 and run["p99_ms"] >= run["p50_ms"] > 0
     assert results["plan_batch"]["items"] == 20 and results["plan_batch"]["plans_per_s"] > 0
-    assert results["memory_end"]["batched"]["rss_mib"] > 0
-    assert "| POST /plan/validate (floor) | 2 |" in done.stdout
+    assert results["memory_end"]["production"]["rss_mib"] > 0
+    assert results["memory_end"]["demo"]["rss_mib"] > 0
+    assert "| POST /plan/validate, key (production) | 2 |" in done.stdout
+    assert "| GET /healthz | 2 |" in done.stdout
+    # The targets that these client counts measure each have their row (p99 needs 8 clients).
+    for target in (
+        "with a key vs without",
+        "vs GET /healthz",
+        "one POST /plan alone",
+        "batch of 20",
+    ):
+        assert f"{target}" in done.stdout, target
 
 
 def test_bench_shared_store_runs_and_reports_every_figure(data, tmp_path) -> None:
