@@ -98,7 +98,9 @@ def generate_samples(
     """Label every pool item with its greedy parse; ranked by uncertainty, descending."""
     if batch_size < 1:
         raise ValueError(f"batch_size={batch_size!r}; must be >= 1")
-    if model.domain.hash() != domain.hash():
+    # The same object is the same domain: hashing it (a JSON dump of every AOG) costs more
+    # than planning one scene.
+    if model.domain is not domain and model.domain.hash() != domain.hash():
         raise ValueError("the model was trained on another domain (its AOG hash differs)")
     with torch_threads(threads):
         return _generate(model, domain, pool_items, batch_size)

@@ -210,22 +210,74 @@ def _ours_scores(
     # The decoder's automaton rows are over atomic ids (+ stop): the model reads its candidates.
     graph_context = automaton.context_object[state_ids][..., cols]  # (batch, S, J)
     allowed = automaton.allowed[state_ids][..., cols]
-    # The step decoder scores only a state's allowed candidates; here a batch row's states
-    # share one selection: every candidate allowed somewhere in the item's trie.
-    union = allowed.any(dim=1)  # (batch, J)
-    count = max(1, int(union.sum(dim=1).max()))
-    select = union.float().topk(count, dim=1).indices  # (batch, M) allowed ones first
-    joint = model._candidate_logits(
-        context, hidden, logits, last, has, state_prev_o, graph_context, allowed, select
-    )  # (batch, S, M)
-    picked = allowed.gather(2, select[:, None].expand(batch, width, count))
-    chosen = joint.masked_fill(~picked, NEG)
-    joint = joint.new_full(allowed.shape, NEG).scatter(
-        2, select[:, None].expand(batch, width, count), chosen
-    )
+    if batch == 1:
+        # One item: every state is a row of its own (the item's tensors broadcast, no copy)
+        # scoring only its allowed candidates, as the step decoder does.
+        joint = _score_states_apart(
+            model, context, hidden, logits, last, has, state_prev_o, graph_context, allowed
+        )
+    else:
+        # Several: the states of an item share one selection, every candidate allowed
+        # somewhere in its trie (copying the item's tensors per state would cost more).
+        union = allowed.any(dim=1)  # (batch, J)
+        count = max(1, int(union.sum(dim=1).max()))
+        select = union.float().topk(count, dim=1).indices  # (batch, M) allowed ones first
+        joint = model._candidate_logits(
+            context, hidden, logits, last, has, state_prev_o, graph_context, allowed, select
+        )  # (batch, S, M)
+        picked = allowed.gather(2, select[:, None].expand(batch, width, count))
+        chosen = joint.masked_fill(~picked, NEG)
+        joint = joint.new_full(allowed.shape, NEG).scatter(
+            2, select[:, None].expand(batch, width, count), chosen
+        )
     n_ids = spec.n_actions * spec.n_objects + 1
     table = joint.new_full((batch, width, n_ids), NEG)
     return table.index_copy(2, cols, torch.log_softmax(joint, dim=-1))
+
+
+def _score_states_apart(
+    model: Any,
+    context: dict[str, Any],
+    hidden: torch.Tensor,
+    logits: tuple[torch.Tensor, ...],
+    last: torch.Tensor,
+    has: torch.Tensor,
+    prev_o: torch.Tensor,
+    graph_context: torch.Tensor,
+    allowed: torch.Tensor,
+) -> torch.Tensor:
+    """(1, S, J) joint scores of one item's S states, each as a batch row of one step."""
+    from ml.models.relational import NEG
+
+    states = hidden.shape[1]
+
+    def rows(t: torch.Tensor) -> torch.Tensor:  # (1, S, ...) -> (S, 1, ...)
+        return t.transpose(0, 1)
+
+    def spread(t: torch.Tensor) -> torch.Tensor:  # (1, ...) -> (S, ...), a view
+        return t.expand(states, *t.shape[1:])
+
+    per_state = {
+        key: tuple(spread(t) for t in value) if isinstance(value, tuple) else spread(value)
+        for key, value in context.items()
+        if key in ("distances", "rows", "prepared", "feasible")
+    }
+    allowed_rows = allowed[0]  # (S, J)
+    width = max(1, int(allowed_rows.sum(dim=1).max()))
+    select = allowed_rows.float().topk(width, dim=1).indices  # (S, M) allowed ones first
+    joint = model._candidate_logits(
+        per_state,
+        rows(hidden),
+        tuple(rows(t) for t in logits),
+        rows(last),
+        rows(has),
+        rows(prev_o),
+        rows(graph_context),
+        rows(allowed),
+        select,
+    )[:, 0]  # (S, M)
+    chosen = joint.masked_fill(~allowed_rows.gather(1, select), NEG)
+    return joint.new_full(allowed_rows.shape, NEG).scatter(1, select, chosen)[None]
 
 
 def _walk(
