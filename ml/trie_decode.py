@@ -49,6 +49,12 @@ class TaskTrie:
     prev_object: torch.Tensor  # (P, T)
     representative: torch.Tensor  # (S,) flat index (path * T + step) where each state is seen
     children: tuple[dict[int, int], ...]  # per local state: atomic id -> local child state
+    # Per state, what depends on the plan so far only (not on the scene or the model):
+    last_object: torch.Tensor  # (S, n_actions) ml.models.relational.track_plan's
+    has_action: torch.Tensor  # (S, n_actions)
+    entered_by: torch.Tensor  # (S,) the object of the step into the state (start: agent)
+    allowed: torch.Tensor  # (S, ids + 1) the automaton's rows
+    context_object: torch.Tensor  # (S, ids + 1)
 
     @property
     def n_states(self) -> int:
@@ -69,6 +75,8 @@ def supports(model: Any) -> bool:
 
 @functools.lru_cache(maxsize=8)
 def _tries(automaton: PrefixAutomaton) -> dict[str, TaskTrie]:
+    from ml.models.relational import track_plan
+
     index = automaton.index
     n_obj, stop = index.n_objects, index.stop
     table = automaton.next_state.tolist()
@@ -111,7 +119,19 @@ def _tries(automaton: PrefixAutomaton) -> dict[str, TaskTrie]:
         assert stop not in {a for c in children for a in c}
         states = torch.tensor(sorted(local, key=local.__getitem__), dtype=torch.long)
         representative = torch.tensor([p * steps + t for p, t in found], dtype=torch.long)
-        out[task] = TaskTrie(states, prev_a, prev_o, representative, tuple(children))
+        last, has = track_plan(prev_a, prev_o, index.n_actions, n_obj)  # (P, T, n_actions)
+        out[task] = TaskTrie(
+            states,
+            prev_a,
+            prev_o,
+            representative,
+            tuple(children),
+            last.reshape(-1, index.n_actions)[representative],
+            has.reshape(-1, index.n_actions)[representative],
+            prev_o.flatten()[representative],
+            automaton.allowed[states],
+            automaton.context_object[states],
+        )
     return out
 
 
@@ -157,59 +177,69 @@ def decode_trie(
     x = model._inputs(prev_a, prev_o, path_context)  # (paths, T, n_in)
     out, _ = model.rnn(x, model._initial_state(h0))  # (paths, T, hidden)
     # --- each state's row: (batch, width) into the flattened (paths * T) -------------------
-    offsets, start = [], 0
-    gather = torch.zeros((batch, width), dtype=torch.long)
-    state_ids = torch.zeros((batch, width), dtype=torch.long)  # padding: the dead state 0
-    for b, trie in enumerate(per_item):
-        rep = trie.representative
-        path, t = rep // trie.prev_action.shape[1], rep % trie.prev_action.shape[1]
-        gather[b, : trie.n_states] = (path + start) * steps + t
-        state_ids[b, : trie.n_states] = trie.states
-        offsets.append(start)
-        start += trie.prev_action.shape[0]
-    flat = gather.flatten()
+    if batch == 1:
+        flat = per_item[0].representative
+    else:
+        gather, start = torch.zeros((batch, width), dtype=torch.long), 0
+        for b, trie in enumerate(per_item):
+            path, t = (
+                trie.representative.div(trie.prev_action.shape[1], rounding_mode="floor"),
+                (trie.representative % trie.prev_action.shape[1]),
+            )
+            gather[b, : trie.n_states] = (path + start) * steps + t
+            start += trie.prev_action.shape[0]
+        flat = gather.flatten()
     hidden = out.reshape(-1, out.shape[-1])[flat].view(batch, width, -1)  # (batch, S, hidden)
     logits = model._logits(hidden)
+    allowed_ids = _stacked(per_item, width, "allowed", False)  # (batch, S, ids + 1)
     if model.ours:
-        table = _ours_scores(
-            model, automaton, context, hidden, logits, prev_a, prev_o, flat, state_ids
-        )
+        table = _ours_scores(model, per_item, width, context, hidden, logits)
     else:
         table = model._scores(tuple(t.reshape(batch * width, -1) for t in logits))
         table = table.view(batch, width, -1)
     # --- what the step-by-step decoder does with a step's scores, for every state -----------
-    scores = table.masked_fill(~automaton.allowed[state_ids], float("-inf"))
+    scores = table.masked_fill(~allowed_ids, float("-inf"))
     probs = torch.softmax(scores, dim=-1)
     choice = scores.argmax(dim=-1)  # (batch, S)
     p = probs.gather(-1, choice[..., None]).squeeze(-1)
     return _walk(per_item, choice.tolist(), p.tolist(), index, automaton.max_plan_len + 1)
 
 
+def _stacked(per_item: Sequence[TaskTrie], width: int, name: str, pad: Any) -> torch.Tensor:
+    """(batch, width, ...) of each item's per-state `name`, padded with `pad`."""
+    if len(per_item) == 1:
+        return getattr(per_item[0], name)[None]
+    parts = []
+    for trie in per_item:
+        value = getattr(trie, name)
+        missing = width - value.shape[0]
+        if missing:
+            value = torch.cat([value, value.new_full((missing, *value.shape[1:]), pad)])
+        parts.append(value)
+    return torch.stack(parts)
+
+
 def _ours_scores(
     model: Any,
-    automaton: PrefixAutomaton,
+    per_item: Sequence[TaskTrie],
+    width: int,
     context: dict[str, Any],
     hidden: torch.Tensor,
     logits: tuple[torch.Tensor, ...],
-    prev_a: torch.Tensor,
-    prev_o: torch.Tensor,
-    flat: torch.Tensor,
-    state_ids: torch.Tensor,
 ) -> torch.Tensor:
     """(batch, S, ids + 1): the step's table of `ActionLSTM.step` at every state."""
-    from ml.models.relational import NEG, track_plan
+    from ml.models.relational import NEG
 
-    batch, width = state_ids.shape
+    batch = len(per_item)
     spec = model.spec
-    n_a = spec.n_actions
-    last, has = track_plan(prev_a, prev_o, n_a, spec.n_objects)  # (paths, T, n_a)
-    last = last.reshape(-1, n_a)[flat].view(batch, width, n_a)
-    has = has.reshape(-1, n_a)[flat].view(batch, width, n_a)
-    state_prev_o = prev_o.flatten()[flat].view(batch, width)
+    agent = spec.n_objects
+    last = _stacked(per_item, width, "last_object", agent)  # (batch, S, n_actions)
+    has = _stacked(per_item, width, "has_action", 0.0)
+    state_prev_o = _stacked(per_item, width, "entered_by", agent)  # (batch, S)
     cols = model.candidates.cand_table
     # The decoder's automaton rows are over atomic ids (+ stop): the model reads its candidates.
-    graph_context = automaton.context_object[state_ids][..., cols]  # (batch, S, J)
-    allowed = automaton.allowed[state_ids][..., cols]
+    graph_context = _stacked(per_item, width, "context_object", agent)[..., cols]  # (batch, S, J)
+    allowed = _stacked(per_item, width, "allowed", False)[..., cols]
     if batch == 1:
         # One item: every state is a row of its own (the item's tensors broadcast, no copy)
         # scoring only its allowed candidates, as the step decoder does.
