@@ -102,3 +102,19 @@ def test_bench_training_runs_and_reports_every_figure(data, tmp_path) -> None:
     assert 0 <= results["accuracy"]["test/valid_parse_rate"] <= 1
     assert (tmp_path / "models" / "action_lstm.pt").is_file()
     assert "full pipeline wall time" in done.stdout
+
+
+def test_bench_decoding_compares_the_decoders_and_finds_the_same_plans(data, tmp_path) -> None:
+    out = tmp_path / "decoding.json"
+    done = _run(
+        "bench_decoding.py",
+        *("--data", str(data), "--batches", "1,4", "--plans", "8", "--repeats", "1"),
+        *("--json", str(out)),
+    )
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    results = json.loads(out.read_text())
+    assert set(results["figures"]) == {"1", "4"}
+    for row in results["figures"].values():
+        assert row["same_plans"] is True
+        assert row["step"] > 0 and row["one_pass"] > 0 and row["aog"] > 0
+    assert "| 1 |" in done.stdout and "one pass vs step" in done.stdout
