@@ -15,8 +15,9 @@ states of one task are few (the household's largest task has 129 parses). So:
 
 The result is `ml.decode.Decoded`, the same plans and probabilities as the step-by-step
 decoder (tests/test_trie_decode.py compares them on many scenes and tasks). It serves the
-Action-LSTM family through its own `begin`, `_inputs`, `_logits` and `_candidate_logits`: a
-model that overrides `begin` or `step` is decoded step by step (`supports` says which).
+Action-LSTM family through its own `begin`, `_inputs`, `_logits`, `_scores` and
+`_candidate_logits`: a model that overrides `begin` or `step` is decoded step by step
+(`supports` says which).
 The cost grows with the number of states of the tasks decoded, the step-by-step decoder's
 with the number of steps; `ml.planner` picks this one for small batches, where a step's cost
 is mostly fixed overhead.
@@ -31,7 +32,8 @@ from typing import Any
 
 import torch
 
-from ml.decode import AtomicIndex, Decoded, PrefixAutomaton
+from ml.decode import Decoded, PrefixAutomaton
+from ml.encode.plans import AtomicIndex
 
 # A batch whose tasks have more states than this, together, is decoded step by step: the
 # one-pass work grows with the states, the step-by-step decoder's with the steps. Measured on
@@ -62,15 +64,23 @@ class TaskTrie:
 
 
 def supports(model: Any) -> bool:
-    """Whether `model` decodes through the one-pass path: the Action-LSTM family with the
-    base class's step interface (and so the same scores per state)."""
+    """Whether `model` decodes through the one-pass path: the Action-LSTM family (the paper's
+    and ours, and the baselines that only change the recurrence) with the base classes'
+    step interface, and so the same scores per state."""
     from ml.models.action_lstm import ActionLSTM
+    from ml.models.action_lstm_ours import ActionLSTMOurs
 
-    return (
-        isinstance(model, ActionLSTM)
-        and type(model).begin is ActionLSTM.begin
-        and type(model).step is ActionLSTM.step
-    )
+    cls = type(model)
+    if not isinstance(model, ActionLSTM) or cls._advance is not ActionLSTM._advance:
+        return False
+    base = ActionLSTMOurs if isinstance(model, ActionLSTMOurs) else ActionLSTM
+    return cls.begin is base.begin and cls.step is base.step
+
+
+def _ours(model: Any) -> bool:
+    from ml.models.action_lstm_ours import ActionLSTMOurs
+
+    return isinstance(model, ActionLSTMOurs)
 
 
 @functools.lru_cache(maxsize=8)
@@ -163,7 +173,7 @@ def decode_trie(
     per_item = [tries[t] for t in tasks]
     width = max(t.n_states for t in per_item)
     # --- the recurrent network over every path of every item, in one call -------------------
-    _, context, _ = model.begin(features)
+    context = model.begin(features)[1]  # (rnn state, context[, plan tracking])
     steps = max(t.prev_action.shape[1] for t in per_item)
     prev_a = torch.cat([_pad(t.prev_action, steps, index.n_actions) for t in per_item])
     prev_o = torch.cat([_pad(t.prev_object, steps, index.n_objects) for t in per_item])
@@ -192,7 +202,7 @@ def decode_trie(
     hidden = out.reshape(-1, out.shape[-1])[flat].view(batch, width, -1)  # (batch, S, hidden)
     logits = model._logits(hidden)
     allowed_ids = _stacked(per_item, width, "allowed", False)  # (batch, S, ids + 1)
-    if model.ours:
+    if _ours(model):
         table = _ours_scores(model, per_item, width, context, hidden, logits)
     else:
         table = model._scores(tuple(t.reshape(batch * width, -1) for t in logits))

@@ -11,19 +11,19 @@ import torch
 from action_helpers import domain, splits, tiny_config
 
 from ml import trie_decode
-from ml.decode import decode
-from ml.plan_encoding import encode_features
-from ml.planner import Planner, compile_domain
-from ml.train import train_action_lstm
+from ml.decode import compile_domain, decode
+from ml.encode.plans import encode_features
+from ml.planner import Planner
+from ml.train.action_lstm import train_action_lstm
 
-CASES = [("action_lstm", "ours"), ("action_lstm", "paper"), ("rnn", "ours")]
+KINDS = ["action_lstm_ours", "action_lstm", "rnn_ours"]
 
 
-@pytest.fixture(scope="module", params=CASES, ids=[f"{k}-{v}" for k, v in CASES])
+@pytest.fixture(scope="module", params=KINDS)
 def model(request):  # type: ignore[no-untyped-def]
-    kind, variant = request.param
+    kind = request.param
     data = splits()
-    config = tiny_config(variant, epochs=4)
+    config = tiny_config(epochs=4)
     return train_action_lstm(
         domain(), data["train"][:80], [], data["val"][:10], config, seed=0, kind=kind
     ).model.eval()
