@@ -123,7 +123,9 @@ def main(argv: list[str] | None = None) -> int:
                 order = (first, second) if repeat % 2 == 0 else (second, first)
                 for server in order:
                     cpu = server.cpu_seconds()
-                    run = run_httpx(server.url, "/plan", key, bodies, args.clients, args.seconds)
+                    run = run_httpx(
+                        server.url, "POST", "/plan", key, bodies, args.clients, args.seconds
+                    )
                     # CPU time per request: what a busy machine's other work changes least.
                     run["cpu_ms_per_request"] = (
                         (server.cpu_seconds() - cpu) * 1000 / max(run["requests"], 1)
