@@ -163,8 +163,14 @@ def job_logs(session: Session, job_id: int, *, after_id: int = 0, limit: int = 5
 
 
 def cancel(session: Session, job_id: int) -> Job:
-    """Cancel a job: a queued one at once; a running one when its worker next checks."""
-    job = get_job(session, job_id)
+    """Cancel a job: a queued one at once; a running one when its worker next checks.
+
+    The row is locked first: on PostgreSQL a claim in progress commits before the state is
+    read, so a job a worker has just taken is asked to stop, never marked cancelled under it.
+    """
+    job = session.get(Job, job_id, with_for_update=True, populate_existing=True)
+    if job is None:
+        raise JobNotFound(job_id)
     if job.state == "queued":
         job.state = "cancelled"
         job.cancel_requested = True

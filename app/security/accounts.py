@@ -64,8 +64,9 @@ def check_role(role: str) -> str:
     return role
 
 
-def get_user(session: Session, username: str) -> User | None:
-    return session.scalar(select(User).where(User.username == username.strip().lower()))
+def get_user(session: Session, username: str, *, for_update: bool = False) -> User | None:
+    query = select(User).where(User.username == username.strip().lower())
+    return session.scalar(query.with_for_update() if for_update else query)
 
 
 def create_user(session: Session, username: str, password: str, role: str) -> User:
@@ -107,8 +108,10 @@ def list_users(session: Session) -> list[User]:
 
 
 def count_admins(session: Session) -> int:
-    query = select(func.count()).where(User.role == "admin", User.active.is_(True))
-    return session.scalar(query) or 0
+    """Active admins, their rows locked until the transaction ends: two admins demoting each
+    other at once on PostgreSQL cannot both see the other still there."""
+    query = select(User.id).where(User.role == "admin", User.active.is_(True)).with_for_update()
+    return len(session.scalars(query).all())
 
 
 # --- logging in -------------------------------------------------------------------------------
@@ -178,6 +181,9 @@ def authenticate(
     now = now or utcnow()
     name = username.strip().lower()[:64]
     address = address[:64]
+    # Sign-ins to one account take turns (its row is locked on PostgreSQL): parallel guesses
+    # each see the failures before them, so none slips past the throttle.
+    user = get_user(session, name, for_update=True) if USERNAME.match(name) else None
     state = rate_state(session, name, address, now)
     if state.retry_after:
         raise LoginRefused(
@@ -185,7 +191,6 @@ def authenticate(
             f"too many failed sign-ins from here; try again in {state.retry_after} seconds",
             retry_after=state.retry_after,
         )
-    user = get_user(session, name) if USERNAME.match(name) else None
     ok = passwords.verify_password(user.password_hash if user else passwords.DUMMY_HASH, password)
     ok = ok and user is not None and user.active
     session.add(LoginAttempt(username=name, address=address, at=now, success=ok))

@@ -166,9 +166,17 @@ def review_sample(
     elif choices is not None:
         raise InvalidInput("choices", f"only a correction takes choices, not {action!r}")
     elif sample.annotation_id is not None:
-        # Changing a correction into accept/reject: the correction's annotation goes with it.
-        annotation = session.get(Annotation, sample.annotation_id)
-        if annotation is not None and annotation.source == "review":
+        # Changing a correction into accept/reject: the correction's annotation goes with it,
+        # unless someone edited it since (then it is their work, and it stays).
+        annotation = session.get(
+            Annotation, sample.annotation_id, with_for_update=True, populate_existing=True
+        )
+        untouched = (
+            annotation is not None
+            and sample.reviewed_at is not None
+            and annotation.updated_at <= sample.reviewed_at
+        )
+        if annotation is not None and annotation.source == "review" and untouched:
             session.delete(annotation)
         sample.annotation_id = None
     sample.review_state = REVIEW_ACTIONS[action]
@@ -202,7 +210,12 @@ def replace_pending(
         ).all()
         ids = [i for i, s, t in stale if (s, t) in pairs]
         if ids:
-            session.execute(delete(GeneratedSample).where(GeneratedSample.id.in_(ids)))
+            # Still pending at the delete itself: a verdict given since the select stays.
+            session.execute(
+                delete(GeneratedSample).where(
+                    GeneratedSample.id.in_(ids), GeneratedSample.review_state == "pending"
+                )
+            )
     session.add_all(
         GeneratedSample(
             job_id=job_id,
