@@ -138,3 +138,16 @@ def test_disabling_a_person_revokes_the_keys_they_made(service) -> None:
         assert other.get("/api/scenes", headers=key).status_code == 401
         [listed] = [k for k in other.get("/api/keys").json()["data"] if k["id"] == made["id"]]
         assert listed["revoked_at"] is not None
+
+
+def test_a_coco_file_name_longer_than_its_column_is_refused(client) -> None:
+    coco = {
+        "images": [{"id": 1, "file_name": "k" * 300 + ".png", "width": 200, "height": 100}],
+        "categories": [{"id": 1, "name": "cup"}],
+        "annotations": [],
+    }
+    files = {"file": ("coco.json", json.dumps(coco).encode(), "application/json")}
+    response = client.post("/api/import/coco", files=files)
+    assert response.status_code == 200, response.text
+    [rejected] = response.json()["rejected"]
+    assert "longer than 190" in rejected["reason"]

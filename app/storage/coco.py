@@ -37,6 +37,8 @@ from ml.domain.errors import SceneError
 # COCO tools round boxes to whole pixels: up to one pixel past the edge is the edge.
 EDGE_PIXELS = 1.0
 
+MAX_FILE_NAME = 190
+
 
 def _positive_number(value: Any) -> bool:
     return (
@@ -109,6 +111,11 @@ def import_coco(
             report.rejected.append(Rejected(f"images[{i}]", "needs an id"))
         elif not isinstance(image.get("file_name"), str) or not image["file_name"]:
             report.rejected.append(Rejected(f"images[{i}]", "needs a file_name"))
+        elif len(image["file_name"]) > MAX_FILE_NAME:
+            # It becomes the scene's external id `coco:<file_name>` (a 200-character column).
+            report.rejected.append(
+                Rejected(f"images[{i}]", f"file_name longer than {MAX_FILE_NAME} characters")
+            )
         elif not (_positive_number(image.get("width")) and _positive_number(image.get("height"))):
             report.rejected.append(
                 Rejected(f"images[{i}]", "needs its width and height in pixels (> 0)")
