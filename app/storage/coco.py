@@ -23,15 +23,9 @@ from app.config import Settings
 from app.db import Database
 from app.storage.domain import current_domain
 from app.storage.errors import InvalidInput
+from app.storage.import_images import resolve_inside, store_image_file
 from app.storage.scenes import check_split, validate_scene
-from app.storage.transfer import (
-    ImportReport,
-    Rejected,
-    SceneRow,
-    apply_row,
-    resolve_inside,
-    store_image_file,
-)
+from app.storage.transfer import ImportReport, Rejected, SceneRow, apply_row
 from ml.domain.errors import SceneError
 
 # COCO tools round boxes to whole pixels: up to one pixel past the edge is the edge.
