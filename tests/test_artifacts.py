@@ -224,17 +224,22 @@ def test_unreferenced_bytes_go_after_the_grace_period_and_referenced_ones_stay(
     with database.transaction() as session:
         kept_image = blobs.put(session, png((1, 1, 1)), kind="image")
         create_scene(session, domain, objects=[], image=f"images/{kept_image}.png")
-        orphan = blobs.put(session, png((2, 2, 2)), kind="image")
-        doomed = create_scene(session, domain, objects=[], image=f"images/{orphan}.png")
+        deleted_image = blobs.put(session, png((2, 2, 2)), kind="image")
+        doomed = create_scene(session, domain, objects=[], image=f"images/{deleted_image}.png")
+        replaced = blobs.put(session, png((4, 4, 4)), kind="image")
+        edited = create_scene(session, domain, objects=[], image=f"images/{replaced}.png")
     with database.transaction() as session:
         delete_scene(session, doomed.id, expected_version=doomed.version, by="test")
+        # A re-import with another image for the scene: the old bytes are referred to no more.
+        session.get(Scene, edited.id).image = f"images/{kept_image}.png"
     # Within the grace period nothing goes: a writer may be about to refer to it again.
     assert blobs.collect_garbage(database, grace_seconds=3600).deleted == 0
     collected = blobs.collect_garbage(database, grace_seconds=0)
-    assert collected.deleted == 1 and collected.bytes_freed == len(png((2, 2, 2)))
+    assert collected.deleted == 1 and collected.bytes_freed == len(png((4, 4, 4)))
     with database.transaction(readonly=True) as session:
         stored = set(session.scalars(select(Blob.sha256)))
-    assert stored == {kept_model.checksum, kept_image}
+    # The deleted scene's image stays with its deletion record (it can be re-created).
+    assert stored == {kept_model.checksum, kept_image, deleted_image}
 
 
 def test_a_blob_touched_again_survives_collection(settings, database, domain):

@@ -15,8 +15,9 @@ Consistency, without a second storage system to keep in step:
   same moment keeps them (PostgreSQL re-evaluates the condition on the locked row; SQLite
   runs the whole collection under its write lock).
 
-Rows that refer to blobs: `model_versions.checksum` and `scenes.image` (`images/<sha256>.<ext>`).
-A new table that refers to blobs must be added to `referenced()`.
+Rows that refer to blobs: `model_versions.checksum`, `scenes.image` (`images/<sha256>.<ext>`)
+and the scene a `deletions` row keeps (so that a scene deleted by mistake can be re-created
+with its image). A new table that refers to blobs must be added to `referenced()`.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
 from app.db import Database
-from app.models import BLOB_KINDS, Blob, ModelVersion, Scene, utcnow
+from app.models import BLOB_KINDS, Blob, Deletion, ModelVersion, Scene, utcnow
 
 log = logging.getLogger(__name__)
 
@@ -188,7 +189,12 @@ def cached_file_from(database: Database, sha: str, path: Path) -> Path:
 def referenced(session: Session) -> set[str]:
     """Every sha256 that a row refers to."""
     keys = set(session.scalars(select(ModelVersion.checksum)))
-    for relative in session.scalars(select(Scene.image).where(Scene.image.is_not(None))):
+    images = list(session.scalars(select(Scene.image).where(Scene.image.is_not(None))))
+    for snapshot in session.scalars(select(Deletion.snapshot).where(Deletion.kind == "scene")):
+        scene = snapshot.get("scene") if isinstance(snapshot, dict) else None
+        if isinstance(scene, dict) and isinstance(scene.get("image"), str):
+            images.append(scene["image"])
+    for relative in images:
         key = image_key(relative)
         if key is not None:
             keys.add(key)
