@@ -264,13 +264,13 @@ def test_a_stopping_worker_hands_its_job_back_to_the_queue(settings, dataset):
 # Real worker processes -------------------------------------------------------------------
 
 
-def _worker_env(settings: Settings) -> dict[str, str]:
+def _worker_env(settings: Settings, lease_seconds: float) -> dict[str, str]:
     return {
         **os.environ,
         "AOGPLAN_DATABASE_URL": settings.database_url,
         "AOGPLAN_DATA_DIR": str(settings.data_dir),
         "AOGPLAN_ENVIRONMENT": "test",
-        "AOGPLAN_JOB_LEASE_SECONDS": "2",
+        "AOGPLAN_JOB_LEASE_SECONDS": str(lease_seconds),
         "AOGPLAN_JOB_HEARTBEAT_SECONDS": "0.3",
         "AOGPLAN_JOB_POLL_SECONDS": "0.1",
         "PYTHONUNBUFFERED": "1",
@@ -280,12 +280,14 @@ def _worker_env(settings: Settings) -> dict[str, str]:
 class WorkerProcess:
     """A real `aogplan worker` subprocess whose output is collected as it comes."""
 
-    def __init__(self, settings: Settings, *args: str) -> None:
+    def __init__(self, settings: Settings, *args: str, lease_seconds: float = 20.0) -> None:
+        # A long lease by default: a loaded machine can starve a live worker's heartbeat for
+        # seconds, and an expired lease lets another worker run the same job a second time.
         command = "import sys; from app.cli import main; sys.exit(main())"
         self.process = subprocess.Popen(
             [sys.executable, "-c", command, "worker", *args],
             cwd=REPO,
-            env=_worker_env(settings),
+            env=_worker_env(settings, lease_seconds),
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
@@ -330,7 +332,8 @@ def test_a_job_survives_its_worker_being_killed(settings, dataset):
     """SIGKILL a real `aogplan worker` mid-training: the lease expires, another worker re-runs
     the job and it completes; the dead attempt left no model version behind."""
     job_id = enqueue(dataset, "train_aog_lstm", {"config": {**TINY_AOG, "epochs": 40}})
-    worker = WorkerProcess(settings).ready()
+    # A short lease: the rescuer must see it expire once the worker is dead.
+    worker = WorkerProcess(settings, lease_seconds=2.0).ready()
     try:
         wait_for(_started_training(dataset, job_id), 60, "training to start")
     finally:
