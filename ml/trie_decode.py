@@ -34,6 +34,9 @@ import torch
 
 from ml.decode import Decoded, PrefixAutomaton
 from ml.encode.plans import AtomicIndex
+from ml.models.action_lstm import ActionLSTM
+from ml.models.action_lstm_ours import ActionLSTMOurs
+from ml.models.relational import NEG, track_plan
 
 # A batch whose tasks have more states than this, together, is decoded step by step: the
 # one-pass work grows with the states, the step-by-step decoder's with the steps. Measured on
@@ -67,9 +70,6 @@ def supports(model: Any) -> bool:
     """Whether `model` decodes through the one-pass path: the Action-LSTM family (the paper's
     and ours, and the baselines that only change the recurrence) with the base classes'
     step interface, and so the same scores per state."""
-    from ml.models.action_lstm import ActionLSTM
-    from ml.models.action_lstm_ours import ActionLSTMOurs
-
     cls = type(model)
     if not isinstance(model, ActionLSTM) or cls._advance is not ActionLSTM._advance:
         return False
@@ -78,15 +78,11 @@ def supports(model: Any) -> bool:
 
 
 def _ours(model: Any) -> bool:
-    from ml.models.action_lstm_ours import ActionLSTMOurs
-
     return isinstance(model, ActionLSTMOurs)
 
 
 @functools.lru_cache(maxsize=8)
 def _tries(automaton: PrefixAutomaton) -> dict[str, TaskTrie]:
-    from ml.models.relational import track_plan
-
     index = automaton.index
     n_obj, stop = index.n_objects, index.stop
     table = automaton.next_state.tolist()
@@ -238,8 +234,6 @@ def _ours_scores(
     logits: tuple[torch.Tensor, ...],
 ) -> torch.Tensor:
     """(batch, S, ids + 1): the step's table of `ActionLSTM.step` at every state."""
-    from ml.models.relational import NEG
-
     batch = len(per_item)
     spec = model.spec
     agent = spec.n_objects
@@ -287,8 +281,6 @@ def _score_states_apart(
     allowed: torch.Tensor,
 ) -> torch.Tensor:
     """(1, S, J) joint scores of one item's S states, each as a batch row of one step."""
-    from ml.models.relational import NEG
-
     states = hidden.shape[1]
 
     def rows(t: torch.Tensor) -> torch.Tensor:  # (1, S, ...) -> (S, 1, ...)

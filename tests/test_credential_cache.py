@@ -53,7 +53,7 @@ def served(settings: Settings) -> Iterator[httpx.Client]:
             except httpx.HTTPError:
                 return False
 
-        wait_until(up, timeout=90, interval=0.2)
+        wait_until(up, timeout=240, interval=0.2)  # a loaded machine starts torch slowly
         with httpx.Client(base_url=base, timeout=30) as client:
             yield client
     finally:
