@@ -1,4 +1,4 @@
-"""Training and generation speed (issue 7): the full pipeline's wall time with the method's
+"""Training and generation speed: the full pipeline's wall time with the method's
 accuracy checked, sample generation's samples/s, and seconds per Action-LSTM epoch.
 
     .venv/bin/python benchmarks/bench_training.py [--seed 0] [--repeats 3]
@@ -45,7 +45,8 @@ from common import (
 
 MAX_REPEATS = 10
 MAX_ITEMS = 100_000
-# The method issue's targets (issue 3), checked on the pipeline's Action-LSTM.
+# The method's accuracy targets, checked on the timed pipeline's Action-LSTM: a fast pipeline
+# that learns nothing is no result.
 ACCURACY_TARGETS = {
     "test/sequence_accuracy": 0.95,
     "test_unseen/sequence_accuracy": 0.90,

@@ -1,4 +1,4 @@
-"""What the speed benchmarks (issue 7) share: the machine's description, medians, the
+"""What the speed benchmarks share: the machine's description, medians, the
 benchmark data, the 10-object request bodies, models in a registry and a server process.
 
 Not a benchmark itself; `bench_serving.py` and `bench_training.py` import it (run them from the

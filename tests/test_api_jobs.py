@@ -1,5 +1,5 @@
 """/api/jobs: create (one active per kind), list, get with progress and log, cancel; and the
-whole loop of issue 4: POST /api/jobs {"kind": "pipeline"} trains in the service's worker,
+whole loop: POST /api/jobs {"kind": "pipeline"} trains in the service's worker,
 then POST /plan answers with the models it produced."""
 
 from __future__ import annotations

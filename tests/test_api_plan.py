@@ -1,4 +1,4 @@
-"""POST /plan and POST /plan/batch: the contract of issue 4, through real HTTP on the app."""
+"""POST /plan and POST /plan/batch: their contract, through real HTTP on the app."""
 
 from __future__ import annotations
 

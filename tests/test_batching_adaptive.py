@@ -1,4 +1,4 @@
-"""The micro-batcher adapts its wait to the concurrency it sees (issue 7): a lone client is not
+"""The micro-batcher adapts its wait to the concurrency it sees: a lone client is not
 held back by the max wait, and a crowd whose requests straggle in still shares one pass."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The speed benchmarks (benchmarks/, issue 7) run end to end with tiny counts and report what
+"""The speed benchmarks (benchmarks/) run end to end with tiny counts and report what
 they measure. The figures themselves are not checked here: benchmarks are not tests."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Sample generation runs with the thread count it is given (one by default, issue 7) and leaves
+"""Sample generation runs with the thread count it is given (one by default) and leaves
 the process's torch setting as it found it."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """POST /plan runs its forward passes with `plan_torch_threads` torch threads, and a planner
-stays small however many scenes it plans (issue 7)."""
+stays small however many scenes it plans."""
 
 from __future__ import annotations
 
@@ -72,7 +72,7 @@ def test_the_default_is_one_thread_and_zero_is_refused() -> None:
 
 def test_a_planner_keeps_a_bounded_scene_cache(monkeypatch) -> None:
     # A service plans a new scene with every request: the encoder's cache must not grow with
-    # them (issue 7, serving memory).
+    # them, or a long-running service would hold memory for hits it never gets.
     import numpy as np
     from api_helpers import tiny_action_lstm
 
