@@ -165,7 +165,8 @@ def save_model(
 ) -> ModelVersion:
     """Write the checkpoint, then store and record the version (see the module docstring).
 
-    The stored config also names the model's kind and what that is (`model`, `architecture`:
+    The stored config (the model config's `architecture` and `training` parts, and what the
+    job adds: its seed, ...) also names the model's kind and what that is (`model`, `summary`:
     ml.models.describe), so that a version says which architecture it is where people look.
 
     `lease`: the job's claim; the version is recorded only while it still holds (LeaseLost
@@ -176,7 +177,7 @@ def save_model(
     config = {
         **config,
         "model": model_name,
-        "architecture": describe(model_name, getattr(model, "config", None)),
+        "summary": describe(model_name, getattr(model, "config", None)),
     }
     relative, checksum, size = write_checkpoint(
         settings, kind, model, domain=domain, step=step, metrics=metrics.get("val", metrics)

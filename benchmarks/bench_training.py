@@ -27,7 +27,6 @@ import argparse
 import signal
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -198,7 +197,7 @@ def time_epochs(domain: Any, data: dict, generated: list, repeats: int, quick: b
     _, config = configs(quick)
     # Every sample in every epoch (the curriculum would admit fewer early on) and no
     # validation: what is timed is the epoch itself.
-    config = replace(config, epochs=repeats, curriculum=False, eval_every=repeats + 1)
+    config = config.replace(epochs=repeats, curriculum=False, eval_every=repeats + 1)
     result = train_action_lstm(domain, data["train"], generated, [], config, seed=0)
     history = result.history
     seconds = _epoch_seconds(history)
@@ -209,7 +208,7 @@ def time_epochs(domain: Any, data: dict, generated: list, repeats: int, quick: b
         "seconds_per_epoch": median(seconds),
         "epochs": seconds,
         "threads": result.metrics.get("threads"),
-        "batch_size": config.batch_size,
+        "batch_size": config.training.batch_size,
     }
 
 

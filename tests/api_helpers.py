@@ -54,9 +54,7 @@ def make_settings(data_dir: Path, **overrides: Any) -> Settings:
 
 def tiny_config(config_class: Any, **wanted: Any) -> dict[str, Any]:
     """The tiny-size fields that `config_class` has (the method's configs still evolve)."""
-    import dataclasses
-
-    known = {f.name for f in dataclasses.fields(config_class)}
+    known = set(config_class.field_names())
     return {k: v for k, v in wanted.items() if k in known}
 
 

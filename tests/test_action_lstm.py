@@ -26,26 +26,56 @@ def _batch(n: int = 6):  # type: ignore[no-untyped-def]
 def test_config_rejects_bad_values_by_name() -> None:
     with pytest.raises(ValueError, match="optimizer='big': allowed: sgd, adam"):
         ActionLSTMConfig(optimizer="big")
-    with pytest.raises(ValueError, match=r"ActionLSTMConfig.hidden=0: must be >= 1"):
+    with pytest.raises(ValueError, match=r"ActionLSTMArchitecture.hidden=0: must be >= 1"):
         ActionLSTMConfig(hidden=0)
+    # both parts' problems in one message
+    with pytest.raises(ValueError, match=r"hidden=0: .*; ActionLSTMTraining.epochs=0"):
+        ActionLSTMConfig(hidden=0, epochs=0)
     with pytest.raises(ValueError, match="unknown fields colour"):
         ActionLSTMConfig.from_dict({"colour": "red"})
     config = ActionLSTMConfig(hidden=64)
     assert ActionLSTMConfig.from_dict(config.to_dict()) == config
+    with pytest.raises(ValueError, match="ActionLSTMTraining: unknown fields hidden"):
+        ActionLSTMConfig.from_dict({"training": {"hidden": 8}})  # a field in the wrong part
+
+
+def test_a_config_is_an_architecture_and_a_training() -> None:
+    config = ActionLSTMConfig(hidden=48, epochs=7)
+    assert config.to_dict().keys() == {"architecture", "training"}
+    assert config.architecture.hidden == 48 and config.training.epochs == 7
+    # flat fields (a job's parameters, files written before the split) still build it
+    flat = {**config.to_dict()["architecture"], **config.to_dict()["training"]}
+    assert ActionLSTMConfig.from_dict(flat) == config
+    # the same architecture trained another way compares equal as an architecture
+    longer = config.replace(epochs=70)
+    assert longer.architecture == config.architecture and longer != config
 
 
 def test_paper_config_and_our_defaults() -> None:
     config = ActionLSTMConfig.paper()
-    assert (config.hidden, config.feature_hidden, config.batch_size) == (512, 256, 40)
-    assert (config.optimizer, config.lr, config.momentum, config.weight_decay) == (
+    assert (
+        config.architecture.hidden,
+        config.architecture.feature_hidden,
+        config.training.batch_size,
+    ) == (512, 256, 40)
+    assert (
+        config.training.optimizer,
+        config.training.lr,
+        config.training.momentum,
+        config.training.weight_decay,
+    ) == (
         "sgd",
         0.1,
         0.9,
         5e-4,
     )
-    assert (config.tau_start, config.tau_step, config.curriculum_k) == (0.2, 0.2, 100)
-    assert ActionLSTMConfig.paper(epochs=7).epochs == 7
-    ours = ActionLSTMConfig()
+    assert (config.training.tau_start, config.training.tau_step, config.training.curriculum_k) == (
+        0.2,
+        0.2,
+        100,
+    )
+    assert ActionLSTMConfig.paper(epochs=7).training.epochs == 7
+    ours = ActionLSTMConfig().training
     assert (ours.optimizer, ours.select_decoder) == ("adam", "constrained")
 
 

@@ -44,7 +44,7 @@ def _config(kind: str, **kw) -> AOGLSTMConfig:
     ],
 )
 def test_a_bad_config_value_is_refused_by_name(field, value):
-    with pytest.raises(ValueError, match=f"AOGLSTMConfig.{field}="):
+    with pytest.raises(ValueError, match=rf"AOGLSTM(Architecture|Training)\.{field}="):
         AOGLSTMConfig(**{field: value})
 
 
@@ -56,9 +56,17 @@ def test_unknown_config_fields_are_named():
 
 def test_the_paper_config_is_the_papers_schedule():
     config = AOGLSTMConfig.paper()
-    assert (config.optimizer, config.lr, config.batch_size) == ("sgd", 0.1, 40)
-    assert (config.hidden, config.feature_hidden, config.momentum) == (256, 256, 0.9)
-    assert config.weight_decay == 5e-4
+    assert (config.training.optimizer, config.training.lr, config.training.batch_size) == (
+        "sgd",
+        0.1,
+        40,
+    )
+    assert (
+        config.architecture.hidden,
+        config.architecture.feature_hidden,
+        config.training.momentum,
+    ) == (256, 256, 0.9)
+    assert config.training.weight_decay == 5e-4
 
 
 @pytest.mark.parametrize(
@@ -90,7 +98,7 @@ def test_forward_shapes_and_loss(kind, options):
     # mean per or-node, or (the paper's config) the sum per sample, averaged over the samples
     log_p = logits.log_softmax(-1)
     nll = -log_p[batch.mask].gather(1, targets[batch.mask].unsqueeze(1))
-    per_sample = model.config.loss_per == "sample"
+    per_sample = model.config.training.loss_per == "sample"
     assert torch.allclose(loss, nll.sum() / len(samples) if per_sample else nll.mean())
     loss.backward()
 

@@ -46,7 +46,7 @@ def test_list_and_get_with_metrics(settings) -> None:
         detail = client.get("/api/models/action_lstm/1").json()
         assert detail["metrics"]["test"]["sequence_accuracy"] == 0.4
         assert detail["history"] == [{"epoch": 1, "loss": 1.0}]
-        assert detail["config"]["hidden"] == 16
+        assert detail["config"]["architecture"]["hidden"] == 16
         assert client.get("/api/models/action_lstm/9").status_code == 404
         bad = client.get("/api/models/transformer/1")
         assert bad.status_code == 422 and "aog_lstm" in bad.json()["error"]["fields"][0]["allowed"]

@@ -20,14 +20,14 @@ from ml.train.aog_lstm import aog_metrics, train_aog_lstm
 
 @pytest.mark.parametrize(("field", "value"), [("loss_per", "batch"), ("select_on", "loss")])
 def test_an_unknown_loss_scale_or_selection_is_refused_with_the_allowed_ones(field, value):
-    with pytest.raises(ValueError, match=f"AOGLSTMConfig.{field}='{value}': allowed: "):
+    with pytest.raises(ValueError, match=f"AOGLSTMTraining.{field}='{value}': allowed: "):
         AOGLSTMConfig(**{field: value})
 
 
 def test_the_paper_config_sums_eq_2_over_each_samples_or_nodes():
     domain = load_household()
     config = AOGLSTMConfig.paper(hidden=16, feature_hidden=16)
-    assert (config.loss_per, config.select_on) == ("sample", "or_node")
+    assert (config.training.loss_per, config.training.select_on) == ("sample", "or_node")
     model = build_model("aog_lstm", config, domain, seed=0)
     samples = household_split(1, 0)
     batch, targets = encode_batch(
@@ -116,6 +116,6 @@ def test_each_model_version_says_which_architecture_it_is(tmp_path) -> None:  # 
         with get_database(settings).transaction() as session:
             config = registry.get_version(session, "aog_lstm", 1).config
         assert config["model"] == "aog_lstm_ours"  # what the service trains
-        assert config["architecture"] == describe("aog_lstm_ours") + " (this one: no LSTM)"
+        assert config["summary"] == describe("aog_lstm_ours") + " (this one: no LSTM)"
         page = client.get("/models").text
         assert "<code>aog_lstm_ours</code>: ours: a branch scorer" in page

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 from app.config import Settings
@@ -14,16 +13,10 @@ from ml.models import DEFAULT_KIND, kinds_of
 
 
 def build_config(config_class: type, overrides: dict[str, Any]) -> Any:
-    """`config_class(**overrides)`, with unknown or bad fields named (a ValueError)."""
-    known = [f.name for f in dataclasses.fields(config_class)]
-    unknown = sorted(set(overrides) - set(known))
-    if unknown:
-        raise ValueError(
-            f"{config_class.__name__}: unknown field(s) {', '.join(unknown)}; "
-            f"allowed: {', '.join(known)}"
-        )
+    """A model config from a job's `config` parameter: flat fields (`{"epochs": 5}`) or its
+    two parts (`{"training": {"epochs": 5}}`); unknown or bad fields named (a ValueError)."""
     try:
-        return config_class(**overrides)
+        return config_class.from_dict(overrides)
     except TypeError as exc:
         raise ValueError(f"{config_class.__name__}: {exc}") from None
 

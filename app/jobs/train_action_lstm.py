@@ -76,7 +76,7 @@ def run(ctx: JobContext, params: Params) -> dict[str, Any]:
         job_id=ctx.job_id,
         lease=ctx.held,
         activate=params.activate,
-        step=config.epochs,
+        step=config.training.epochs,
     )
     ctx.log(f"registered action_lstm v{version.version}" + (" (active)" if version.active else ""))
     return {

@@ -133,7 +133,7 @@ def describe(kind: str, config: Any = None) -> str:
     the LSTM in at all."""
     text = kind_info(kind).summary
     if kind == "aog_lstm_ours" and config is not None:
-        if getattr(config, "lstm_in_scorer", False):
+        if config.architecture.lstm_in_scorer:
             text += " (this one: with the LSTM's h_t in the branch scores)"
         else:
             text += " (this one: no LSTM)"
@@ -178,9 +178,9 @@ def build_model(
 ) -> Any:
     """A freshly initialised model of `kind`, seeded with `seed` when given.
 
-    The AOG-LSTM reads the domain's graphs (and builds an ensemble when config.ensemble > 1,
-    member k seeded seed + k); a sequence model is built for `spec` (`model_spec(domain)`
-    when not given: a checkpoint passes the spec it stored).
+    The AOG-LSTM reads the domain's graphs (and builds an ensemble when its architecture has
+    ensemble > 1, member k seeded seed + k); a sequence model is built for `spec`
+    (`model_spec(domain)` when not given: a checkpoint passes the spec it stored).
     """
     info = kind_info(kind)
     if not isinstance(config, info.config_class()):

@@ -41,9 +41,11 @@ class SceneTaskEncoder(nn.Module):
 
     def __init__(self, config: ActionLSTMConfig, spec: ModelSpec, pooled_dim: int = 0) -> None:
         super().__init__()
-        self.image = nn.Linear(spec.image_dim, config.feature_hidden)
-        self.task = nn.Linear(spec.task_dim, config.feature_hidden)
-        self.h0 = nn.Linear(2 * config.feature_hidden + pooled_dim, config.hidden)
+        self.image = nn.Linear(spec.image_dim, config.architecture.feature_hidden)
+        self.task = nn.Linear(spec.task_dim, config.architecture.feature_hidden)
+        self.h0 = nn.Linear(
+            2 * config.architecture.feature_hidden + pooled_dim, config.architecture.hidden
+        )
 
     def forward(
         self, features: dict[str, torch.Tensor], pooled: torch.Tensor | None = None
@@ -69,9 +71,9 @@ class ActionLSTM(nn.Module):
     def _build(self, config: ActionLSTMConfig, spec: ModelSpec, domain: Any) -> None:
         """The layers, in the order their weights are drawn from the seed."""
         self.encoder = SceneTaskEncoder(config, spec)
-        self.rnn = self._make_rnn(self.n_in_actions + self.n_in_objects, config.hidden)
-        self.drop = nn.Dropout(config.dropout)
-        self._make_heads(config.hidden)
+        self.rnn = self._make_rnn(self.n_in_actions + self.n_in_objects, config.architecture.hidden)
+        self.drop = nn.Dropout(config.architecture.dropout)
+        self._make_heads(config.architecture.hidden)
 
     # -- the parts the baselines replace ---------------------------------------------------
 

@@ -61,13 +61,13 @@ class ActionLSTMOurs(ActionLSTM):
         if domain is None:
             raise ValueError(f"{self.kind} needs the domain (its task graphs)")
         self.objects = ObjectTokens(config, spec)
-        self.encoder = SceneTaskEncoder(config, spec, 2 * config.object_hidden)
+        self.encoder = SceneTaskEncoder(config, spec, 2 * config.architecture.object_hidden)
         # Each step also reads the previous object's distances to every token (the start
         # token's row is the agent's): where the plan just was, relative to everything else.
         n_in = self.n_in_actions + self.n_in_objects + spec.n_slots
-        self.rnn = self._make_rnn(n_in, config.hidden)
-        self.drop = nn.Dropout(config.dropout)
-        self._make_heads(config.hidden)
+        self.rnn = self._make_rnn(n_in, config.architecture.hidden)
+        self.drop = nn.Dropout(config.architecture.dropout)
+        self._make_heads(config.architecture.hidden)
         self.candidates = CandidateScorer(config, spec)
         self.feasibility = Feasibility(config, spec, domain)
         # How strongly the root's feasibility argues against task_fail (learned).

@@ -7,7 +7,7 @@
 f^AOG_t is the paper's encoding of the graph pruned by the choices before step t (the
 annotated ones in training, the predicted ones at inference; ml.encode.aog). Loss eq. 2: the
 negative log-likelihood of the chosen branches, averaged over the or-nodes of the batch, or
-(config.loss_per="sample", the paper's scale) summed over each sample's or-nodes and averaged
+(training loss_per="sample", the paper's scale) summed over each sample's or-nodes and averaged
 over the samples.
 
 Batches come from `ml.encode.parses.encode_batch`; `forward` is teacher forcing,
@@ -50,10 +50,10 @@ class ImageTaskEncoder(nn.Module):
 
     def __init__(self, image_dim: int, n_tasks: int, config: AOGLSTMConfig) -> None:
         super().__init__()
-        self.image = nn.Linear(image_dim, config.feature_hidden)
-        self.task = nn.Linear(n_tasks, config.feature_hidden)
-        self.h0 = nn.Linear(2 * config.feature_hidden, config.hidden)
-        self.dropout = nn.Dropout(config.dropout)
+        self.image = nn.Linear(image_dim, config.architecture.feature_hidden)
+        self.task = nn.Linear(n_tasks, config.architecture.feature_hidden)
+        self.h0 = nn.Linear(2 * config.architecture.feature_hidden, config.architecture.hidden)
+        self.dropout = nn.Dropout(config.architecture.dropout)
 
     def forward(self, image: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
         f_it = torch.cat([F.relu(self.image(image)), F.relu(self.task(task))], dim=-1)
@@ -77,15 +77,19 @@ class AOGLSTM(nn.Module):
         self.max_branches = self.tables.max_branches
         for name, value in self.tables.tensors().items():
             self.register_buffer(name, value, persistent=False)
-        self.dropout = nn.Dropout(config.dropout)
+        self.dropout = nn.Dropout(config.architecture.dropout)
         if self.uses_lstm:
             self.encoder = ImageTaskEncoder(self.codec.scenes.image_dim, domain.n_tasks, config)
-            self.aog_input = nn.Linear(self.codec.states.encoder.dim, config.feature_hidden)
-            self.lstm = nn.LSTM(config.feature_hidden, config.hidden, batch_first=True)
+            self.aog_input = nn.Linear(
+                self.codec.states.encoder.dim, config.architecture.feature_hidden
+            )
+            self.lstm = nn.LSTM(
+                config.architecture.feature_hidden, config.architecture.hidden, batch_first=True
+            )
         self._make_scorer(config, domain)
 
     def _make_scorer(self, config: AOGLSTMConfig, domain: Domain) -> None:
-        self.head = nn.Linear(config.hidden, self.max_branches)  # W_hp, b_p
+        self.head = nn.Linear(config.architecture.hidden, self.max_branches)  # W_hp, b_p
 
     @property
     def uses_lstm(self) -> bool:
@@ -138,7 +142,7 @@ class AOGLSTM(nn.Module):
         logits = self._scores(ctx, batch.states, h)
         loss = None
         if targets is not None:
-            loss = branch_nll(logits, targets, self.config.loss_per)
+            loss = branch_nll(logits, targets, self.config.training.loss_per)
         return logits, loss
 
     # -- decoding, one or-node at a time ---------------------------------------------------

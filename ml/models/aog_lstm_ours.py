@@ -59,7 +59,7 @@ class AOGLSTMOurs(AOGLSTM):
 
     @property
     def uses_lstm(self) -> bool:
-        return self.config.lstm_in_scorer  # without it, no unused LSTM weights
+        return self.config.architecture.lstm_in_scorer  # without it, no unused LSTM weights
 
     def begin(self, batch: AOGBatch) -> dict[str, Any]:
         """Per-sample context computed once: the subtree feasibility (and h0, c0)."""
@@ -130,7 +130,10 @@ class AOGLSTMOurs(AOGLSTM):
         separate a few training cases shifts a distance threshold by a few hundredths:
         exactly the margin the benchmark's decisions keep.)"""
         config = self.config
-        return config.l1 * self.feasibility.l1() + config.l1_scorer * self.scorer.l1()
+        return (
+            config.training.l1 * self.feasibility.l1()
+            + config.training.l1_scorer * self.scorer.l1()
+        )
 
 
 def _repeat_scenes(scenes: SceneTensors, steps: int) -> SceneTensors:

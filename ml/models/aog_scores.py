@@ -117,7 +117,7 @@ class BranchScorer(nn.Module):
       what it means is never mixed across or-nodes.
 
     `hidden > 0` adds a small MLP on the same inputs for interactions a linear score cannot
-    express; `config.lstm_in_scorer` adds a per-kind linear read of the LSTM state h_t.
+    express; `config.architecture.lstm_in_scorer` adds a per-kind linear read of the LSTM state h_t.
     """
 
     def __init__(self, tables: GraphTables, state_dim: int, config: AOGLSTMConfig) -> None:
@@ -136,16 +136,16 @@ class BranchScorer(nn.Module):
         nn.init.zeros_(self.distance.weight)
         nn.init.zeros_(self.bias.weight)
         self.lstm = None
-        if config.lstm_in_scorer:
-            self.lstm = nn.Embedding(self.n_kinds, config.hidden)
+        if config.architecture.lstm_in_scorer:
+            self.lstm = nn.Embedding(self.n_kinds, config.architecture.hidden)
             nn.init.normal_(self.lstm.weight, std=0.01)
         self.mlp = None
-        if config.scorer_hidden > 0:
+        if config.architecture.scorer_hidden > 0:
             self.mlp = nn.Sequential(
-                nn.Linear(self.dim + 3 + self.n_kinds, config.scorer_hidden),
+                nn.Linear(self.dim + 3 + self.n_kinds, config.architecture.scorer_hidden),
                 nn.ReLU(),
-                nn.Dropout(config.dropout),
-                nn.Linear(config.scorer_hidden, 1),
+                nn.Dropout(config.architecture.dropout),
+                nn.Linear(config.architecture.scorer_hidden, 1),
             )
 
     def l1(self) -> torch.Tensor:

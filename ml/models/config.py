@@ -1,19 +1,27 @@
-"""The configs of the two model families: model size and training schedule, checked alike.
+"""The configs of the two model families: each an architecture and a training schedule.
 
-    AOGLSTMConfig()            # ours: what the service trains
-    AOGLSTMConfig.paper()      # the paper's schedule (§V, §VI-A)
+    AOGLSTMConfig()                    # ours: what the service trains
+    AOGLSTMConfig.paper(epochs=60)     # the paper's (§V, §VI-A), one field changed
+    config.architecture.hidden, config.training.lr
     ActionLSTMConfig.from_dict(checkpoint["config"])
 
+A family's config is two parts, checked alike: its architecture (what `build_model` builds:
+sizes, dropout, ensemble members) and its training (optimiser, schedule, loss terms, model
+selection, curriculum). Either part can be read, compared and stored on its own; a model
+holds both, so that its checkpoint says how it was trained.
+
 Which architecture a config builds is the model kind (ml.models.KINDS: "aog_lstm" is the
-paper's, "aog_lstm_ours" ours, ...); a config holds sizes and the schedule. Fields a kind does
-not read (ours' scorer sizes for the paper's model) are ignored by it. Every config refuses
-bad values when created, naming each bad field with the allowed values in one message.
+paper's, "aog_lstm_ours" ours, ...); fields a kind does not read (ours' scorer sizes for the
+paper's model) are ignored by it. The constructors and `from_dict` also take the fields flat
+(`AOGLSTMConfig(epochs=5)`, a job's parameters, checkpoints written before the split): each
+field goes to the one part that has it. Every config refuses bad values when created, naming
+each bad field with the allowed values in one message.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
-from typing import Any, Self
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any, ClassVar, Self
 
 OPTIMIZERS = ("sgd", "adam")
 LOSS_PER = ("or_node", "sample")  # eq. 2's negative log-likelihood, averaged over either
@@ -22,7 +30,7 @@ SELECT_ON = ("sequence", "or_node")
 
 @dataclass(frozen=True)
 class Config:
-    """Base of the configs: checked on creation; plain-dict round trip for checkpoints."""
+    """Base of the configs' parts: checked on creation; plain-dict round trip."""
 
     def __post_init__(self) -> None:
         problems = self.problems()
@@ -67,20 +75,107 @@ class Config:
         return asdict(self)
 
     @classmethod
+    def names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Self:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
+        unknown = sorted(set(data) - set(cls.names()))
         if unknown:
             raise ValueError(
                 f"{cls.__name__}: unknown fields {', '.join(unknown)}; "
-                f"allowed: {', '.join(sorted(known))}"
+                f"allowed: {', '.join(sorted(cls.names()))}"
             )
         return cls(**data)
 
 
+class ModelConfig:
+    """A family's architecture and training, built from the two parts or from flat fields."""
+
+    architecture_class: ClassVar[type[Config]]
+    training_class: ClassVar[type[Config]]
+    PAPER: ClassVar[dict[str, Any]] = {}  # the paper's values, as flat fields
+    architecture: Any
+    training: Any
+
+    def __init__(self, architecture: Any = None, training: Any = None, **flat: Any) -> None:
+        arch_names, train_names = self.architecture_class.names(), self.training_class.names()
+        unknown = sorted(set(flat) - set(arch_names) - set(train_names))
+        if unknown:
+            raise ValueError(
+                f"{type(self).__name__}: unknown fields {', '.join(unknown)}; "
+                f"allowed: {', '.join(sorted(self.field_names()))}"
+            )
+        architecture = architecture or self.architecture_class()
+        training = training or self.training_class()
+        arch = {k: v for k, v in flat.items() if k in arch_names}
+        train = {k: v for k, v in flat.items() if k in train_names}
+        # both parts are checked before either error is raised: one message names every field
+        problems = []
+        for part, values, name in (
+            (architecture, arch, "architecture"),
+            (training, train, "training"),
+        ):
+            try:
+                built = replace(part, **values) if values else part
+            except ValueError as exc:
+                problems.append(str(exc))
+                continue
+            object.__setattr__(self, name, built)
+        if problems:
+            raise ValueError("; ".join(problems))
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(f"{type(self).__name__} is immutable; use .replace(...)")
+
+    def __eq__(self, other: object) -> bool:
+        return (
+            type(other) is type(self)
+            and self.architecture == other.architecture  # type: ignore[attr-defined]
+            and self.training == other.training  # type: ignore[attr-defined]
+        )
+
+    def __hash__(self) -> int:
+        return hash((type(self), self.architecture, self.training))
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.architecture!r}, {self.training!r})"
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return cls.architecture_class.names() + cls.training_class.names()
+
+    def replace(self, **flat: Any) -> Self:
+        """A copy with the given fields (flat names) changed."""
+        return type(self)(self.architecture, self.training, **flat)
+
+    @classmethod
+    def paper(cls, **overrides: Any) -> Self:
+        """The paper's configuration of this family, with `overrides` (flat fields)."""
+        return cls(**{**cls.PAPER, **overrides})
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"architecture": self.architecture.to_dict(), "training": self.training.to_dict()}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Self:
+        """From `to_dict`'s two parts, or from flat fields (a job's parameters, older files)."""
+        data = dict(data)
+        architecture = data.pop("architecture", None)
+        training = data.pop("training", None)
+        for name, part in (("architecture", architecture), ("training", training)):
+            if part is not None and not isinstance(part, dict):
+                raise ValueError(f"{cls.__name__}: {name} must be an object of fields")
+        return cls(
+            cls.architecture_class.from_dict(architecture) if architecture is not None else None,
+            cls.training_class.from_dict(training) if training is not None else None,
+            **data,
+        )
+
+
 @dataclass(frozen=True)
-class AOGLSTMConfig(Config):
-    """The AOG-LSTMs' size and training schedule. `AOGLSTMConfig.paper()` is the paper's."""
+class AOGLSTMArchitecture(Config):
+    """The AOG-LSTMs' size: what `build_model` builds for the "aog_lstm" family."""
 
     hidden: int = 256  # LSTM size (the paper: 256)
     feature_hidden: int = 256  # each of relu(W_fI f^I), relu(W_fT f^T), and W_AOG f^AOG
@@ -88,8 +183,19 @@ class AOGLSTMConfig(Config):
     lstm_in_scorer: bool = False  # ours: let h_t into the branch scores
     dropout: float = 0.1
     ensemble: int = 1  # members trained with seeds seed, seed + 1, ...; distributions averaged
-    bootstrap: bool = False  # ensemble members train on bootstrap resamples (bagging)
-    # training
+
+    def problems(self) -> list[str]:
+        problems: list[str] = []
+        self._check(problems, ("hidden", "feature_hidden", "ensemble"), integer=True, minimum=1)
+        self._check(problems, ("scorer_hidden",), integer=True, minimum=0)
+        self._check(problems, ("dropout",), minimum=0, below=1)
+        return problems
+
+
+@dataclass(frozen=True)
+class AOGLSTMTraining(Config):
+    """How an AOG-LSTM is trained: eq. 2's loss, the optimiser, the schedule, selection."""
+
     epochs: int = 150
     batch_size: int = 40
     optimizer: str = "adam"
@@ -103,6 +209,7 @@ class AOGLSTMConfig(Config):
     # each sample's or-nodes, then the mean over the batch's samples (the scale the paper's
     # SGD learning rate of 0.1 is set for: about 6x the gradient of the per-or-node mean here)
     loss_per: str = "or_node"
+    bootstrap: bool = False  # ensemble members train on bootstrap resamples (bagging)
     val_every: int = 5  # epochs between model-selection checks on val
     # which val score picks the epoch first: the greedy parse's "sequence" accuracy, or the
     # teacher-forced "or_node" accuracy (the paper's "lowest validation error")
@@ -114,48 +221,45 @@ class AOGLSTMConfig(Config):
         self._choice(problems, "optimizer", OPTIMIZERS)
         self._choice(problems, "loss_per", LOSS_PER)
         self._choice(problems, "select_on", SELECT_ON)
-        counts = ("hidden", "feature_hidden", "ensemble", "epochs", "batch_size", "val_every")
-        self._check(problems, (*counts, "threads"), integer=True, minimum=1)
-        self._check(problems, ("scorer_hidden",), integer=True, minimum=0)
+        counts = ("epochs", "batch_size", "val_every", "threads")
+        self._check(problems, counts, integer=True, minimum=1)
         self._check(problems, ("lr", "grad_clip"), above=0)
         self._check(problems, ("weight_decay", "momentum", "l1", "l1_scorer"), minimum=0)
-        self._check(problems, ("dropout",), minimum=0, below=1)
         return problems
 
-    @classmethod
-    def paper(cls, **overrides: Any) -> AOGLSTMConfig:
-        """The paper's schedule: SGD, momentum 0.9, weight decay 5e-4, batch 40, lr 0.1, no
-        dropout, one model; eq. 2 summed over each sample's or-nodes, and the epoch with the
-        lowest validation or-node error.
 
-        At the per-or-node mean, lr 0.1 moves this model too little: after 60 epochs its
-        training loss was still 0.58 (train or-node accuracy 67%, gradient norms 0.1-0.2),
-        so its outputs stayed near uniform. At eq. 2's per-sample sum it fits the
-        annotations (100% by epoch ~110 of 150). docs/benchmark.md has the evidence."""
-        base: dict[str, Any] = dict(
-            dropout=0.0,
-            optimizer="sgd",
-            lr=0.1,
-            weight_decay=5e-4,
-            batch_size=40,
-            ensemble=1,
-            epochs=150,
-            loss_per="sample",
-            select_on="or_node",
-        )
-        return cls(**{**base, **overrides})
+class AOGLSTMConfig(ModelConfig):
+    """An AOG-LSTM's architecture and training. `AOGLSTMConfig.paper()` is the paper's:
+    SGD, momentum 0.9, weight decay 5e-4, batch 40, lr 0.1, no dropout, one model; eq. 2
+    summed over each sample's or-nodes, and the epoch with the lowest validation or-node
+    error.
+
+    At the per-or-node mean, lr 0.1 moves the paper's model too little: after 60 epochs its
+    training loss was still 0.58 (train or-node accuracy 67%, gradient norms 0.1-0.2), so its
+    outputs stayed near uniform. At eq. 2's per-sample sum it fits the annotations (100% by
+    epoch ~110 of 150). docs/benchmark.md has the evidence."""
+
+    architecture_class = AOGLSTMArchitecture
+    training_class = AOGLSTMTraining
+    architecture: AOGLSTMArchitecture
+    training: AOGLSTMTraining
+    PAPER = dict(
+        dropout=0.0,
+        optimizer="sgd",
+        lr=0.1,
+        weight_decay=5e-4,
+        batch_size=40,
+        ensemble=1,
+        epochs=150,
+        loss_per="sample",
+        select_on="or_node",
+    )
 
 
 @dataclass(frozen=True)
-class ActionLSTMConfig(Config):
-    """The sequence models' size and training schedule. The defaults are our best
-    configuration (what the service trains); `ActionLSTMConfig.paper()` is the paper's: eq. 5
-    at 512, SGD with momentum 0.9, weight decay 5e-4, batch 40, lr 0.1, greedy decoding for
-    selection.
-
-    Ours is small on purpose: with 215 annotations, wider models (256, 512) reached lower
-    validation accuracy in our runs (they overfit), and Adam at 3e-3 converges in tens of
-    epochs where SGD needs hundreds."""
+class ActionLSTMArchitecture(Config):
+    """The sequence models' size. Ours is small on purpose: with 215 annotations, wider
+    models (256, 512) reached lower validation accuracy in our runs (they overfit)."""
 
     hidden: int = 64  # the LSTM (and h0) size; the paper: 512
     feature_hidden: int = 32  # each of relu(W_fI f^I), relu(W_fT f^T); the paper: 256
@@ -163,7 +267,20 @@ class ActionLSTMConfig(Config):
     embed_dim: int = 16  # ours: action and object embeddings of the candidate scorer
     scorer_hidden: int = 32  # ours: the candidate scorer's MLP
     dropout: float = 0.1  # ours: chosen on a dev set (extra_train seed 1); the paper: 0
-    # training
+
+    def problems(self) -> list[str]:
+        problems: list[str] = []
+        sizes = ("hidden", "feature_hidden", "object_hidden", "embed_dim", "scorer_hidden")
+        self._check(problems, sizes, integer=True, minimum=1)
+        self._check(problems, ("dropout",), minimum=0, below=1)
+        return problems
+
+
+@dataclass(frozen=True)
+class ActionLSTMTraining(Config):
+    """How a sequence model is trained: the optimiser, the curriculum (eq. 6), selection.
+    Adam at 3e-3 converges in tens of epochs where the paper's SGD needs hundreds."""
+
     epochs: int = 30
     batch_size: int = 32
     optimizer: str = "adam"
@@ -184,28 +301,33 @@ class ActionLSTMConfig(Config):
         problems: list[str] = []
         self._choice(problems, "optimizer", OPTIMIZERS)
         self._choice(problems, "select_decoder", ("greedy", "constrained"))
-        sizes = ("hidden", "feature_hidden", "object_hidden", "embed_dim", "scorer_hidden")
         counts = ("epochs", "batch_size", "curriculum_k", "eval_every")
-        self._check(problems, sizes + counts, integer=True, minimum=1)
-        self._check(problems, ("dropout",), minimum=0, below=1)
+        self._check(problems, counts, integer=True, minimum=1)
         self._check(problems, ("lr",), above=0)
         self._check(problems, ("weight_decay", "momentum", "grad_clip"), minimum=0)
         return problems
 
-    @classmethod
-    def paper(cls, **overrides: Any) -> ActionLSTMConfig:
-        """The paper's model and schedule (§V, §VI-A)."""
-        base: dict[str, Any] = dict(
-            hidden=512,
-            feature_hidden=256,
-            epochs=300,
-            batch_size=40,
-            optimizer="sgd",
-            lr=0.1,
-            momentum=0.9,
-            weight_decay=5e-4,
-            curriculum_k=100,
-            select_decoder="greedy",
-            dropout=0.0,
-        )
-        return cls(**{**base, **overrides})
+
+class ActionLSTMConfig(ModelConfig):
+    """A sequence model's architecture and training. The defaults are our best
+    configuration (what the service trains); `ActionLSTMConfig.paper()` is the paper's
+    (§V, §VI-A): eq. 5 at 512, SGD with momentum 0.9, weight decay 5e-4, batch 40, lr 0.1,
+    greedy decoding for selection."""
+
+    architecture_class = ActionLSTMArchitecture
+    training_class = ActionLSTMTraining
+    architecture: ActionLSTMArchitecture
+    training: ActionLSTMTraining
+    PAPER = dict(
+        hidden=512,
+        feature_hidden=256,
+        epochs=300,
+        batch_size=40,
+        optimizer="sgd",
+        lr=0.1,
+        momentum=0.9,
+        weight_decay=5e-4,
+        curriculum_k=100,
+        select_decoder="greedy",
+        dropout=0.0,
+    )

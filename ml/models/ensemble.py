@@ -66,11 +66,11 @@ class AOGLSTMEnsemble(nn.Module):
 def build_aog_lstm(
     model_class: type[AOGLSTM], config: AOGLSTMConfig, domain: Domain, seed: int = 0
 ) -> AOGLSTM | AOGLSTMEnsemble:
-    """A freshly initialised model of `model_class` (an ensemble when config.ensemble > 1),
+    """A freshly initialised model of `model_class` (an ensemble when ensemble > 1),
     member k seeded with seed + k."""
     codec = DomainCodec(domain)
     members = []
-    for k in range(config.ensemble):
+    for k in range(config.architecture.ensemble):
         torch.manual_seed(seed + k)
         members.append(model_class(config, domain, codec))
-    return members[0] if config.ensemble == 1 else AOGLSTMEnsemble(members)
+    return members[0] if config.architecture.ensemble == 1 else AOGLSTMEnsemble(members)

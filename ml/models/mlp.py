@@ -30,10 +30,10 @@ class MLPBaseline(nn.Module):
         self.slots = max(spec.max_plan_len, 1)
         self.token_dim = (spec.n_actions + 1) + (spec.n_objects + 1)
         n_in = spec.image_dim + spec.task_dim + self.slots * self.token_dim
-        self.hidden = nn.Linear(n_in, config.hidden)
-        self.drop = nn.Dropout(config.dropout)
-        self.action_head = nn.Linear(config.hidden, spec.n_actions + 1)
-        self.object_head = nn.Linear(config.hidden, spec.n_objects + 1)
+        self.hidden = nn.Linear(n_in, config.architecture.hidden)
+        self.drop = nn.Dropout(config.architecture.dropout)
+        self.action_head = nn.Linear(config.architecture.hidden, spec.n_actions + 1)
+        self.object_head = nn.Linear(config.architecture.hidden, spec.n_objects + 1)
 
     def _tokens(self, prev_action: torch.Tensor, prev_object: torch.Tensor) -> torch.Tensor:
         return torch.cat(

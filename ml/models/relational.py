@@ -51,7 +51,7 @@ class ObjectTokens(nn.Module):
 
     def __init__(self, config: ActionLSTMConfig, spec: ModelSpec) -> None:
         super().__init__()
-        d = config.object_hidden
+        d = config.architecture.object_hidden
         self.encode = nn.Sequential(
             nn.Linear(spec.object_dim, d), nn.ReLU(), nn.Linear(d, d), nn.ReLU()
         )
@@ -79,7 +79,11 @@ class CandidateScorer(nn.Module):
         self.register_buffer("cand_object", torch.tensor(objects), persistent=False)
         self.register_buffer("cand_table", torch.tensor(table), persistent=False)
         self.n_actions = spec.n_actions
-        e, d, att = config.embed_dim, config.scorer_hidden, config.object_hidden
+        e, d, att = (
+            config.architecture.embed_dim,
+            config.architecture.scorer_hidden,
+            config.architecture.object_hidden,
+        )
         self.action_emb = nn.Embedding(spec.n_actions + 1, e)
         self.object_emb = nn.Embedding(spec.n_objects + 1, e)
         self.query = nn.Linear(2 * e, att)
@@ -89,7 +93,7 @@ class CandidateScorer(nn.Module):
         # the attention read-out
         self.static = nn.Linear(2 * e + spec.row_dim + 1 + att, d)
         # step: h_t, which primitive actions occurred, the previous step's object's row
-        self.dynamic = nn.Linear(config.hidden + spec.n_actions + spec.row_dim, d)
+        self.dynamic = nn.Linear(config.architecture.hidden + spec.n_actions + spec.row_dim, d)
         # candidate x step: distances to the object of each action's most recent step, and
         # the same for the object of the leaf before it in the graph, with that object's row
         self.relation = nn.Linear(spec.n_actions, d, bias=False)
@@ -214,7 +218,7 @@ class Feasibility(nn.Module):
         width = max(len(b) for b in branches)
         table = [b + [false_col] * (width - len(b)) for b in branches]
         self.register_buffer("plan_branches", torch.tensor(table), persistent=False)
-        e, d = config.embed_dim, config.scorer_hidden
+        e, d = config.architecture.embed_dim, config.architecture.scorer_hidden
         self.action_emb = nn.Embedding(spec.n_actions + 1, e)
         self.object_emb = nn.Embedding(spec.n_objects + 1, e)
         self.leaf = nn.Sequential(

@@ -6,7 +6,7 @@
 Samples are encoded once into padded tensors; an epoch is a seeded permutation of the samples
 the curriculum admits, cut into batches that are trimmed to their longest plan; the loss is
 masked where padded. No per-sample Python runs inside an epoch. Model selection: every
-`eval_every` epochs the validation split is decoded (config.select_decoder) and the model with
+`eval_every` epochs the validation split is decoded (select_decoder) and the model with
 the best sequence accuracy is kept (ties: the lower teacher-forced validation loss).
 
 Training runs with one torch thread unless `threads` says otherwise (ml/train/context.py
@@ -165,7 +165,10 @@ def train_action_lstm(
             s.uncertainty if s.uncertainty is not None else 0.0 for s in generated
         ]
         curriculum = Curriculum(
-            config.tau_start, config.tau_step, config.curriculum_k, enabled=config.curriculum
+            config.training.tau_start,
+            config.training.tau_step,
+            config.training.curriculum_k,
+            enabled=config.training.curriculum,
         )
         val_set = EncodedSet(domain, spec, val) if val else None
         index, automaton = compile_domain(domain)
@@ -176,29 +179,30 @@ def train_action_lstm(
         best_metrics: dict[str, Any] = {}
         history: list[dict[str, Any]] = []
         started = time.perf_counter()
-        for epoch in range(config.epochs):
+        for epoch in range(config.training.epochs):
             check_cancel(callbacks, epoch)
             included = torch.from_numpy(curriculum.included(uncertainties, epoch))
             pool = torch.nonzero(included).flatten()
             order = pool[torch.randperm(len(pool), generator=generator)]
             model.train()
             loss_sum, steps_sum = 0.0, 0
-            for batch_no, start in enumerate(range(0, len(order), config.batch_size)):
+            for batch_no, start in enumerate(range(0, len(order), config.training.batch_size)):
                 if batch_no % 25 == 24:  # a long epoch still answers a cancel within seconds
                     check_cancel(callbacks, epoch)
-                idx = order[start : start + config.batch_size]
+                idx = order[start : start + config.training.batch_size]
                 inputs, targets = train_set.batch(idx)
                 _, loss = model(inputs, targets)
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
-                if config.grad_clip:
-                    torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+                if config.training.grad_clip:
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), config.training.grad_clip)
                 optimizer.step()
                 loss_sum += loss.item() * len(idx)
                 steps_sum += len(idx)
             if not math.isfinite(loss_sum):
                 raise FloatingPointError(
-                    f"training diverged at epoch {epoch} (loss {loss_sum}); lower lr ({config.lr})"
+                    f"training diverged at epoch {epoch} (loss {loss_sum}); "
+                    f"lower lr ({config.training.lr})"
                 )
             entry: dict[str, Any] = {
                 "epoch": epoch,
@@ -207,9 +211,9 @@ def train_action_lstm(
                 "n_samples": len(pool),
                 "seconds": time.perf_counter() - started,
             }
-            last = epoch == config.epochs - 1
-            if val_set is not None and ((epoch + 1) % config.eval_every == 0 or last):
-                scores = validate(model, val_set, automaton, index, config.select_decoder)
+            last = epoch == config.training.epochs - 1
+            if val_set is not None and ((epoch + 1) % config.training.eval_every == 0 or last):
+                scores = validate(model, val_set, automaton, index, config.training.select_decoder)
                 entry.update(scores)
                 key = (scores["val_sequence_accuracy"], -scores["val_loss"])
                 if best is None or key > best:
@@ -217,11 +221,11 @@ def train_action_lstm(
                     best_state = copy.deepcopy(model.state_dict())
                     best_metrics = {**scores, "epoch": epoch}
             history.append(entry)
-            report_epoch(callbacks, epoch, config.epochs, entry["loss"], entry)
+            report_epoch(callbacks, epoch, config.training.epochs, entry["loss"], entry)
         if best_state is not None:
             model.load_state_dict(best_state)
         else:
-            best_metrics = {"epoch": config.epochs - 1}
+            best_metrics = {"epoch": config.training.epochs - 1}
         model.eval()
         best_metrics.update(
             threads=n_threads,

@@ -9,7 +9,7 @@ minibatches, so the inner loop has no per-sample Python. After every epoch the h
 the teacher-forced or-node accuracy on the training set and on val, overall and per or-node
 label (`train_per_or_node`, `val_per_or_node`): where a model fits, memorises or stalls.
 Every `val_every` epochs the model also parses val greedily; the epoch with the best
-(sequence accuracy, or-node accuracy, -loss) is kept, or with config.select_on="or_node"
+(sequence accuracy, or-node accuracy, -loss) is kept, or with config.training.select_on="or_node"
 (or-node accuracy, sequence accuracy, -loss). An ensemble trains its members one after
 another with seeds seed, seed + 1, ...
 """
@@ -81,7 +81,7 @@ def aog_metrics(
             batch, targets = _encode(model, chunk)
             logits, _ = model(batch, targets)
             n = int(batch.mask.sum())
-            # per or-node, whatever scale the model trains at (config.loss_per)
+            # per or-node, whatever scale the model trains at (config.training.loss_per)
             loss_sum += float(
                 F.cross_entropy(
                     logits.flatten(0, 1), targets.flatten(), ignore_index=IGNORE, reduction="sum"
@@ -179,19 +179,22 @@ def _train_member(
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer,
         lambda e: (
-            0.05 + 0.95 * 0.5 * (1 + torch.cos(torch.tensor(torch.pi * e / config.epochs)).item())
+            0.05
+            + 0.95
+            * 0.5
+            * (1 + torch.cos(torch.tensor(torch.pi * e / config.training.epochs)).item())
         ),
     )
     n = len(train)
     lengths = train.mask.sum(1)
     best: tuple[tuple[float, float, float], dict, dict] | None = None
-    for epoch in range(1, config.epochs + 1):
+    for epoch in range(1, config.training.epochs + 1):
         check_cancel(callbacks, epoch_offset + epoch)
         member.train()
         perm = torch.randperm(n, generator=order)
         loss_sum, steps = 0.0, 0
-        for start in range(0, n, config.batch_size):
-            idx = perm[start : start + config.batch_size]
+        for start in range(0, n, config.training.batch_size):
+            idx = perm[start : start + config.training.batch_size]
             width = int(lengths[idx].max())  # trim padding to this minibatch's longest parse
             batch = train.index(idx)
             batch = AOGBatch(
@@ -201,7 +204,7 @@ def _train_member(
             optimizer.zero_grad(set_to_none=True)
             objective = loss + member.l1_penalty()
             objective.backward()
-            torch.nn.utils.clip_grad_norm_(member.parameters(), config.grad_clip)
+            torch.nn.utils.clip_grad_norm_(member.parameters(), config.training.grad_clip)
             optimizer.step()
             loss_sum += float(loss.detach()) * len(idx)
             steps += len(idx)
@@ -215,14 +218,14 @@ def _train_member(
             overall, per_label = track(member)
             record[f"{split}_or_node_accuracy"] = overall
             record[f"{split}_per_or_node"] = per_label
-        if val and (epoch % config.val_every == 0 or epoch == config.epochs):
+        if val and (epoch % config.training.val_every == 0 or epoch == config.training.epochs):
             metrics = aog_metrics(member, val)
             record.update(
                 val_loss=metrics["loss"],
                 val_or_node_accuracy=metrics["or_node_accuracy"],
                 val_sequence_accuracy=metrics["sequence_accuracy"],
             )
-            key = _selection_key(metrics, config.select_on)
+            key = _selection_key(metrics, config.training.select_on)
             if best is None or key > best[0]:
                 best = (key, copy.deepcopy(member.state_dict()), {**metrics, "epoch": epoch})
         history.append(record)
@@ -234,7 +237,7 @@ def _train_member(
             {k: v for k, v in record.items() if k.startswith("val_") and not isinstance(v, dict)},
         )
     if best is None:  # no val split: the last epoch
-        return {"epoch": config.epochs}
+        return {"epoch": config.training.epochs}
     member.load_state_dict(best[1])
     return best[2]
 
@@ -249,7 +252,7 @@ def train_aog_lstm(
     *,
     kind: str = DEFAULT_KIND["aog_lstm"],
 ) -> TrainResult:
-    """Train an AOG-LSTM of `kind` (an ensemble when config.ensemble > 1), select it on val.
+    """Train an AOG-LSTM of `kind` (an ensemble when ensemble > 1), select it on val.
 
     Raises ValueError for no annotations, an unknown task, or choices that are not a parse
     of their task's AOG; TrainingCancelled when the callbacks ask to stop.
@@ -260,8 +263,8 @@ def train_aog_lstm(
     if not annotated:
         raise ValueError("no annotated samples to train the AOG-LSTM on")
     started = time.perf_counter()
-    # One thread unless config.threads says otherwise: ml/train/context.py says why.
-    with torch_threads(config.threads):
+    # One thread unless config.training.threads says otherwise: ml/train/context.py says why.
+    with torch_threads(config.training.threads):
         model = build_model(kind, config, domain, seed=seed)
         members = list(model.members) if isinstance(model, AOGLSTMEnsemble) else [model]
         train, targets = _encode(model, list(annotated))
@@ -272,10 +275,10 @@ def train_aog_lstm(
             trackers["val"] = OrNodeTracker(model, [s.task for s in val], val_batch, val_targets)
         history: list[dict] = []
         member_metrics = []
-        total = config.epochs * len(members)
+        total = config.training.epochs * len(members)
         for k, member in enumerate(members):
             member_train, member_targets = train, targets
-            if config.bootstrap and len(members) > 1:
+            if config.training.bootstrap and len(members) > 1:
                 # Bagging: each member sees its own resample (with replacement) of the
                 # annotations, so members disagree where the data leaves room to, and the
                 # averaged distribution says so.
@@ -291,7 +294,7 @@ def train_aog_lstm(
                     config,
                     seed + k,
                     callbacks,
-                    k * config.epochs,
+                    k * config.training.epochs,
                     total,
                     history,
                     k,
@@ -303,6 +306,6 @@ def train_aog_lstm(
         metrics["selected_epochs"] = [m.get("epoch") for m in member_metrics]
         metrics["train_seconds"] = time.perf_counter() - started
         metrics["n_train"] = len(annotated)
-        metrics["threads"] = config.threads
+        metrics["threads"] = config.training.threads
         assert int((targets != IGNORE).sum()) == int(train.mask.sum())
         return TrainResult(model=model, metrics=metrics, history=history)

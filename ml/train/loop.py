@@ -61,11 +61,13 @@ def report_epoch(
 
 def make_optimizer(model: torch.nn.Module, config: Any) -> torch.optim.Optimizer:
     """The optimiser a training config names: "sgd" (with momentum) or "adam" (AdamW)."""
-    if config.optimizer == "sgd":
+    if config.training.optimizer == "sgd":
         return torch.optim.SGD(
             model.parameters(),
-            lr=config.lr,
-            momentum=config.momentum,
-            weight_decay=config.weight_decay,
+            lr=config.training.lr,
+            momentum=config.training.momentum,
+            weight_decay=config.training.weight_decay,
         )
-    return torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    return torch.optim.AdamW(
+        model.parameters(), lr=config.training.lr, weight_decay=config.training.weight_decay
+    )

@@ -26,7 +26,7 @@ import os
 import platform
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -210,7 +210,7 @@ class Bench:
             models / f"{name}-action_lstm.pt",
             main,
             domain=self.domain,
-            step=config.epochs,
+            step=config.training.epochs,
             metrics=self.results["models"][f"{name}/w_aog"],
         )
         save_checkpoint(
@@ -221,7 +221,7 @@ class Bench:
             metrics=self.results["models"][f"{name}/aog_lstm"],
         )
 
-        no_cl = replace(config, curriculum=False)
+        no_cl = config.replace(curriculum=False)
         self.score(
             f"{name}/no_cl",
             self.train_seq(f"{name}/no_cl", data, train, gen_plans, no_cl, kind),
@@ -229,7 +229,7 @@ class Bench:
             decoders,
         )
         small_epochs = s.small_epochs[name]
-        small = replace(config, epochs=small_epochs, curriculum_k=max(1, small_epochs))
+        small = config.replace(epochs=small_epochs, curriculum_k=max(1, small_epochs))
         wo_aog = self.train_seq(f"{name}/wo_aog", data, train, [], small, kind)
         self.score(f"{name}/wo_aog", wo_aog, data, decoders)
         with self.stage(f"{name}: self labels"):
