@@ -31,8 +31,6 @@ from ml.models import check_decoder, family, model_kind
 from ml.samples import PoolItem
 from ml.train.context import eval_mode, torch_threads
 
-SCENE_CACHE_SIZE = 4096
-
 
 @dataclass
 class PlanResult:
@@ -52,10 +50,9 @@ class Planner:
         self.action_model = action_model
         self.aog_model = aog_model
         self.index, self.automaton = compile_domain(domain)
-        # A small cache: a service plans a new scene with every request, and the default
-        # (200,000 scenes, ~4 KB each) would let a long-running process grow by up to ~800 MB
-        # for hits it never gets. An evaluation pass still hits it for scenes in several tasks.
-        self.scene_encoder = SceneEncoder(domain.vocabulary, cache_size=SCENE_CACHE_SIZE)
+        # No scene cache: a service plans a new scene with every request, hashing each one
+        # costs a third of encoding it in a batch, and a hit saves little (ml/encode/scenes.py).
+        self.scene_encoder = SceneEncoder(domain.vocabulary, cache_size=0)
 
     @classmethod
     def for_model(cls, domain: Any, model: Any) -> Planner:

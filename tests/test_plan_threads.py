@@ -70,9 +70,9 @@ def test_the_default_is_one_thread_and_zero_is_refused() -> None:
         Settings(plan_torch_threads=0)
 
 
-def test_a_planner_keeps_a_bounded_scene_cache(monkeypatch) -> None:
-    # A service plans a new scene with every request: the encoder's cache must not grow with
-    # them, or a long-running service would hold memory for hits it never gets.
+def test_a_planner_keeps_no_scene_cache() -> None:
+    # A service plans a new scene with every request: the encoder must not hold on to them,
+    # or a long-running service would grow for hits it never gets.
     import numpy as np
     from api_helpers import tiny_action_lstm
 
@@ -80,14 +80,14 @@ def test_a_planner_keeps_a_bounded_scene_cache(monkeypatch) -> None:
     from ml.household import load_household
     from ml.household.generator import generate
 
-    monkeypatch.setattr(ml.planner, "SCENE_CACHE_SIZE", 8)
     domain = load_household()
     planner = ml.planner.Planner(domain, action_model=tiny_action_lstm(domain))
     rng = np.random.default_rng(0)
     task = domain.task("pour_water")
-    for _ in range(5):
-        planner.plan_batch([("pour_water", generate(task, rng)[0]) for _ in range(6)])
-        assert len(planner.scene_encoder._cache) <= 8
+    for _ in range(3):
+        results = planner.plan_batch([("pour_water", generate(task, rng)[0]) for _ in range(6)])
+        assert len(results) == 6
+    assert len(planner.scene_encoder._cache) == 0
 
 
 def test_planning_leaves_the_models_mode_as_it_found_it() -> None:

@@ -15,7 +15,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import torch
 
-from ml.domain.scene import Scene, image_feature_dim, image_features
+from ml.domain.scene import Scene, image_feature_dim, object_feature_dim
 from ml.domain.vocabulary import Vocabulary
 
 
@@ -45,7 +45,13 @@ def object_row_dim(vocabulary: Vocabulary) -> int:
 
 
 class SceneEncoder:
-    """Encodes scenes into `SceneTensors`, caching each scene's rows (scenes are immutable)."""
+    """Encodes scenes into `SceneTensors`, caching each scene's rows (scenes are immutable).
+
+    A batch is encoded in one pass: the Python loop only collects, per object, which columns
+    it sets (its slot, its class, its attribute values) and its box; numpy writes them all at
+    once. `cache_size=0` skips the cache (a service sees each scene once: hashing it would
+    only cost).
+    """
 
     def __init__(self, vocabulary: Vocabulary, cache_size: int = 200_000) -> None:
         self.vocabulary = vocabulary
@@ -55,42 +61,20 @@ class SceneEncoder:
         self.image_dim = image_feature_dim(vocabulary)
         self.cache_size = cache_size
         self._cache: dict[Scene, tuple[np.ndarray, ...]] = {}
-
-    def _rows(self, scene: Scene) -> tuple[np.ndarray, ...]:
-        hit = self._cache.get(scene)
-        if hit is not None:
-            return hit
-        objects = np.zeros((self.n_objects, self.object_dim), dtype=np.float32)
-        positions = np.zeros((self.n_objects + 1, 2), dtype=np.float32)
-        for obj in scene.objects:
-            # One object per class in a scene (spec §2), so the object token is its slot.
-            i = self.object_index[obj.cls]
-            row = objects[i]
-            row[0] = 1.0
-            offset = 1
-            for key, values in self.vocabulary.feature_groups:
-                if key in obj.attributes:
-                    row[offset + values.index(obj.attributes[key])] = 1.0
-                offset += len(values)
-            row[offset : offset + 4] = obj.bbox
-            row[offset + 4 : offset + 6] = obj.center
-            positions[i] = obj.center
-        positions[-1] = scene.agent
-        present = np.zeros(self.n_objects + 1, dtype=bool)
-        present[:-1] = objects[:, 0] > 0
-        present[-1] = True
-        diff = positions[:, None, :] - positions[None, :, :]
-        distances = np.sqrt((diff**2).sum(-1)).astype(np.float32)
-        distances *= present[:, None] & present[None, :]
-        rows = (image_features(scene, self.vocabulary), objects, present[:-1], positions, distances)
-        if len(self._cache) >= self.cache_size:
-            self._cache.clear()  # a crude bound; hits within one pass are what matter
-        self._cache[scene] = rows
-        return rows
+        # Per class: its object slot, its image one-hot column; per (key, value): the column of
+        # the value within the attribute groups (the same offset in both layouts).
+        self._class_rank = {c: i for i, c in enumerate(vocabulary.class_names)}
+        self._value_column: dict[tuple[str, str], int] = {}
+        offset = 0
+        for key, values in vocabulary.feature_groups:
+            for j, value in enumerate(values):
+                self._value_column[(key, value)] = offset + j
+            offset += len(values)
+        self._groups = offset
+        self._group_keys = tuple(key for key, _ in vocabulary.feature_groups)
 
     def encode(self, scenes: Sequence[Scene]) -> SceneTensors:
-        rows = [self._rows(s) for s in scenes]
-        if not rows:
+        if not scenes:
             n = self.n_objects
             return SceneTensors(
                 torch.zeros(0, self.image_dim),
@@ -99,8 +83,79 @@ class SceneEncoder:
                 torch.zeros(0, n + 1, 2),
                 torch.zeros(0, n + 1, n + 1),
             )
+        if self.cache_size <= 0:
+            return SceneTensors(*(torch.from_numpy(a) for a in self._encode_batch(scenes)))
+        rows: list[tuple[np.ndarray, ...] | None] = [self._cache.get(s) for s in scenes]
+        missing = list({s: None for s, r in zip(scenes, rows, strict=True) if r is None})
+        if missing:
+            if len(self._cache) + len(missing) > self.cache_size:
+                self._cache.clear()  # a crude bound; hits within one pass are what matter
+            fresh = self._encode_batch(missing)
+            for i, scene in enumerate(missing):
+                self._cache[scene] = tuple(part[i] for part in fresh)
+            rows = [self._cache[s] if r is None else r for s, r in zip(scenes, rows, strict=True)]
         stacked = [np.stack(parts) for parts in zip(*rows, strict=True)]
         return SceneTensors(*(torch.from_numpy(a) for a in stacked))
+
+    def _encode_batch(self, scenes: Sequence[Scene]) -> tuple[np.ndarray, ...]:
+        """(image, objects, present, positions, distances) of `scenes`, as numpy arrays."""
+        batch, n = len(scenes), self.n_objects
+        n_classes = len(self._class_rank)
+        dim = object_feature_dim(self.vocabulary)  # one object's block of the image features
+        # Per object: its scene, its object slot, its block in f^I (canonical class order).
+        owner, slot, block, rank, boxes = [], [], [], [], []
+        hot_owner, hot_slot, hot_block, hot_column = [], [], [], []  # attribute one-hots
+        agents = []
+        object_index, class_rank, value_column = (
+            self.object_index,
+            self._class_rank,
+            self._value_column,
+        )
+        for b, scene in enumerate(scenes):
+            agents.append(scene.agent)
+            ordered = sorted(scene.objects, key=lambda o: class_rank[o.cls])
+            for position, obj in enumerate(ordered):
+                # One object per class in a scene (spec §2), so the object token is its slot.
+                i = object_index[obj.cls]
+                owner.append(b)
+                slot.append(i)
+                block.append(position)
+                rank.append(class_rank[obj.cls])
+                boxes.append(obj.bbox)
+                attributes = obj.attributes
+                for key in self._group_keys:
+                    if key in attributes:
+                        hot_owner.append(b)
+                        hot_slot.append(i)
+                        hot_block.append(position)
+                        hot_column.append(value_column[(key, attributes[key])])
+        objects = np.zeros((batch, n, self.object_dim), dtype=np.float32)
+        image = np.zeros((batch, self.image_dim), dtype=np.float32)
+        positions = np.zeros((batch, n + 1, 2), dtype=np.float32)
+        box = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+        # The centre in double precision, as SceneObject.center computes it, then stored.
+        centre = box[:, :2] + box[:, 2:] / 2
+        owner_a, slot_a, block_a = (np.asarray(v, dtype=np.int64) for v in (owner, slot, block))
+        start = block_a * dim  # each object's block in f^I
+        objects[owner_a, slot_a, 0] = 1.0
+        objects[owner_a, slot_a, 1 + self._groups : 5 + self._groups] = box
+        objects[owner_a, slot_a, 5 + self._groups : 7 + self._groups] = centre
+        image[owner_a, start + np.asarray(rank, dtype=np.int64)] = 1.0
+        box_columns = start[:, None] + n_classes + self._groups + np.arange(4)
+        image[owner_a[:, None], box_columns] = box
+        if hot_owner:
+            columns = np.asarray(hot_column)
+            objects[hot_owner, hot_slot, 1 + columns] = 1.0
+            image[hot_owner, np.asarray(hot_block) * dim + n_classes + columns] = 1.0
+        image[:, -2:] = np.asarray(agents, dtype=np.float64)
+        positions[owner_a, slot_a] = centre
+        positions[:, -1] = np.asarray(agents, dtype=np.float64)
+        present = np.ones((batch, n + 1), dtype=bool)
+        present[:, :-1] = objects[:, :, 0] > 0
+        diff = positions[:, :, None, :] - positions[:, None, :, :]
+        distances = np.sqrt((diff**2).sum(-1)).astype(np.float32)
+        distances *= present[:, :, None] & present[:, None, :]
+        return image, objects, present[:, :-1].copy(), positions, distances
 
 
 def task_one_hot(indices: torch.Tensor, n_tasks: int) -> torch.Tensor:
