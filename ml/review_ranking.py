@@ -1,128 +1,56 @@
 """The review queue's order: which generated samples a reviewer should see first, and why.
 
 Ranking by the AOG-LSTM's uncertainty alone misses its confident mistakes: a scene unlike
-any annotation (e.g. a task's object in a state no annotation of that task shows) is often
-labeled wrong *and* with confidence. So each generated sample gets three signals, each with
-a reason a reviewer can read, and a combined priority:
+any annotation is often labeled wrong *and* with confidence. So each generated sample gets
+signals, each with a reason a reviewer can read, and a combined priority:
 
 - `uncertainty`: the mean entropy of its or-node distributions (the paper's ranking);
-- `disagreement`: others read the scene otherwise than the teacher's parse: the student (the
-  Action-LSTM, decoded through the AOG) plans it otherwise (1; the reason names the first
-  step where they differ), plus the fraction of a committee of AOG-LSTMs trained on
-  bootstrap resamples of the annotations whose parse differs (0..1). The committee catches
-  what one model's entropy cannot: a scene where models that saw slightly different
-  annotations would each be confident, but of different things;
-- `coverage`: the scene holds a fact no annotation of that task holds. Facts are read from
-  the domain's vocabulary and the task's AOG, nothing else: for each scene class the task's
-  AOG names (as a leaf's object), "absent", or "present with attribute = value"; and every
-  pair of such facts (a combination). A new single fact scores 1, a new combination only
-  0.5. A task nobody annotated is compared with the annotations of every task.
-- `priority` (the default order) = disagreement + coverage + uncertainty / the pool's
-  largest uncertainty, so a sample that is both novel and disputed comes first and
-  uncertainty breaks ties. (On the household benchmark, seed 0: of 54 wrong labels among
-  2,600, the first 100 by uncertainty hold 13, by priority 21; docs/benchmark.md.)
+- `disagreement`: others read the scene otherwise than the teacher's parse: the fraction of
+  a committee of AOG-LSTMs (the served kind, trained on the same annotations from other
+  seeds) whose parse differs (0..1), plus 1 where the student (the Action-LSTM, decoded
+  through the AOG) plans it otherwise (the reason names the first step where they differ).
+  Members that saw every annotation agree wherever the annotations decide; where they
+  differ, the annotations left the choice open;
+- `coverage` (ml.review_coverage): 1 where the plan uses an object in a state no annotation
+  of the task shows; 0.5 for another fact, or pair of facts, no annotation of the task holds;
+- `novelty`: the largest doubt (1 - the probability of the chosen branch) at an or-node whose
+  context (its objects' states) no annotation shows at that or-node; 0 when every decision
+  was annotated in that state.
+- `priority` (the default order) = the committee's fraction + (1 where the plan uses an
+  object in a new state) + novelty + DOUBT_WEIGHT * the largest doubt at any or-node. The
+  student's disagreement is left out of it: it adds the student's own mistakes, not the
+  teacher's. (Household benchmark, seeds 0-2: of the wrong generated labels, the first 100
+  by priority hold most, by uncertainty a quarter; docs/benchmark.md, "The teaching loop".)
 
 `random` is a seeded shuffle (the baseline a ranking must beat). Everything here is pure
 Python over the domain objects: the service stores the scores when samples are generated,
 so listing the queue is one indexed query.
 
-    coverage = Coverage.of(domain, [(task, scene) for each annotation])
-    scores = score_samples(domain, generated, coverage, student_plans=plans)
+    coverage = Coverage.of(domain, [(task, scene, choices) for each annotation])
+    scores = score_samples(domain, generated, coverage, student_plans=plans, committee=parses)
 """
 
 from __future__ import annotations
 
-import itertools
 import random
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 from ml.domain.aog import AtomicAction
 from ml.domain.domain import Domain
-from ml.domain.scene import Scene
+from ml.review_coverage import Coverage, describe
 from ml.samples import GeneratedSample
 
 RANKINGS = ("priority", "uncertainty", "disagreement", "coverage", "random")
 DEFAULT_RANKING = "priority"
 
-# A fact: (class, None) absent, or (class, attribute, value) present in that state; a class
-# without attributes present is (class, "", "").
-Fact = tuple[str, ...]
-
-NEW_FACT = 1.0
-NEW_COMBINATION = 0.5
-
-
-def relevant_classes(domain: Domain, task: str) -> tuple[str, ...]:
-    """The scene classes the task's AOG acts on (objects of its leaves), in vocabulary order."""
-    named = {leaf.object for leaf in domain.task(task).aog.leaves()}
-    return tuple(c for c in domain.vocabulary.class_names if c in named)
-
-
-def scene_facts(domain: Domain, task: str, scene: Scene) -> tuple[Fact, ...]:
-    """What the scene says about the classes the task acts on."""
-    facts: list[Fact] = []
-    for cls in relevant_classes(domain, task):
-        obj = scene.get(cls)
-        if obj is None:
-            facts.append((cls, "absent"))
-            continue
-        specs = domain.vocabulary.attributes_of(cls)
-        if not specs:
-            facts.append((cls, "", ""))
-        for spec in specs:
-            facts.append((cls, spec.name, obj.attributes.get(spec.name, spec.default)))
-    return tuple(facts)
-
-
-def describe(fact: Fact) -> str:
-    if fact[1] == "absent":
-        return f"no {fact[0]}"
-    if fact[1] == "":
-        return f"a {fact[0]}"
-    return f"a {fact[0]} with {fact[1]} {fact[2]}"
-
-
-@dataclass
-class Coverage:
-    """The facts and fact pairs the annotations of each task hold."""
-
-    singles: dict[str, set[Fact]] = field(default_factory=dict)
-    pairs: dict[str, set[tuple[Fact, Fact]]] = field(default_factory=dict)
-    # Every task's annotations together: what a task without annotations is compared with.
-    all_singles: set[Fact] = field(default_factory=set)
-    all_pairs: set[tuple[Fact, Fact]] = field(default_factory=set)
-
-    @classmethod
-    def of(cls, domain: Domain, annotated: Iterable[tuple[str, Scene]]) -> Coverage:
-        coverage = cls()
-        for task, scene in annotated:
-            facts = scene_facts(domain, task, scene)
-            pairs = set(itertools.combinations(facts, 2))
-            coverage.singles.setdefault(task, set()).update(facts)
-            coverage.pairs.setdefault(task, set()).update(pairs)
-            coverage.all_singles.update(facts)
-            coverage.all_pairs.update(pairs)
-        return coverage
-
-    def novelty(self, domain: Domain, task: str, scene: Scene) -> tuple[float, str | None]:
-        """(score, reason): NEW_FACT for a fact no annotation of the task holds,
-        NEW_COMBINATION for a new pair of known facts, 0 otherwise."""
-        facts = scene_facts(domain, task, scene)
-        own = task in self.singles
-        singles = self.singles[task] if own else self.all_singles
-        pairs = self.pairs[task] if own else self.all_pairs
-        whose = f"of {task}" if own else "of any task"
-        for fact in facts:
-            if fact not in singles:
-                return NEW_FACT, f"no annotation {whose} has {describe(fact)}"
-        for a, b in itertools.combinations(facts, 2):
-            if (a, b) not in pairs:
-                return (
-                    NEW_COMBINATION,
-                    f"no annotation {whose} has {describe(a)} together with {describe(b)}",
-                )
-        return 0.0, None
+NEW_FACT_USED = 1.0
+NEW_FACT = 0.5
+# A new decision counts at least this, so that one the AOG-LSTM is sure of still comes before
+# an annotated one.
+NOVELTY_FLOOR = 1e-3
+# How much the plain doubt (no novelty) counts: a tie-break among the rest, mostly.
+DOUBT_WEIGHT = 0.1
 
 
 @dataclass(frozen=True)
@@ -132,6 +60,7 @@ class SampleScores:
     coverage: float
     priority: float
     reasons: tuple[str, ...]
+    novelty: float = 0.0
 
     def to_dict(self) -> dict[str, float]:
         return {name: float(getattr(self, name)) for name in RANKINGS if name != "random"}
@@ -155,6 +84,35 @@ def disagreement_reason(
     return f"{who} goes on after step {len(shorter)} with {longer[len(shorter)]}"
 
 
+def doubts(sample: GeneratedSample) -> list[float]:
+    """1 - the probability of the chosen branch, per or-node of the parse (none without
+    distributions)."""
+    return [
+        1.0 - float(dist[choice])
+        for dist, choice in zip(sample.distributions, sample.choices, strict=False)
+    ]
+
+
+def _coverage(
+    domain: Domain, coverage: Coverage, sample: GeneratedSample
+) -> tuple[float, float, str | None]:
+    """(coverage, whether the plan uses an object in a new state, reason)."""
+    new = coverage.new_facts(domain, sample.task, sample.scene)
+    whose = f"of {sample.task}" if sample.task in coverage.singles else "of any task"
+    used = {step.object for step in sample.plan}
+    for fact in new:
+        if fact[0] in used and fact[1] != "absent":
+            why = f"the plan uses the {fact[0]}, but no annotation {whose} has {describe(fact)}"
+            return NEW_FACT_USED, 1.0, why
+    if new:
+        return NEW_FACT, 0.0, f"no annotation {whose} has {describe(new[0])}"
+    pair = coverage.new_pair(domain, sample.task, sample.scene)
+    if pair is not None:
+        a, b = pair
+        return NEW_FACT, 0.0, f"no annotation {whose} has {describe(a)} together with {describe(b)}"
+    return 0.0, 0.0, None
+
+
 def score_samples(
     domain: Domain,
     samples: Sequence[GeneratedSample],
@@ -170,36 +128,48 @@ def score_samples(
     for member in committee:
         if len(member) != len(samples):
             raise ValueError(f"{len(samples)} samples but a committee member parsed {len(member)}")
-    top = max((s.uncertainty for s in samples), default=0.0) or 1.0
     out = []
     for i, sample in enumerate(samples):
         reasons = []
-        novelty, why = coverage.novelty(domain, sample.task, sample.scene)
+        covered, used, why = _coverage(domain, coverage, sample)
         if why:
             reasons.append(why)
-        disagreement = 0.0
+        doubt = doubts(sample)
+        novelty, why = 0.0, None
+        # The reason names the new decision the AOG-LSTM was least sure of (the first of equals).
+        for decision, said in coverage.new_decisions(
+            domain, sample.task, sample.scene, sample.choices
+        ):
+            here = doubt[decision.position] if decision.position < len(doubt) else 0.0
+            if here + NOVELTY_FLOOR > novelty:
+                novelty, why = here + NOVELTY_FLOOR, said
+        if why:
+            reasons.append(why)
+        disputed = 0.0
+        if committee:
+            others = sum(tuple(m[i]) != tuple(sample.choices) for m in committee)
+            if others:
+                disputed = others / len(committee)
+                reasons.append(
+                    f"{others} of {len(committee)} AOG-LSTMs trained on the same annotations "
+                    "parse it otherwise"
+                )
+        disagreement = disputed
         student = student_plans[i] if student_plans is not None else None
         if student is not None:
             why = disagreement_reason(sample.plan, student)
             if why:
-                disagreement = 1.0
+                disagreement += 1.0
                 reasons.append(why)
-        if committee:
-            others = sum(tuple(m[i]) != tuple(sample.choices) for m in committee)
-            if others:
-                disagreement += others / len(committee)
-                reasons.append(
-                    f"{others} of {len(committee)} AOG-LSTMs trained on resampled annotations "
-                    "parse it otherwise"
-                )
         reasons.append(f"uncertainty {sample.uncertainty:.2f} nats")
         out.append(
             SampleScores(
                 uncertainty=float(sample.uncertainty),
                 disagreement=disagreement,
-                coverage=novelty,
-                priority=disagreement + novelty + float(sample.uncertainty) / top,
+                coverage=covered,
+                priority=disputed + used + novelty + DOUBT_WEIGHT * max(doubt, default=0.0),
                 reasons=tuple(reasons),
+                novelty=novelty,
             )
         )
     return out

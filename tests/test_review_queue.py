@@ -111,10 +111,18 @@ def test_a_confident_mistake_no_annotation_covers_comes_before_a_confident_right
 
     result = run_scoring(client, settings)
     assert result["samples"] == 2 and result["novel"] == 1 and result["student"] is None
+    assert result["new_decisions"] == 1
 
     queue = client.get("/api/samples").json()["data"]
     assert [s["scene_id"] for s in queue] == [wrong_scene, right_scene]
-    assert queue[0]["reasons"][0] == f"no annotation of {TASK} has a bowl with content water"
+    assert queue[0]["reasons"][0] == (
+        f"the plan uses the bowl, but no annotation of {TASK} has a bowl with content water"
+    )
+    # The root or-node decided feasibility in a state no annotation decided it in.
+    assert queue[0]["reasons"][1] == (
+        f"no annotation of {TASK} decides Task in this state "
+        "(the nearest differs in: a bowl with content water)"
+    )
     assert queue[0]["scores"]["coverage"] == 1.0 and queue[1]["scores"]["coverage"] == 0.0
     assert queue[0]["scores"]["priority"] > queue[1]["scores"]["priority"]
     # The paper's order is still there on request: the more uncertain first.
@@ -129,6 +137,7 @@ def test_a_confident_mistake_no_annotation_covers_comes_before_a_confident_right
     page = client.get("/review")
     assert page.status_code == 200
     assert "no annotation of pour_cup_into_bowl has a bowl with content water" in page.text
+    assert "decides Task in this state" in page.text
     assert client.get("/review", params={"rank": "uncertainty"}).status_code == 200
 
 

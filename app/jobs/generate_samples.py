@@ -4,7 +4,7 @@ Every (scene, task) pair of the pool (app/jobs/data.py: pool_pairs) gets the mod
 parse, every or-node's distribution and the uncertainty (mean entropy); a pair's older
 *pending* sample is replaced, reviewed ones are kept. Then the pending samples are ranked
 for review (app/jobs/score_samples.py) unless `score=false` (the pipeline ranks them once its
-Action-LSTM is trained, with its committee of bootstrap AOG-LSTMs).
+Action-LSTM is trained, with its committee of AOG-LSTMs).
     aogplan jobs run generate_samples --wait [--param version=3] [--param tasks='["make_tea"]']
 """
 

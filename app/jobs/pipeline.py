@@ -53,7 +53,7 @@ class Params(BaseModel):
     )
     activate: bool = True
     committee: int = Field(
-        default=4, ge=0, le=16, description="bootstrap AOG-LSTMs that rank the review queue"
+        default=2, ge=0, le=16, description="AOG-LSTMs from other seeds that rank the review queue"
     )
 
 

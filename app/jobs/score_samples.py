@@ -2,18 +2,19 @@
 
 Each pending sample gets the signals of ml.review_ranking, stored on its row so that
 `GET /api/samples?rank=...` and the review page are one indexed query: its uncertainty (from
-generation), `disagreement` with the active Action-LSTM's plan (0 when none is active),
-a committee of `committee` AOG-LSTMs trained on bootstrap resamples of the annotations
-(not registered; 0 = none), `coverage` (a fact about the task's objects that no annotation
-of the task holds), the
-combined `priority` (the default order) and the reasons in words. generate_samples runs it
-after storing new samples, the pipeline again once the new Action-LSTM is trained.
+generation), `disagreement` (a committee of `committee` AOG-LSTMs trained on the same
+annotations from other seeds, not registered, 0 = none; and the active Action-LSTM's plan),
+`coverage` (a fact about the task's objects that no annotation of the task holds), the
+combined `priority` (the default order; it also counts the or-node decisions no annotation
+made in that state) and the reasons in words. generate_samples runs it after storing new
+samples, the pipeline again once the new Action-LSTM is trained. Its cost is the committee's
+trainings (each one AOG-LSTM training on the annotations); the rest takes about a second
+for 2,600 samples.
     aogplan jobs run score_samples --wait [--param action_version=2]
 """
 
 from __future__ import annotations
 
-import random
 import time
 from typing import Any
 
@@ -22,7 +23,7 @@ from sqlalchemy import select, update
 
 from app.jobs.common import build_config, load_model, model_ref
 from app.jobs.context import JobContext
-from app.jobs.data import TRAIN_SPLITS, TrainingData, _annotations, training_data
+from app.jobs.data import TrainingData, training_data
 from app.models import GeneratedSample, Scene, Task
 from app.registry import active_version
 from app.storage.domain import current_domain
@@ -30,7 +31,6 @@ from app.storage.scenes import to_ml_scene
 from ml.domain.aog import AtomicAction
 from ml.review_ranking import Coverage, score_samples
 from ml.samples import GeneratedSample as Generated
-from ml.samples import PoolItem
 
 # Rows per update transaction (and per student planning call).
 CHUNK = 1024
@@ -43,7 +43,7 @@ class Params(BaseModel):
         default=None, description="action_lstm version that disputes; default: the active one"
     )
     committee: int = Field(
-        default=4, ge=0, le=16, description="bootstrap AOG-LSTMs that dispute (0: none)"
+        default=2, ge=0, le=16, description="AOG-LSTMs from other seeds that dispute (0: none)"
     )
     seed: int = 0
     aog_config: dict[str, Any] = Field(
@@ -59,11 +59,7 @@ def run(ctx: JobContext, params: Params) -> dict[str, Any]:
     with ctx.database.transaction(readonly=True) as session:
         domain = current_domain(session)
         names = {t.id: t.name for t in session.scalars(select(Task))}
-        annotated = [
-            (names[a.task_id], to_ml_scene(scene, domain))
-            for a, scene in _annotations(session, TRAIN_SPLITS)
-        ]
-        data = training_data(session, domain, use_generated=False) if params.committee else None
+        data = training_data(session, domain, use_generated=False)
         rows = session.execute(
             select(GeneratedSample, Scene)
             .join(Scene, Scene.id == GeneratedSample.scene_id)
@@ -90,7 +86,7 @@ def run(ctx: JobContext, params: Params) -> dict[str, Any]:
     if not pending:
         ctx.log("no pending samples to score")
         return {"samples": 0, "student": None, "seconds": round(time.perf_counter() - started, 3)}
-    coverage = Coverage.of(domain, annotated)
+    coverage = Coverage.of(domain, [(a.task, a.scene, a.choices) for a in data.annotated])
     student_ref = None
     student_plans: list[Any] | None = None
     if has_student:
@@ -106,10 +102,10 @@ def run(ctx: JobContext, params: Params) -> dict[str, Any]:
             results = planner.plan_batch([(g.task, g.scene) for _, g in chunk], "constrained")
             student_plans.extend(r.plan for r in results)
     committee = []
-    if data is not None and data.annotated:
+    if params.committee and data.annotated:
         committee = train_committee(ctx, params, domain, data, [g for _, g in pending])
     ctx.log(
-        f"scoring {len(pending)} pending samples against {len(annotated)} annotations"
+        f"scoring {len(pending)} pending samples against {len(data.ids['annotations'])} annotations"
         + (f" and action_lstm v{student_ref['version']}" if student_ref else " (no Action-LSTM)")
     )
     scores = score_samples(domain, [g for _, g in pending], coverage, student_plans, committee)
@@ -140,6 +136,7 @@ def run(ctx: JobContext, params: Params) -> dict[str, Any]:
         "student": student_ref,
         "disputed": sum(s.disagreement > 0 for s in scores),
         "novel": sum(s.coverage > 0 for s in scores),
+        "new_decisions": sum(s.novelty > 0 for s in scores),
         "committee": len(committee),
         "seconds": round(time.perf_counter() - started, 3),
     }
@@ -148,25 +145,19 @@ def run(ctx: JobContext, params: Params) -> dict[str, Any]:
 def train_committee(
     ctx: JobContext, params: Params, domain: Any, data: TrainingData, samples: list[Any]
 ) -> list[list[tuple[int, ...]]]:
-    """Each member's parse of every sample: AOG-LSTMs trained on bootstrap resamples of the
-    annotations (seeded), selected on val like the served one."""
+    """Each member's parse of every sample (ml.review_committee)."""
     # Deferred: torch loads only in the process that runs this job, not with the job list.
-    from ml.generate import generate_samples
     from ml.models.config import AOGLSTMConfig
-    from ml.train.aog_lstm import train_aog_lstm
+    from ml.review_committee import committee_parses
 
-    config = build_config(AOGLSTMConfig, params.aog_config)
-    items = [PoolItem(g.task, g.scene, str(i)) for i, g in enumerate(samples)]
-    parses = []
-    for k in range(params.committee):
+    def on_member(k: int) -> None:
         ctx.check_stop()
         ctx.progress(k, params.committee, stage="score_samples:committee", force=True)
-        rng = random.Random(params.seed * 1000 + k)
-        resample = [data.annotated[rng.randrange(len(data.annotated))] for _ in data.annotated]
-        member = train_aog_lstm(
-            domain, resample, data.val, config, seed=params.seed + 101 + k
-        ).model
-        by_item = {int(g.sample_id): g.choices for g in generate_samples(member, domain, items)}
-        parses.append([tuple(by_item[i]) for i in range(len(items))])
-        ctx.log(f"committee member {k + 1} of {params.committee} trained")
-    return parses
+        if k:
+            ctx.log(f"committee member {k} of {params.committee} trained")
+
+    config = build_config(AOGLSTMConfig, params.aog_config)
+    return committee_parses(
+        domain, data.annotated, data.val, config, samples, params.committee, params.seed,
+        on_member,
+    )  # fmt: skip

@@ -53,9 +53,11 @@ def list_samples(
     rank: Annotated[
         Ranking,
         Query(
-            description="The queue's order: `priority` (disagreement + coverage + relative "
-            "uncertainty), `uncertainty`, `disagreement` (the Action-LSTM plans otherwise), "
-            "`coverage` (a fact no annotation of the task holds), `random`."
+            description="The queue's order: `priority` (labels the annotations do not "
+            "support first: a committee disputes it, the plan uses an object in a new state, "
+            "a decision no annotation made in that state), `uncertainty`, `disagreement` (a "
+            "committee or the Action-LSTM parses it otherwise), `coverage` (a fact no "
+            "annotation of the task holds), `random`."
         ),
     ] = "priority",
     limit: Limit = 50,

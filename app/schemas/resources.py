@@ -258,11 +258,19 @@ Ranking = Literal["priority", "uncertainty", "disagreement", "coverage", "random
 
 
 class SampleScores(BaseModel):
-    priority: float = Field(description="disagreement + coverage + uncertainty / the largest.")
+    priority: float = Field(
+        description="the committee's share + (1: the plan uses an object in a state no "
+        "annotation of the task shows) + the doubt at a decision no annotation made in that "
+        "state + 0.1 * the largest doubt."
+    )
     uncertainty: float
-    disagreement: float = Field(description="1: the Action-LSTM plans the scene otherwise.")
+    disagreement: float = Field(
+        description="the share of a committee of AOG-LSTMs that parse it otherwise, + 1 when "
+        "the Action-LSTM plans the scene otherwise."
+    )
     coverage: float = Field(
-        description="1: a fact no annotation of the task holds; 0.5: a new combination of two."
+        description="1: the plan uses an object in a state no annotation of the task shows; "
+        "0.5: another fact, or a pair of facts, no annotation of the task holds."
     )
 
 

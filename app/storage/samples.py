@@ -2,7 +2,7 @@
 their review.
 
 Rankings (ml.review_ranking, scores stored by the score_samples job): `priority` (the
-default: disagreement + coverage + relative uncertainty), `uncertainty`, `disagreement`,
+default: labels the annotations do not support first), `uncertainty`, `disagreement`,
 `coverage`, `random` (a fixed shuffle by id).
 
 Review actions (the paper's human-in-the-loop step):

@@ -126,7 +126,7 @@ def test_the_queue_says_why_each_sample_is_in_it(page, server) -> None:  # type:
     expect(reasons.last).to_contain_text("uncertainty")
     # Any other reason is a coverage one: no Action-LSTM or committee took part here.
     for text in reasons.all_inner_texts()[:-1]:
-        assert text.startswith("no annotation of "), text
+        assert text.startswith(("no annotation of ", "the plan uses the ")), text
     page.select_option("#r-rank", "uncertainty")
     page.locator("#review-filters button[type=submit]").click()
     page.wait_for_url(re.compile(r"rank=uncertainty"))

@@ -31,9 +31,9 @@ from app.templating import render
 router = APIRouter(include_in_schema=False)
 REVIEW_BATCH = 60
 RANKING_LABELS = (
-    ("priority", "priority: disputed or new first"),
+    ("priority", "priority: unsupported by the annotations first"),
     ("uncertainty", "most uncertain first"),
-    ("disagreement", "the Action-LSTM disagrees"),
+    ("disagreement", "other models disagree"),
     ("coverage", "unlike every annotation"),
     ("random", "random"),
 )

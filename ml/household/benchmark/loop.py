@@ -5,7 +5,7 @@ Action-LSTM with the curriculum), scored before any review on test, test_unseen 
 shifted test set (ml.household.dataset.shifted_test: other agent positions and box sizes,
 the same rules). Then the review queue is ranked by each ranking of ml.review_ranking (the
 signals computed as the service computes them: coverage of the annotations, the Action-LSTM's
-plans, a committee of bootstrap AOG-LSTMs); a simulated reviewer that always knows the answer
+plans, a committee of AOG-LSTMs from other seeds); a simulated reviewer that always knows the answer
 (the household oracle) reviews the first k samples: each becomes an annotation (accepted if
 the generated label was right, corrected otherwise) weighing REVIEW_WEIGHT; the pipeline runs
 again on the rest of the pool, and everything is scored again.
@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
@@ -41,7 +40,9 @@ from ml.household.dataset import build_samples, shifted_test
 from ml.household.oracle import annotate
 from ml.models.config import ActionLSTMConfig, AOGLSTMConfig
 from ml.planner import Planner
-from ml.review_ranking import Coverage, rank, score_samples
+from ml.review_committee import committee_parses
+from ml.review_coverage import Coverage
+from ml.review_ranking import rank, score_samples
 from ml.samples import AnnotatedSample, PlanSample, PoolItem
 from ml.train.action_lstm import train_action_lstm
 from ml.train.aog_lstm import train_aog_lstm
@@ -66,7 +67,7 @@ class LoopSchedule:
 # The Action-LSTM's 30 epochs of the service are cut to 15 (the curriculum still admits every
 # sample by epoch 12): seven trainings per seed must fit a loaded 2-core machine.
 FULL = LoopSchedule(
-    aog_epochs=150, action_epochs=15, curriculum_k=3, committee=4, pool=None, shifted_per_task=60
+    aog_epochs=150, action_epochs=15, curriculum_k=3, committee=2, pool=None, shifted_per_task=60
 )
 QUICK = LoopSchedule(
     aog_epochs=30,
@@ -206,27 +207,19 @@ class LoopBench:
 
     def queue_scores(self, run: dict) -> list[Any]:
         generated = run["generated"]
-        coverage = Coverage.of(self.domain, [(a.task, a.scene) for a in run["annotated"]])
+        annotated = run["annotated"]
+        coverage = Coverage.of(self.domain, [(a.task, a.scene, a.choices) for a in annotated])
         planner = Planner(self.domain, action_model=run["action"])
         student = [r.plan for r in planner.plan_batch([(g.task, g.scene) for g in generated])]
-        train = to_annotated(self.domain, self.train)
-        val = to_annotated(self.domain, self.val)
-        items = [PoolItem(g.task, g.scene, str(i)) for i, g in enumerate(generated)]
-        committee = []
-        for k in range(self.schedule.committee):
-            rng = random.Random(self.seed * 1000 + k)
-            resample = [train[rng.randrange(len(train))] for _ in train]
-            member = train_aog_lstm(
-                self.domain,
-                resample,
-                val,
-                AOGLSTMConfig(epochs=self.schedule.aog_epochs),
-                seed=self.seed + 101 + k,
-            ).model
-            parsed = {
-                int(g.sample_id): g.choices for g in generate_samples(member, self.domain, items)
-            }
-            committee.append([parsed[i] for i in range(len(items))])
+        committee = committee_parses(
+            self.domain,
+            annotated,
+            to_annotated(self.domain, self.val),
+            AOGLSTMConfig(epochs=self.schedule.aog_epochs),
+            generated,
+            self.schedule.committee,
+            self.seed,
+        )
         return score_samples(self.domain, generated, coverage, student, committee)
 
     def run(self, ks: Sequence[int]) -> dict[str, Any]:
