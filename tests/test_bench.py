@@ -19,6 +19,11 @@ def test_bad_arguments_get_one_readable_line(tmp_path: Path, capsys) -> None:  #
     assert "the seed is an integer >= 0, got -3" in capsys.readouterr().err
     assert main(["bench", "--data", str(tmp_path), "--out", str(tmp_path / "o")]) == 1
     assert "holds no train.jsonl" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["bench", "loop", "--rankings", "random,loudest"])
+    assert "each one of random, uncertainty, priority; got 'random,loudest'" in (
+        capsys.readouterr().err
+    )
 
 
 def test_quick_is_the_same_pipeline_on_a_smaller_schedule() -> None:

@@ -10,11 +10,11 @@ same code on a small schedule in about two minutes (a smoke test: indicative num
 --paper-schedule trains the paper's configuration on the paper's own epoch counts (300 epochs,
 tau += 0.2 every K = 100; no learning curve): about 1 h 45 min on an idle 2-core box.
 
-`aogplan bench loop [--quick] [--seeds 0,1] [--k 50,100]`: the teaching loop instead
-(ml/household/benchmark/loop.py): rankings of the review queue, a simulated oracle
-reviewer, retraining, accuracy on test, test_unseen and a shifted test set, recall of wrong
-labels, calibration;
-writes DIR/loop.json and DIR/loop.md. About 25 minutes per seed for k = 50, 100 on 2 cores.
+`aogplan bench loop [--quick] [--seeds 0,1] [--k 50,100] [--rankings random,priority]`: the
+teaching loop instead (ml/household/benchmark/loop.py): rankings of the review queue, a
+simulated oracle reviewer, retraining, accuracy on test, test_unseen and a shifted test set,
+recall of wrong labels, calibration; writes DIR/loop.json and DIR/loop.md (after each seed).
+About 4 minutes per pipeline (one before, one per ranking and k) per seed on 2 cores.
 """
 
 from __future__ import annotations
@@ -68,6 +68,13 @@ def register(subparsers: Any) -> None:
     bench.add_argument(
         "--k", type=_ks, default=(50, 100), help="loop: reviews per run, comma-separated (50,100)"
     )
+    bench.add_argument(
+        "--rankings",
+        type=_rankings,
+        default=None,
+        help="loop: rankings reviewed and retrained on, comma-separated (default "
+        "random,uncertainty,priority; every ranking's recall is reported)",
+    )
     bench.add_argument("--seed", type=_seed, default=0, help="the seed (default 0)")
     bench.add_argument("--out", default="bench-out", help="output folder (default bench-out)")
     bench.add_argument(
@@ -87,6 +94,19 @@ def _ks(text: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(f"k: comma-separated integers, got {text!r}") from None
     if not values or min(values) < 1:
         raise argparse.ArgumentTypeError(f"every k must be >= 1, got {text!r}")
+    return values
+
+
+def _rankings(text: str) -> tuple[str, ...]:
+    # Deferred: the ranking names live with the benchmark's report, imported only when asked.
+    from ml.household.benchmark.loop_report import RANKINGS
+
+    values = tuple(part.strip() for part in text.split(",") if part.strip())
+    unknown = [v for v in values if v not in RANKINGS]
+    if not values or unknown:
+        raise argparse.ArgumentTypeError(
+            f"rankings: comma-separated, each one of {', '.join(RANKINGS)}; got {text!r}"
+        )
     return values
 
 
@@ -125,7 +145,8 @@ def _run_loop(args: argparse.Namespace) -> int:
         print(line, file=sys.stderr, flush=True)
 
     seeds = args.seeds or (args.seed,)
-    results = run_loop_bench(seeds, args.k, quick=args.quick, out=args.out, log=log)
+    kwargs = {"rankings": args.rankings} if args.rankings else {}
+    results = run_loop_bench(seeds, args.k, quick=args.quick, out=args.out, log=log, **kwargs)
     print((Path(args.out) / "loop.md").read_text(encoding="utf-8"))
     log(f"wrote {args.out}/loop.json, loop.md ({results['wall_seconds'] / 60:.1f} min)")
     return 0

@@ -35,6 +35,7 @@ from ml.domain.aog import TASK_FAIL_ACTION
 from ml.encode.parses import encode_batch
 from ml.generate import generate_samples
 from ml.household import load_household
+from ml.household.benchmark.loop_report import RANKINGS, SETS, plot, report
 from ml.household.benchmark.schedule import subset, to_annotated
 from ml.household.dataset import build_samples, shifted_test
 from ml.household.oracle import annotate
@@ -47,10 +48,8 @@ from ml.samples import AnnotatedSample, PlanSample, PoolItem
 from ml.train.action_lstm import train_action_lstm
 from ml.train.aog_lstm import train_aog_lstm
 
-RANKINGS = ("random", "uncertainty", "priority")
 # What the service's training data does with a reviewed sample (app/jobs/data.py).
 REVIEW_WEIGHT = 3
-SETS = ("test", "test_unseen", "shifted_seen", "shifted_unseen")
 
 
 @dataclass(frozen=True)
@@ -222,7 +221,8 @@ class LoopBench:
         )
         return score_samples(self.domain, generated, coverage, student, committee)
 
-    def run(self, ks: Sequence[int]) -> dict[str, Any]:
+    def run(self, ks: Sequence[int], retrain: Sequence[str] = RANKINGS) -> dict[str, Any]:
+        """Recall for every ranking; reviews and a retraining for those in `retrain`."""
         self.load()
         self.say(f"data: {len(self.pool)} pool pairs, " + ", ".join(
             f"{k} {len(v)}" for k, v in self.sets.items()))  # fmt: skip
@@ -247,7 +247,7 @@ class LoopBench:
                 str(k): sum(wrong[i] for i in order[:k]) / max(sum(wrong), 1)
                 for k in (25, 50, 100, 200)
             }
-            for k in ks:
+            for k in ks if ranking in retrain else ():
                 picked = set(order[:k])
                 reviews = [
                     AnnotatedSample(g.task, g.scene, self.truth[(g.sample_id, g.task)])
@@ -278,101 +278,38 @@ def run_loop_bench(
     ks: Sequence[int],
     *,
     quick: bool = False,
+    rankings: Sequence[str] = RANKINGS,
     out: str | Path = "bench-loop",
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
+    """The loop for each seed; `rankings`: those whose first k are reviewed and retrained on
+    (every ranking's recall is reported). The results are written after each seed, so a run
+    cut short keeps the seeds it finished."""
+    unknown = [r for r in rankings if r not in RANKINGS]
+    if unknown:
+        raise ValueError(f"unknown rankings {unknown}; allowed: {', '.join(RANKINGS)}")
     schedule = QUICK if quick else FULL
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     domain = load_household()
     started = time.perf_counter()
-    log(f"bench loop: seeds {list(seeds)}, k {list(ks)}, schedule {asdict(schedule)}")
-    runs = [LoopBench(domain, seed, schedule, log).run(ks) for seed in seeds]
-    results = {
+    log(
+        f"bench loop: seeds {list(seeds)}, k {list(ks)}, rankings {list(rankings)}, "
+        f"schedule {asdict(schedule)}"
+    )
+    results: dict[str, Any] = {
         "seeds": list(seeds),
         "k": list(ks),
+        "rankings": list(rankings),
         "schedule": asdict(schedule),
         "quick": quick,
-        "runs": runs,
-        "wall_seconds": time.perf_counter() - started,
-        "load_average": os.getloadavg(),
+        "runs": [],
     }
-    (out / "loop.json").write_text(json.dumps(results, indent=1), encoding="utf-8")
-    (out / "loop.md").write_text(report(results), encoding="utf-8")
-    _plot(results, out)
+    for seed in seeds:
+        results["runs"].append(LoopBench(domain, seed, schedule, log).run(ks, rankings))
+        results["wall_seconds"] = time.perf_counter() - started
+        results["load_average"] = os.getloadavg()
+        (out / "loop.json").write_text(json.dumps(results, indent=1), encoding="utf-8")
+        (out / "loop.md").write_text(report(results), encoding="utf-8")
+    plot(results, out)
     return results
-
-
-def _mean(values: Sequence[float]) -> float:
-    return sum(values) / len(values) if values else float("nan")
-
-
-def report(results: dict[str, Any]) -> str:
-    """Markdown tables: before, then per ranking and k (means over seeds)."""
-    runs = results["runs"]
-
-    def cells(getter: Callable[[dict], dict]) -> list[str]:
-        row = []
-        for name in SETS:
-            acc = _mean([getter(r)[name]["auto"]["accuracy"] for r in runs])
-            con = _mean([getter(r)[name]["constrained"]["accuracy"] for r in runs])
-            aog = _mean([getter(r)[name]["aog"]["accuracy"] for r in runs])
-            err = _mean([getter(r)[name]["auto"]["feasibility_errors"] for r in runs])
-            row.append(f"{100 * acc:.1f} ({100 * con:.1f} / {100 * aog:.1f}) · {err:.0f}")
-        ece = _mean([getter(r)["calibration"]["ece"] for r in runs])
-        return row + [f"{ece:.3f}"]
-
-    head = "| | k | recall of wrong labels in the first k | " + " | ".join(SETS) + " | ECE |"
-    lines = [
-        f"Seeds {results['seeds']}; means over seeds. Cells: `auto` sequence accuracy % "
-        "(constrained / aog) · feasibility errors of `auto`.",
-        "",
-        head,
-        "|" + "---|" * (len(SETS) + 4),
-        "| before any review | 0 | | " + " | ".join(cells(lambda r: r["before"])) + " |",
-    ]
-    for ranking in RANKINGS:
-        for k in results["k"]:
-            recall = _mean([r["recall"][ranking].get(str(k), float("nan")) for r in runs])
-            rec = f"{100 * recall:.0f}%" if recall == recall else "—"
-            row = cells(lambda r, ranking=ranking, k=k: r["after"][ranking][str(k)])
-            lines.append(f"| {ranking} | {k} | {rec} | " + " | ".join(row) + " |")
-    lines += ["", "Recall of the pool's wrong generated labels within the first k:", ""]
-    lines.append("| ranking | " + " | ".join(f"k={k}" for k in (25, 50, 100, 200)) + " |")
-    lines.append("|---|---|---|---|---|")
-    for ranking in RANKINGS:
-        vals = [_mean([r["recall"][ranking][str(k)] for r in runs]) for k in (25, 50, 100, 200)]
-        lines.append(f"| {ranking} | " + " | ".join(f"{100 * v:.0f}%" for v in vals) + " |")
-    wrong = [f"{r['wrong_labels']} of {r['generated']}" for r in runs]
-    lines += ["", f"Wrong generated labels per seed: {', '.join(wrong)}.", ""]
-    bins = runs[0]["before"]["calibration"]["bins"]
-    lines += ["Reliability of the AOG-LSTM's or-node probabilities on test (before, first "
-              "seed):", "", "| confidence bin | or-nodes | mean confidence | accuracy |",
-              "|---|---|---|---|"]  # fmt: skip
-    for b in bins:
-        lines.append(
-            f"| {b['bin'][0]:.1f}–{b['bin'][1]:.1f} | {b['n']} | {b['conf']:.3f} | {b['acc']:.3f} |"
-        )
-    return "\n".join(lines) + "\n"
-
-
-def _plot(results: dict[str, Any], out: Path) -> None:
-    """The reliability diagram, where matplotlib is installed (it is optional here)."""
-    try:
-        # Deferred: matplotlib is an extra (the `bench` one), and only a drawing run needs it.
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt  # after use("Agg"): no display is needed
-    except ImportError:
-        return
-    bins = results["runs"][0]["before"]["calibration"]["bins"]
-    fig, ax = plt.subplots(figsize=(4, 4))
-    ax.plot([0, 1], [0, 1], "--", color="grey")
-    ax.plot([b["conf"] for b in bins], [b["acc"] for b in bins], "o-")
-    ax.set_xlabel("confidence")
-    ax.set_ylabel("accuracy")
-    ax.set_title("AOG-LSTM or-nodes on test")
-    fig.tight_layout()
-    fig.savefig(out / "loop_reliability.png", dpi=100)
-    plt.close(fig)
