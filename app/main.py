@@ -32,7 +32,7 @@ from app.security.install import install_security
 from app.storage import blobs
 from app.storage import domain as stored_domain
 from app.storage.errors import NotFound
-from ml.domain.validate import load_domain_with_sources
+from ml.domain.folder import load_domain_with_sources
 from ml.household import DOMAIN_DIR as HOUSEHOLD_DIR
 
 log = logging.getLogger("app")

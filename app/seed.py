@@ -20,7 +20,7 @@ from app.db import Database, get_database, upgrade
 from app.models import Scene
 from app.storage.domain import install_domain
 from app.storage.transfer import ImportReport, import_jsonl_file
-from ml.domain.validate import load_domain_with_sources
+from ml.domain.folder import load_domain_with_sources
 from ml.household import DOMAIN_DIR as HOUSEHOLD_DIR
 from ml.household import dataset
 

@@ -90,7 +90,7 @@ def database(settings: Settings) -> Iterator[Database]:
 def domain(database: Database):  # type: ignore[no-untyped-def]
     """The household domain, installed in the database."""
     from app.storage.domain import install_domain
-    from ml.domain.validate import load_domain_with_sources
+    from ml.domain.folder import load_domain_with_sources
     from ml.household import DOMAIN_DIR, load_household
 
     with database.transaction() as session:

@@ -24,7 +24,7 @@ from app.models import Annotation
 from app.storage.domain import current_domain, domain_row, list_tasks
 from app.storage.domain_changes import export_files, install_checked
 from app.storage.errors import NotFound
-from ml.domain.validate import check_domain_folder
+from ml.domain.folder import check_domain_folder
 
 
 def register(subparsers: Any) -> None:

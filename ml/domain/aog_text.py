@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NoReturn
 
 from ml.domain.errors import DomainError
 
@@ -296,6 +296,15 @@ def expand_task(task: TaskDef, macros: list[MacroDef], file: str = "") -> dict[s
     by_name = {m.name: m for m in macros}
     nodes: list[dict[str, Any]] = []
 
+    def fail(expr: Expr, message: str) -> NoReturn:
+        raise DomainError(
+            f"line {expr.line}: {message}",
+            file=file,
+            path=task.name,
+            line=expr.line,
+            column=expr.column,
+        )
+
     # env maps a macro parameter to its argument and the environment the argument was
     # written in, so an argument may itself use the caller's parameters.
     def emit(expr: Expr, env: dict, node_id: str, stack: tuple[str, ...], label: str):
@@ -306,21 +315,12 @@ def expand_task(task: TaskDef, macros: list[MacroDef], file: str = "") -> dict[s
             macro = by_name[expr.name]
             if macro.name in stack:
                 chain = " -> ".join((*stack, macro.name))
-                raise DomainError(
-                    f"line {expr.line}: cycle in macros: {chain}",
-                    file=file,
-                    path=task.name,
-                    line=expr.line,
-                    column=expr.column,
-                )
+                fail(expr, f"cycle in macros: {chain}")
             if len(expr.items) != len(macro.params):
-                raise DomainError(
-                    f"line {expr.line}: macro {macro.name} takes {len(macro.params)} "
+                fail(
+                    expr,
+                    f"macro {macro.name} takes {len(macro.params)} "
                     f"argument(s), got {len(expr.items)}",
-                    file=file,
-                    path=task.name,
-                    line=expr.line,
-                    column=expr.column,
                 )
             args = {p: _bind(a, env) for p, a in zip(macro.params, expr.items, strict=True)}
             shown = macro.name + (
@@ -328,32 +328,16 @@ def expand_task(task: TaskDef, macros: list[MacroDef], file: str = "") -> dict[s
             )
             return emit(macro.body, args, node_id, (*stack, macro.name), label or shown)
         if expr.kind == "name":
-            raise DomainError(
-                f"line {expr.line}: unknown macro {expr.name!r}",
-                file=file,
-                path=task.name,
-                line=expr.line,
-                column=expr.column,
-            )
+            fail(expr, f"unknown macro {expr.name!r}")
         if expr.kind == "call":
             if len(expr.items) != 1:
-                raise DomainError(
-                    f"line {expr.line}: a leaf is action(object), got {expr.name} with "
-                    f"{len(expr.items)} arguments",
-                    file=file,
-                    path=task.name,
-                    line=expr.line,
-                    column=expr.column,
+                fail(
+                    expr,
+                    f"a leaf is action(object), got {expr.name} with {len(expr.items)} arguments",
                 )
             obj, _ = _bind(expr.items[0], env)
             if obj.kind != "name":
-                raise DomainError(
-                    f"line {expr.line}: the object of {expr.name}(...) must be a name",
-                    file=file,
-                    path=task.name,
-                    line=expr.line,
-                    column=expr.column,
-                )
+                fail(expr, f"the object of {expr.name}(...) must be a name")
             nodes.append({"id": node_id, "type": "leaf", "action": expr.name, "object": obj.name})
             return
         item: dict[str, Any] = {"id": node_id, "type": expr.kind, "children": []}

@@ -1,14 +1,13 @@
-"""Checking a domain folder, a vocabulary or AOG text: every problem, with file, line and column.
+"""Checking a vocabulary or AOG text: every problem, with file, line and column.
 
-`load_domain` stops at the first problem; a person fixing a folder wants the whole list, each
-naming where it is and what is allowed. `check_domain_folder(DIR)` returns the built Domain
-when there is no problem, and every task's source text (the macros it uses, then its
-statement), which is what `aogplan domain export` writes back.
+`load_domain` stops at the first problem; a person fixing a domain wants the whole list, each
+naming where it is and what is allowed. A whole folder is checked by `ml.domain.folder`; the
+service checks one changed vocabulary or task text with the same functions.
 
-    from ml.domain.validate import check_domain_folder
-    result = check_domain_folder("my-domain/")
-    for problem in result.problems:
-        print(problem)          # my-domain/tasks.aog:7:12: unknown action 'grab'; allowed: ...
+    problems = check_vocabulary_data({"actions": ["grasp"], ...}, file="vocabulary.json")
+    task, problems = check_task_text(text, vocabulary, file="make_tea.aog")
+    for problem in problems:
+        print(problem)          # make_tea.aog:7:12: unknown action 'grab'; allowed: ...
 """
 
 from __future__ import annotations
@@ -16,7 +15,6 @@ from __future__ import annotations
 import json
 import re
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from ml.domain.aog import AOG
@@ -28,7 +26,7 @@ from ml.domain.aog_text import (
     parse_aog_text,
     parse_task_graph,
 )
-from ml.domain.domain import Domain, Task
+from ml.domain.domain import Domain
 from ml.domain.errors import DomainError
 from ml.domain.vocabulary import TASK_FAIL, Vocabulary
 
@@ -69,7 +67,7 @@ class DomainCheck:
         return not self.problems and self.domain is not None
 
 
-def _from_error(exc: DomainError, file: str) -> Problem:
+def problem_from_error(exc: DomainError, file: str) -> Problem:
     message = re.sub(r"^line \d+( \(end of file\))?: ", "", exc.problem)
     if exc.path and exc.line == 0:
         message = f"{exc.path}: {message}"
@@ -267,7 +265,7 @@ def check_aog_text(
     `library`: macros of the folder's other files, usable here unless redefined."""
     errors: list[DomainError] = []
     macros, tasks = parse_aog_text(text, file, errors)
-    problems = [_from_error(e, file) for e in errors]
+    problems = [problem_from_error(e, file) for e in errors]
     own = {m.name for m in macros}
     borrowed = [m for m in library if m.name not in own]
     return _check_tasks(macros, tasks, vocabulary, file, problems, borrowed), problems
@@ -291,7 +289,7 @@ def check_task_text(
     macro the text defines wins over the library's of the same name."""
     errors: list[DomainError] = []
     macros, tasks, body, body_source = parse_task_graph(text, file, errors)
-    problems = [_from_error(e, file) for e in errors]
+    problems = [problem_from_error(e, file) for e in errors]
     own = {m.name for m in macros}
     borrowed = [m for m in library if m.name not in own]
     if body is not None:
@@ -325,7 +323,7 @@ def check_task_text(
     return parsed[0], []
 
 
-def _body(macro: MacroDef) -> str:
+def macro_body(macro: MacroDef) -> str:
     """A macro's definition without spacing or comments, to compare two files' definitions."""
     return re.sub(r"#[^\n]*|\s+", "", macro.source)
 
@@ -375,7 +373,7 @@ def _check_tasks(
             aog.parses()  # a graph with too many parses is refused here, not at training
         except DomainError as exc:
             if not leaf_problems:  # the leaf check already named these at their column
-                problem = _from_error(exc, file)
+                problem = problem_from_error(exc, file)
                 if not problem.line:
                     problem = Problem(file, t.line, 1, f"task {t.name}: {problem.message}")
                 problems.append(problem)
@@ -386,141 +384,3 @@ def _check_tasks(
         source = "\n".join([*(by_name[n].source for n in used), t.source])
         parsed.append(ParsedTask(t, aog, source))
     return parsed
-
-
-# -- a folder ---------------------------------------------------------------------------
-
-
-def check_domain_folder(folder: str | Path) -> DomainCheck:
-    folder = Path(folder)
-    result = DomainCheck(None)
-    if not folder.is_dir():
-        result.problems.append(Problem(str(folder), 0, 0, "not a folder"))
-        return result
-    vocab_file = folder / "vocabulary.json"
-    if not vocab_file.is_file():
-        result.problems.append(
-            Problem(str(folder), 0, 0, "missing vocabulary.json (actions, objects, classes)")
-        )
-        return result
-    try:
-        vocab_text = vocab_file.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        result.problems.append(Problem(str(vocab_file), 0, 0, "not UTF-8 text"))
-        return result
-    vocabulary, vocab_data, problems = check_vocabulary(vocab_text, str(vocab_file))
-    result.problems.extend(problems)
-    if vocabulary is None:
-        return result
-    aog_files = sorted(folder.glob("*.aog"))
-    json_tasks = folder / "tasks.json"
-    if not aog_files and not json_tasks.exists():
-        result.problems.append(
-            Problem(str(folder), 0, 0, "no tasks: expected one or more *.aog files")
-        )
-        return result
-    tasks: list[Task] = []
-    where: dict[str, tuple[str, int]] = {}
-    numbers: dict[int, tuple[str, str, int]] = {}
-    texts: dict[Path, str] = {}
-    for path in aog_files:
-        try:
-            texts[path] = path.read_text(encoding="utf-8")
-        except UnicodeDecodeError:
-            result.problems.append(Problem(str(path), 0, 0, "not UTF-8 text"))
-    # The macros of a folder are shared by its files (macros.aog + tasks.aog); a name two
-    # files define differently is a problem, since a use could not say which it means.
-    shared: dict[str, tuple[MacroDef, Path]] = {}
-    for path, text in texts.items():
-        try:
-            defs, _ = parse_aog_text(text, str(path), [])
-        except DomainError:
-            continue
-        for m in defs:
-            if m.name not in shared:
-                shared[m.name] = (m, path)
-            elif _body(shared[m.name][0]) != _body(m):
-                first, where_first = shared[m.name]
-                result.problems.append(
-                    Problem(
-                        str(path),
-                        m.line,
-                        1,
-                        f"macro {m.name} is also defined, differently, in {where_first}:"
-                        f"{first.line}; macros are shared by the folder's files",
-                    )
-                )
-    for path, text in texts.items():
-        library = [m for m, where_defined in shared.values() if where_defined != path]
-        parsed, problems = check_aog_text(text, vocabulary, str(path), library)
-        result.problems.extend(problems)
-        for p in parsed:
-            t = p.definition
-            if t.name in where:
-                first = where[t.name]
-                result.problems.append(
-                    Problem(
-                        str(path),
-                        t.line,
-                        1,
-                        f"duplicate task name {t.name!r} (also {first[0]}:{first[1]})",
-                    )
-                )
-                continue
-            if t.index in numbers:
-                other = numbers[t.index]
-                result.problems.append(
-                    Problem(
-                        str(path),
-                        t.line,
-                        1,
-                        f"task {t.name}: number {t.index} is already task {other[0]!r} "
-                        f"({other[1]}:{other[2]})",
-                    )
-                )
-                continue
-            where[t.name] = (str(path), t.line)
-            numbers[t.index] = (t.name, str(path), t.line)
-            result.sources[t.name] = p.source
-            if p.aog is not None:
-                tasks.append(Task(t.index, t.name, t.title, t.seen, p.aog))
-    if json_tasks.exists():
-        try:
-            data = json.loads(json_tasks.read_text(encoding="utf-8"))
-            data["vocabulary"] = vocab_data
-            for task in Domain.from_dict(data, file=str(json_tasks)).tasks.values():
-                if task.name in where or task.index in numbers:
-                    result.problems.append(
-                        Problem(
-                            str(json_tasks),
-                            0,
-                            0,
-                            f"task {task.name!r} (number {task.index}) is also in an .aog file",
-                        )
-                    )
-                    continue
-                where[task.name] = (str(json_tasks), 0)
-                numbers[task.index] = (task.name, str(json_tasks), 0)
-                tasks.append(task)
-        except json.JSONDecodeError as exc:
-            result.problems.append(
-                Problem(str(json_tasks), exc.lineno, exc.colno, f"not valid JSON: {exc.msg}")
-            )
-        except (DomainError, TypeError, AttributeError, KeyError) as exc:
-            result.problems.append(Problem(str(json_tasks), 0, 0, str(exc)))
-    if result.problems:
-        return result
-    name = vocab_data.get("name", folder.resolve().name)
-    try:
-        result.domain = Domain(name, vocabulary, tasks)
-    except DomainError as exc:
-        result.problems.append(_from_error(exc, str(folder)))
-    return result
-
-
-def load_domain_with_sources(folder: str | Path) -> tuple[Domain, dict[str, str]]:
-    """The domain of a folder and its tasks' texts; DomainError naming every problem."""
-    result = check_domain_folder(folder)
-    if result.problems or result.domain is None:
-        raise DomainError("; ".join(str(p) for p in result.problems), file=str(folder))
-    return result.domain, result.sources
