@@ -23,7 +23,7 @@ from app.schemas import (
     VocabularyUpdate,
 )
 from app.storage import domain as stored
-from app.storage import domain_changes
+from app.storage import domain_changes, task_changes
 from ml.domain.validate import Problem, check_task_text, check_vocabulary_data
 from ml.domain.vocabulary import Vocabulary
 
@@ -78,14 +78,14 @@ def validate(body: DomainValidate, session: ReadSessionDep) -> dict[str, Any]:
             index=index,
             title=title,
             seen=seen,
-            library=domain_changes.stored_macros(session),
+            library=task_changes.stored_macros(session),
         )
         answer.update(valid=not problems, problems=problems)
         if parsed is not None:
             answer["parses"] = len(parsed.aog.parses())
             answer["aog"] = parsed.aog.to_dict()
             if body.task is not None:
-                answer["annotations"] = domain_changes.carried_over(session, body.task, parsed.aog)
+                answer["annotations"] = task_changes.carried_over(session, body.task, parsed.aog)
     answer["problems"] = [p.to_dict() for p in answer["problems"]]
     return answer
 

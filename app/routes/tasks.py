@@ -16,7 +16,7 @@ from app.models import Annotation, GeneratedSample, Task
 from app.routes.domain_common import apply_domain, problems_error
 from app.schemas import ErrorResponse, TaskCreate, TaskDetail, TaskSaved, TasksPublic, TaskUpdate
 from app.storage import domain as stored
-from app.storage import domain_changes
+from app.storage import task_changes
 
 router = APIRouter(prefix="/api/tasks", tags=["tasks"])
 
@@ -123,7 +123,7 @@ def create_task(body: TaskCreate, session: SessionDep, request: Request) -> dict
     """Add a task from its AOG text. With no annotation it is learnt from its AOG alone: every
     pool scene holding the objects its plans need is paired with it for generation."""
     try:
-        domain_changes.create_task(
+        task_changes.create_task(
             session,
             name=body.name,
             title=body.title,
@@ -131,7 +131,7 @@ def create_task(body: TaskCreate, session: SessionDep, request: Request) -> dict
             text=body.aog,
             index=body.index,
         )
-    except domain_changes.TaskTextInvalid as exc:
+    except task_changes.TaskTextInvalid as exc:
         raise problems_error(exc.problems, "aog") from None
     apply_domain(request, session)
     task = _task_or_404(session, body.name)
@@ -153,14 +153,14 @@ def update_task(
     still yields, and the answer says how many it does not."""
     task = _task_or_404(session, name)
     try:
-        _, created = domain_changes.edit_task(
+        _, created = task_changes.edit_task(
             session, name, body.aog, body.version, title=body.title, seen=body.seen
         )
-    except domain_changes.TaskTextInvalid as exc:
+    except task_changes.TaskTextInvalid as exc:
         raise problems_error(exc.problems, "aog") from None
     apply_domain(request, session)
     aog = stored.aog_for_version(session, stored.current_version(session, task))
-    carried = domain_changes.carried_over(session, name, aog)
+    carried = task_changes.carried_over(session, name, aog)
     message = RETRAIN if created else "the graph is unchanged: no new version"
     if created and carried["not_carried_over"]:
         message = (

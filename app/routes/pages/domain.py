@@ -14,7 +14,7 @@ from app.deps import DomainDep, ReadSessionDep, require
 from app.models import Annotation
 from app.routes.pages.common import not_found, task_by_name
 from app.storage import domain as stored
-from app.storage.domain_changes import stored_macros
+from app.storage.task_changes import stored_macros
 from app.templating import render
 from ml.domain.aog_text import graph_text
 
