@@ -4,12 +4,14 @@ from __future__ import annotations
 
 from typing import Any
 
+from pydantic import BaseModel, ConfigDict, Field
+
 from app.config import Settings
 from app.db import Database
 from app.models import ModelVersion
 from app.registry import active_version, get_version, load_version_file
 from app.storage.errors import NotFound
-from ml.models import DEFAULT_KIND, kinds_of
+from ml.models import DEFAULT_KIND, kind_info, kinds_of
 
 
 def build_config(config_class: type, overrides: dict[str, Any]) -> Any:
@@ -19,6 +21,28 @@ def build_config(config_class: type, overrides: dict[str, Any]) -> Any:
         return config_class.from_dict(overrides)
     except TypeError as exc:
         raise ValueError(f"{config_class.__name__}: {exc}") from None
+
+
+class TrainParams(BaseModel):
+    """What every training job takes: the seed, the model kind, its config, activation."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    seed: int = 0
+    kind: str | None = Field(
+        default=None, description="the model kind to train (ml.models.KINDS); default: ours"
+    )
+    config: dict[str, Any] = Field(
+        default_factory=dict,
+        description="the kind's config: flat fields, or its architecture and training parts",
+    )
+    activate: bool = True
+
+    def kind_and_config(self, family: str) -> tuple[str, Any]:
+        """The registry kind to train and its config (ValueError naming a bad kind or field)."""
+        overrides = dict(self.config)
+        kind = model_kind_of(family, self.kind, overrides)
+        return kind, build_config(kind_info(kind).config_class(), overrides)
 
 
 def model_kind_of(family: str, kind: str | None, overrides: dict[str, Any]) -> str:

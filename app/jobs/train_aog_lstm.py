@@ -10,35 +10,23 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
-
-from app.jobs.common import build_config, model_kind_of, model_ref
+from app.jobs.common import TrainParams, model_ref
 from app.jobs.context import JobContext
 from app.jobs.data import training_data
 from app.registry import save_model
 from app.storage.domain import current_domain
 
 
-class Params(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    seed: int = 0
-    kind: str | None = Field(
-        default=None, description="the model kind to train (ml.models.KINDS); default: ours"
-    )
-    config: dict[str, Any] = Field(default_factory=dict, description="AOGLSTMConfig fields")
-    activate: bool = True
+class Params(TrainParams):
+    """Trained on the annotations only (accepted reviews among them)."""
 
 
 def run(ctx: JobContext, params: Params) -> dict[str, Any]:
     # Deferred: torch loads only in the process that runs this job, not with the job list.
-    from ml.models.config import AOGLSTMConfig
     from ml.train.aog_lstm import train_aog_lstm
 
     started = time.perf_counter()
-    overrides = dict(params.config)
-    kind = model_kind_of("aog_lstm", params.kind, overrides)
-    config = build_config(AOGLSTMConfig, overrides)
+    kind, config = params.kind_and_config("aog_lstm")
     with ctx.database.transaction(readonly=True) as session:
         domain = current_domain(session)
         data = training_data(session, domain, use_generated=False)
