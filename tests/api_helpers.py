@@ -12,7 +12,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import socket
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import AsyncIterator, Iterator
@@ -153,6 +156,53 @@ def free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         return sock.getsockname()[1]
+
+
+def start_serve(settings: Settings, **env: str) -> tuple[subprocess.Popen, str]:
+    """An `aogplan serve` process on `settings`' data directory (no in-process worker, no
+    model polling; `env`: more AOGPLAN_* variables), once its /healthz answers; and its URL."""
+    port = free_port()
+    environment = {
+        **{k: v for k, v in os.environ.items() if not k.startswith("AOGPLAN_")},
+        "AOGPLAN_DATA_DIR": str(settings.data_dir),
+        "AOGPLAN_ENVIRONMENT": "test",
+        "AOGPLAN_WORKER_IN_PROCESS": "false",
+        "AOGPLAN_MODEL_POLL_SECONDS": "0",
+        **env,
+    }
+    aogplan = str(Path(sys.executable).parent / "aogplan")
+    server = subprocess.Popen(
+        [aogplan, "serve", "--port", str(port), "--log-level", "warning"],
+        env=environment,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    base = f"http://127.0.0.1:{port}"
+
+    def up() -> bool:
+        assert server.poll() is None, "aogplan serve exited"
+        try:
+            return httpx.get(f"{base}/healthz", timeout=1).status_code == 200
+        except httpx.HTTPError:
+            return False
+
+    try:
+        wait_until(up, timeout=240, interval=0.2)  # a loaded machine starts torch slowly
+    except BaseException:
+        stop_serve(server)
+        raise
+    return server, base
+
+
+def stop_serve(server: subprocess.Popen) -> None:
+    """SIGTERM, then SIGKILL if it has not stopped within 30 s."""
+    if server.poll() is None:
+        server.terminate()
+    try:
+        server.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        server.kill()
+        server.wait(timeout=30)
 
 
 @contextlib.contextmanager

@@ -5,15 +5,11 @@ under whoever is signed in. And a service killed right after answering a save ha
 
 from __future__ import annotations
 
-import os
 import signal
-import subprocess
-import sys
-from pathlib import Path
 
 import httpx
 import pytest
-from api_helpers import CUP_AND_POT, free_port, make_settings, prepare_database, wait_until
+from api_helpers import CUP_AND_POT, make_settings, prepare_database, start_serve, stop_serve
 from fastapi.testclient import TestClient
 from security_helpers import add_key, add_user, sign_in
 from sqlalchemy import select
@@ -93,31 +89,8 @@ def test_a_restart_loses_no_saved_work(tmp_path) -> None:
     settings = make_settings(tmp_path)
     prepare_database(settings)
     key = add_key(settings, "api")
-    port = free_port()
-    env = {
-        **{k: v for k, v in os.environ.items() if not k.startswith("AOGPLAN_")},
-        "AOGPLAN_DATA_DIR": str(settings.data_dir),
-        "AOGPLAN_ENVIRONMENT": "test",
-        "AOGPLAN_WORKER_IN_PROCESS": "false",
-        "AOGPLAN_MODEL_POLL_SECONDS": "0",
-    }
-    aogplan = str(Path(sys.executable).parent / "aogplan")
-    server = subprocess.Popen(
-        [aogplan, "serve", "--port", str(port), "--log-level", "warning"],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    base = f"http://127.0.0.1:{port}"
+    server, base = start_serve(settings)
     try:
-
-        def up() -> bool:
-            try:
-                return httpx.get(f"{base}/healthz", timeout=1).status_code == 200
-            except httpx.HTTPError:
-                return False
-
-        wait_until(up, timeout=60, interval=0.2)
         headers = {"Authorization": f"Bearer {key}"}
         with httpx.Client(base_url=base, headers=headers, timeout=30) as http:
             scene = http.post("/api/scenes", json={"objects": [CUP, POT], "name": "autosave"})
@@ -136,9 +109,7 @@ def test_a_restart_loses_no_saved_work(tmp_path) -> None:
         server.send_signal(signal.SIGKILL)  # no shutdown, no flush: only what was committed
         server.wait(timeout=30)
     finally:
-        if server.poll() is None:
-            server.kill()
-            server.wait(timeout=30)
+        stop_serve(server)
     database = Database(settings.database_url)
     with database.transaction(readonly=True) as session:
         row = session.get(Scene, scene_id)

@@ -7,16 +7,18 @@ the bound (`auth_cache_seconds`) has passed, and the one that revoked refuses at
 from __future__ import annotations
 
 import contextlib
-import os
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
-from pathlib import Path
 
 import httpx
 import pytest
-from api_helpers import PLAN_BODY, free_port, make_settings, prepare_database, wait_until
+from api_helpers import (
+    PLAN_BODY,
+    make_settings,
+    prepare_database,
+    start_serve,
+    stop_serve,
+)
 from security_helpers import add_key, add_user, cookie_header, session_cookie
 
 from app.config import Settings
@@ -28,40 +30,12 @@ BOUND = 1.0  # the default auth_cache_seconds, what production runs with
 @contextlib.contextmanager
 def served(settings: Settings) -> Iterator[httpx.Client]:
     """One `aogplan serve` process on `settings`' data directory; yields a client of it."""
-    port = free_port()
-    env = {
-        **{k: v for k, v in os.environ.items() if not k.startswith("AOGPLAN_")},
-        "AOGPLAN_DATA_DIR": str(settings.data_dir),
-        "AOGPLAN_ENVIRONMENT": "test",
-        "AOGPLAN_WORKER_IN_PROCESS": "false",
-        "AOGPLAN_MODEL_POLL_SECONDS": "0",
-        "AOGPLAN_AUTH_CACHE_SECONDS": str(BOUND),
-    }
-    aogplan = str(Path(sys.executable).parent / "aogplan")
-    server = subprocess.Popen(
-        [aogplan, "serve", "--port", str(port), "--log-level", "warning"],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    base = f"http://127.0.0.1:{port}"
+    server, base = start_serve(settings, AOGPLAN_AUTH_CACHE_SECONDS=str(BOUND))
     try:
-
-        def up() -> bool:
-            try:
-                return httpx.get(f"{base}/healthz", timeout=1).status_code == 200
-            except httpx.HTTPError:
-                return False
-
-        wait_until(up, timeout=240, interval=0.2)  # a loaded machine starts torch slowly
         with httpx.Client(base_url=base, timeout=30) as client:
             yield client
     finally:
-        server.terminate()
-        try:
-            server.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            server.kill()
+        stop_serve(server)
 
 
 @pytest.fixture
