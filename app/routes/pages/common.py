@@ -12,6 +12,7 @@ from sqlalchemy.orm import Session
 
 from app.deps import require
 from app.models import (
+    Annotation,
     ModelVersion,
     Scene,
     Task,
@@ -96,6 +97,12 @@ def counts_by(session: Session, column: Any, *where: Any) -> dict[Any, int]:
     for w in where:
         query = query.where(w)
     return {key: n for key, n in session.execute(query)}
+
+
+def annotation_count(session: Session, task: Any) -> int:
+    """How many annotations `task` has (on any of its AOG versions)."""
+    query = select(func.count()).select_from(Annotation).where(Annotation.task_id == task.id)
+    return session.scalar(query) or 0
 
 
 def metric(metrics: dict | None, split: str, key: str) -> Any:

@@ -8,11 +8,9 @@ from typing import Any
 
 from fastapi import APIRouter, Depends, Request
 from fastapi.responses import HTMLResponse
-from sqlalchemy import func, select
 
 from app.deps import DomainDep, ReadSessionDep, require
-from app.models import Annotation
-from app.routes.pages.common import not_found, task_by_name
+from app.routes.pages.common import annotation_count, not_found, task_by_name
 from app.storage import domain as stored
 from app.storage.task_changes import stored_macros
 from app.templating import render
@@ -61,9 +59,7 @@ def edit_task_page(
         return not_found(request, f"task {task_name!r}")
     version = stored.current_version(session, task)
     text = version.definition.get("text") or graph_text(version.definition["aog"])
-    n_annotations = session.scalar(
-        select(func.count()).select_from(Annotation).where(Annotation.task_id == task.id)
-    )
+    n_annotations = annotation_count(session, task)
     return render(
         request,
         "task_edit.html",
@@ -78,7 +74,7 @@ def edit_task_page(
                 "index": task.index,
                 "version": task.current_version,
                 "text": text,
-                "annotations": n_annotations or 0,
+                "annotations": n_annotations,
                 "macros": _macro_names(session),
                 "vocabulary": domain.vocabulary.to_dict(),
             },

@@ -25,6 +25,7 @@ from app.models import (
 )
 from app.routes.pages.common import (
     ReadPage,
+    annotation_count,
     counts_by,
     metric,
     model_json,
@@ -290,9 +291,7 @@ def task_page(
     data = task_json(session, task, domain)
     or_nodes = [n for n in data["aog"].get("nodes", []) if n.get("type") == "or"]
     states = counts_by(session, GeneratedSample.review_state, GeneratedSample.task_id == task.id)
-    n_annotated = session.scalar(
-        select(func.count()).select_from(Annotation).where(Annotation.task_id == task.id)
-    )
+    n_annotated = annotation_count(session, task)
     return render(
         request,
         "task.html",
@@ -300,7 +299,7 @@ def task_page(
             "active_nav": "tasks",
             "task": task,
             "or_nodes": or_nodes,
-            "n_annotated": n_annotated or 0,
+            "n_annotated": n_annotated,
             "states": states,
             "n_generated": sum(states.values()),
             "page_data": {"task": data},
