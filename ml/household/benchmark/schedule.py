@@ -9,7 +9,7 @@ for its configuration (`aogplan bench --paper-schedule`).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from ml.models.config import ActionLSTMConfig, AOGLSTMConfig
@@ -32,45 +32,58 @@ class Schedule:
     test_limit: int | None = None  # score on the first n of test (round-robin over tasks)
 
 
+# The per-configuration epoch counts of a schedule, in this order.
+PER_CONFIG = ("aog_epochs", "aog_aug_epochs", "action_epochs", "curriculum_k", "small_epochs")
+
+
+def make_schedule(paper: tuple[int, ...], ours: tuple[int, ...], **rest: Any) -> Schedule:
+    """A Schedule from each configuration's epoch counts, in the order of PER_CONFIG."""
+    per = {f: {"paper": p, "ours": o} for f, p, o in zip(PER_CONFIG, paper, ours, strict=True)}
+    return Schedule(**per, **rest)
+
+
 # The paper trains for hundreds of epochs (tau grows every K = 100); on 2 CPU cores the full
 # run has an hour, so the schedule is compressed: tau still goes 0.2 -> 0.8 (every sample in)
 # within the first half of the epochs, and selection on val picks the best epoch. The paper's
 # AOG-LSTM gets the 150 epochs its per-sample loss needs to fit the annotations (about 110).
-FULL = Schedule(
-    aog_epochs={"paper": 150, "ours": 150},
-    aog_aug_epochs={"paper": 15, "ours": 30},
-    action_epochs={"paper": 20, "ours": 30},
-    curriculum_k={"paper": 3, "ours": 5},
-    small_epochs={"paper": 100, "ours": 100},
+# (AOG-LSTM, AOG-LSTM w/ aug, Action-LSTM, K, sequence models on the annotations alone)
+FULL = make_schedule(
+    (150, 15, 20, 3, 100),
+    (150, 30, 30, 5, 100),
     pool=None,
     curve_sizes=LEARNING_CURVE,
     curve_action_epochs=15,
 )
-QUICK = Schedule(
-    aog_epochs={"paper": 20, "ours": 40},
-    aog_aug_epochs={"paper": 2, "ours": 6},
-    action_epochs={"paper": 3, "ours": 10},
-    curriculum_k={"paper": 1, "ours": 2},
-    small_epochs={"paper": 20, "ours": 20},
+QUICK = make_schedule(
+    (20, 2, 3, 1, 20),
+    (40, 6, 10, 2, 20),
     pool=520,
     curve_sizes=(50, 215),
     curve_action_epochs=5,
     test_limit=240,
 )
+
+
+def paper_only(base: Schedule, **paper: Any) -> Schedule:
+    """`base` with the paper configuration's entries of the per-configuration fields
+    replaced (ours keeps its own), and the others given as they are."""
+    per = {f: {**getattr(base, f), "paper": v} for f, v in paper.items() if f in PER_CONFIG}
+    rest = {f: v for f, v in paper.items() if f not in PER_CONFIG}
+    return replace(base, **per, **rest)
+
+
 # The paper's own schedule for its configuration (§VI-A): tau from 0.2, + 0.2 after every
 # K = 100 epochs, 300 epochs for the Action-LSTMs (ActionLSTMConfig.paper()) so that tau
 # reaches 0.8; the paper gives no epoch count for the AOG-LSTM, which gets the same 300. Ours
-# keeps FULL's schedule; no learning curve (five more pipelines at these epochs). About
-# 1 h 45 min on an idle 2-core box (FULL's stage times scaled by the epochs).
-PAPER = Schedule(
-    aog_epochs={"paper": 300, "ours": 150},
-    aog_aug_epochs={"paper": 300, "ours": 30},
-    action_epochs={"paper": 300, "ours": 30},
-    curriculum_k={"paper": 100, "ours": 5},
-    small_epochs={"paper": 300, "ours": 100},
-    pool=None,
+# keeps FULL's schedule; no learning curve (five more pipelines at these epochs).
+PAPER = paper_only(
+    FULL,
+    aog_epochs=300,
+    aog_aug_epochs=300,
+    action_epochs=300,
+    curriculum_k=100,
+    small_epochs=300,
     curve_sizes=(),
-    curve_action_epochs=15,
 )
 
 
