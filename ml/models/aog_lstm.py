@@ -54,8 +54,13 @@ class ImageTaskEncoder(nn.Module):
         self.task = nn.Linear(n_tasks, config.architecture.feature_hidden)
         self.h0 = nn.Linear(2 * config.architecture.feature_hidden, config.architecture.hidden)
         self.dropout = nn.Dropout(config.architecture.dropout)
+        self.noise = config.training.image_noise
 
     def forward(self, image: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+        if self.training and self.noise > 0:
+            # Gaussian noise on f^I while training: no exact coordinate to memorise a scene by;
+            # the 0/1 attribute bits stay readable.
+            image = image + self.noise * torch.randn_like(image)
         f_it = torch.cat([F.relu(self.image(image)), F.relu(self.task(task))], dim=-1)
         return self.h0(self.dropout(f_it))  # (B, hidden)
 
@@ -123,8 +128,19 @@ class AOGLSTM(nn.Module):
         return logits.masked_fill(~self._valid(states), NEG_INF)
 
     def l1_penalty(self) -> torch.Tensor:
-        """The sparsity penalty the trainer adds to the loss: none for the paper's model."""
+        """The sparsity penalty of ours' linear scores: none for the paper's model."""
         return torch.zeros(())
+
+    def penalty(self) -> torch.Tensor:
+        """What the trainer adds to the loss: the L1 penalty, plus config.image_decay times
+        the squared weights of the scene path W_fI. With 215 annotations, f^I's coordinates
+        let the model tell every training scene apart; the decay makes that costly, so the
+        scene path keeps the few inputs that decide many samples (the cup's content)."""
+        penalty = self.l1_penalty()
+        decay = self.config.training.image_decay
+        if self.uses_lstm and decay > 0:
+            penalty = penalty + decay * self.encoder.image.weight.square().sum()
+        return penalty
 
     # -- teacher forcing ------------------------------------------------------------------
 

@@ -205,6 +205,8 @@ class AOGLSTMTraining(Config):
     grad_clip: float = 5.0
     l1: float = 3e-4  # ours: L1 penalty on the leaf feasibility weights (per pair)
     l1_scorer: float = 1e-3  # ours: L1 penalty on the branch scores' state weights
+    image_decay: float = 0.0  # the paper's: L2 penalty on the scene path W_fI (model.penalty)
+    image_noise: float = 0.0  # the paper's: std of Gaussian noise on f^I while training
     # "or_node": the mean over the batch's or-nodes; "sample": eq. 2 as written, the sum over
     # each sample's or-nodes, then the mean over the batch's samples (the scale the paper's
     # SGD learning rate of 0.1 is set for: about 6x the gradient of the per-or-node mean here)
@@ -224,7 +226,8 @@ class AOGLSTMTraining(Config):
         counts = ("epochs", "batch_size", "val_every", "threads")
         self._check(problems, counts, integer=True, minimum=1)
         self._check(problems, ("lr", "grad_clip"), above=0)
-        self._check(problems, ("weight_decay", "momentum", "l1", "l1_scorer"), minimum=0)
+        decays = ("weight_decay", "momentum", "l1", "l1_scorer", "image_decay", "image_noise")
+        self._check(problems, decays, minimum=0)
         return problems
 
 
@@ -237,7 +240,11 @@ class AOGLSTMConfig(ModelConfig):
     At the per-or-node mean, lr 0.1 moves the paper's model too little: after 60 epochs its
     training loss was still 0.58 (train or-node accuracy 67%, gradient norms 0.1-0.2), so its
     outputs stayed near uniform. At eq. 2's per-sample sum it fits the annotations (100% by
-    epoch ~110 of 150). docs/benchmark.md has the evidence."""
+    epoch ~110 of 150), and memorises them: f^I's coordinates tell the 215 scenes apart. Two
+    regularisers of the scene path W_fI (the paper's architecture and inputs unchanged) make
+    that costlier: an L2 penalty of 1e-2 on W_fI and Gaussian noise of std 0.1 on f^I while
+    training. On a dev set they lift EmptyCup from 81% to 88% and still fit the annotations
+    (99%). docs/benchmark.md has the evidence."""
 
     architecture_class = AOGLSTMArchitecture
     training_class = AOGLSTMTraining
@@ -253,6 +260,8 @@ class AOGLSTMConfig(ModelConfig):
         epochs=150,
         loss_per="sample",
         select_on="or_node",
+        image_decay=1e-2,
+        image_noise=0.1,
     )
 
 

@@ -202,7 +202,7 @@ def _train_member(
             )
             _, loss = member(batch, targets[idx, :width])
             optimizer.zero_grad(set_to_none=True)
-            objective = loss + member.l1_penalty()
+            objective = loss + member.penalty()
             objective.backward()
             torch.nn.utils.clip_grad_norm_(member.parameters(), config.training.grad_clip)
             optimizer.step()
