@@ -119,3 +119,33 @@ def test_each_model_version_says_which_architecture_it_is(tmp_path) -> None:  # 
         assert config["summary"] == describe("aog_lstm_ours") + " (this one: no LSTM)"
         page = client.get("/models").text
         assert "<code>aog_lstm_ours</code>: ours: a branch scorer" in page
+
+
+def test_the_paper_aog_lstm_regularises_its_scene_path_only_while_training():
+    """Noise on f^I in training only (planning is deterministic), and the penalty the trainer
+    adds is config.image_decay times the squared weights of W_fI."""
+    domain = load_household()
+    config = AOGLSTMConfig.paper(hidden=16, feature_hidden=16)
+    assert config.image_noise > 0 and config.image_decay > 0
+    model = build_model("aog_lstm", config, domain, seed=0)
+    samples = household_split(1, 0)
+    batch, targets = encode_batch(
+        model.codec,
+        [s.task for s in samples],
+        [s.scene for s in samples],
+        [s.choices for s in samples],
+    )
+    model.eval()
+    assert torch.equal(model(batch, targets)[0], model(batch, targets)[0])
+    model.train()
+    assert not torch.equal(model(batch, targets)[0], model(batch, targets)[0])
+    expected = config.image_decay * model.encoder.image.weight.square().sum()
+    assert torch.allclose(model.penalty(), expected)
+    plain = build_model("aog_lstm", AOGLSTMConfig.paper(image_decay=0.0), domain, seed=0)
+    assert float(plain.penalty()) == 0.0
+
+
+@pytest.mark.parametrize("field", ["image_decay", "image_noise"])
+def test_a_negative_scene_path_regulariser_is_refused(field):
+    with pytest.raises(ValueError, match=f"AOGLSTMConfig.{field}=-0.1: must be >= 0"):
+        AOGLSTMConfig.paper(**{field: -0.1})

@@ -36,6 +36,7 @@ from ml.checkpoint import save_checkpoint
 from ml.generate import generate_samples
 from ml.household import load_household
 from ml.household.benchmark.charts import INSTALL_HINT, charts_available
+from ml.household.benchmark.curve import LearningCurve
 from ml.household.benchmark.evidence import aog_training_record, label_accuracy, quantiles
 from ml.household.benchmark.report import write_report
 from ml.household.benchmark.schedule import (
@@ -60,7 +61,7 @@ from ml.train.action_lstm import train_action_lstm
 from ml.train.aog_lstm import train_aog_lstm
 
 
-class Bench:
+class Bench(LearningCurve):
     def __init__(
         self,
         domain: Any,
@@ -289,60 +290,6 @@ class Bench:
         self.score(
             "mlp", self.train_seq("mlp", data, data["train"], [], small, "mlp"), data, decoders
         )
-
-    def learning_curve(self, data: dict[str, list[Any]]) -> None:
-        s = self.schedule
-        if not s.curve_sizes:
-            return
-        most = max(s.curve_sizes)
-        extra = [
-            x.plan_sample()
-            for x in extra_train(max(0, most - len(data["train"])), self.seed, domain=self.domain)
-        ]
-        for name in self.configs:
-            curve = self.results["curve"].setdefault(name, {})
-            for n in s.curve_sizes:
-                if n <= len(data["train"]):
-                    train = subset(data["train"], n)
-                else:
-                    train = list(data["train"]) + extra[: n - len(data["train"])]
-                with self.stage(f"curve {name} n={n}"):
-                    aog = train_aog_lstm(
-                        self.domain,
-                        to_annotated(self.domain, train),
-                        to_annotated(self.domain, data["val"]),
-                        # the same number of sample passes as at 215 annotations, at most
-                        aog_config(
-                            name, min(s.aog_epochs[name], -(-s.aog_epochs[name] * 215 // n))
-                        ),
-                        seed=self.seed,
-                        kind=kind_of(name, "aog_lstm"),
-                    ).model
-                    generated = [
-                        PlanSample(g.task, g.scene, g.plan, g.uncertainty)
-                        for g in generate_samples(aog, self.domain, data["pool"])
-                    ]
-                    config = action_config(name, s, epochs=s.curve_action_epochs)
-                    model = train_action_lstm(
-                        self.domain,
-                        train,
-                        generated,
-                        data["val"],
-                        config,
-                        seed=self.seed,
-                        kind=kind_of(name, "action_lstm"),
-                    ).model
-                curve[str(n)] = {
-                    split: {
-                        "action_lstm": evaluate(model, self.domain, data[split], decoder_of(name))[
-                            "sequence_accuracy"
-                        ],
-                        "aog_lstm": evaluate(aog, self.domain, data[split], "aog")[
-                            "sequence_accuracy"
-                        ],
-                    }
-                    for split in ("test", "test_unseen")
-                }
 
     def run(self, data_dir: Path | None = None) -> dict[str, Any]:
         data = self.load_data(data_dir)
