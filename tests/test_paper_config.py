@@ -126,7 +126,7 @@ def test_the_paper_aog_lstm_regularises_its_scene_path_only_while_training():
     adds is config.image_decay times the squared weights of W_fI."""
     domain = load_household()
     config = AOGLSTMConfig.paper(hidden=16, feature_hidden=16)
-    assert config.image_noise > 0 and config.image_decay > 0
+    assert config.training.image_noise > 0 and config.training.image_decay > 0
     model = build_model("aog_lstm", config, domain, seed=0)
     samples = household_split(1, 0)
     batch, targets = encode_batch(
@@ -139,7 +139,7 @@ def test_the_paper_aog_lstm_regularises_its_scene_path_only_while_training():
     assert torch.equal(model(batch, targets)[0], model(batch, targets)[0])
     model.train()
     assert not torch.equal(model(batch, targets)[0], model(batch, targets)[0])
-    expected = config.image_decay * model.encoder.image.weight.square().sum()
+    expected = config.training.image_decay * model.encoder.image.weight.square().sum()
     assert torch.allclose(model.penalty(), expected)
     plain = build_model("aog_lstm", AOGLSTMConfig.paper(image_decay=0.0), domain, seed=0)
     assert float(plain.penalty()) == 0.0
@@ -147,5 +147,5 @@ def test_the_paper_aog_lstm_regularises_its_scene_path_only_while_training():
 
 @pytest.mark.parametrize("field", ["image_decay", "image_noise"])
 def test_a_negative_scene_path_regulariser_is_refused(field):
-    with pytest.raises(ValueError, match=f"AOGLSTMConfig.{field}=-0.1: must be >= 0"):
+    with pytest.raises(ValueError, match=f"AOGLSTMTraining.{field}=-0.1: must be >= 0"):
         AOGLSTMConfig.paper(**{field: -0.1})

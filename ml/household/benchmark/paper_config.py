@@ -182,7 +182,9 @@ class PaperConfigSection:
 
     def markdown(self) -> str:
         target_table, missed = self.targets()
-        cfg = self.aog.get("config") or {}
+        stored = self.aog.get("config") or {}
+        # a config is stored as its architecture and training parts (flat in older runs)
+        cfg = {**stored, **stored.get("architecture", {}), **stored.get("training", {})}
         gen = (self.r.get("generation") or {}).get("paper") or {}
         quantiles = gen.get("uncertainty_quantiles") or {}
         return "\n".join(
@@ -194,7 +196,9 @@ class PaperConfigSection:
                 f"The paper AOG-LSTM trained with {cfg.get('optimizer', '?')} at lr "
                 f"{cfg.get('lr', '?')}, momentum {cfg.get('momentum', '?')}, weight decay "
                 f"{cfg.get('weight_decay', '?')}, batch {cfg.get('batch_size', '?')}, "
-                f"{cfg.get('epochs', '?')} epochs, eq. 2 per {cfg.get('loss_per', '?')} "
+                f"{cfg.get('epochs', '?')} epochs, eq. 2 per {cfg.get('loss_per', '?')}, "
+                f"an L2 penalty of {cfg.get('image_decay', 0)} on W_fI and noise of std "
+                f"{cfg.get('image_noise', 0)} on f^I while training "
                 f"(ml/models/config.py says why), the epoch chosen on val by "
                 f"{cfg.get('select_on', '?')} accuracy. Its pool labels: "
                 f"{pct(gen.get('label_accuracy'))}% equal to the oracle's plan; uncertainty "
