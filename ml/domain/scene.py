@@ -100,15 +100,21 @@ def _number(value: Any, path: str) -> float:
     return float(value)
 
 
+_OBJECT_FIELDS = frozenset(("class", "bbox", "attributes"))
+
+
 def _object_from_dict(raw: Any, vocabulary: Vocabulary, path: str) -> SceneObject:
+    # Runs for every object of every request (POST /plan/batch: 10,000 a call), hence the
+    # lookups prepared once per vocabulary and the plain loops.
     if not isinstance(raw, dict):
         raise SceneError(path, "an object is {class, bbox, attributes}")
-    unknown = sorted(set(raw) - {"class", "bbox", "attributes"})
-    if unknown:
+    if not raw.keys() <= _OBJECT_FIELDS:
+        unknown = sorted(set(raw) - _OBJECT_FIELDS)
         raise SceneError(f"{path}.{unknown[0]}", "unknown field; allowed: class, bbox, attributes")
-    classes = vocabulary.class_names
     name = raw.get("class")
-    if name not in classes:
+    specs = vocabulary.class_attributes.get(name) if isinstance(name, str) else None
+    if specs is None:
+        classes = vocabulary.class_names
         raise SceneError(
             f"{path}.class",
             f"unknown class {name!r}; allowed: {', '.join(classes)}",
@@ -117,7 +123,11 @@ def _object_from_dict(raw: Any, vocabulary: Vocabulary, path: str) -> SceneObjec
     bbox = raw.get("bbox")
     if not isinstance(bbox, list | tuple) or len(bbox) != 4:
         raise SceneError(f"{path}.bbox", "must be [x, y, w, h], normalized to the image")
-    x, y, w, h = (_number(v, f"{path}.bbox[{i}]") for i, v in enumerate(bbox))
+    coords = list(bbox)
+    for i, v in enumerate(coords):
+        if type(v) is not float or not math.isfinite(v):  # the common case checked cheaply
+            coords[i] = _number(v, f"{path}.bbox[{i}]")
+    x, y, w, h = coords
     if w <= 0 or h <= 0:
         raise SceneError(f"{path}.bbox", f"width and height must be > 0, got w={w}, h={h}")
     tol = _EDGE_TOLERANCE
@@ -126,30 +136,27 @@ def _object_from_dict(raw: Any, vocabulary: Vocabulary, path: str) -> SceneObjec
             f"{path}.bbox",
             f"[{x}, {y}, {w}, {h}] lies outside the image: need x, y >= 0, x + w <= 1, y + h <= 1",
         )
-    specs = {s.name: s for s in vocabulary.attributes_of(name)}
     raw_attrs = raw.get("attributes") or {}
     if not isinstance(raw_attrs, dict):
         raise SceneError(f"{path}.attributes", "must be an object of attribute: value")
-    attributes = {}
     for key, value in raw_attrs.items():
-        if key not in specs:
+        spec = specs.get(key)
+        if spec is None:
             allowed = ", ".join(specs) if specs else "none"
             raise SceneError(
                 f"{path}.attributes.{key}",
                 f"{name} has no attribute {key!r}; allowed: {allowed}",
                 allowed=list(specs),
             )
-        if value not in specs[key].values:
+        if value not in spec.values:
             raise SceneError(
                 f"{path}.attributes.{key}",
-                f"unknown value {value!r} for {name}.{key}; allowed: "
-                f"{', '.join(specs[key].values)}",
-                allowed=list(specs[key].values),
+                f"unknown value {value!r} for {name}.{key}; allowed: {', '.join(spec.values)}",
+                allowed=list(spec.values),
             )
-        attributes[key] = value
-    for key, spec in specs.items():
-        attributes.setdefault(key, spec.default)
-    return SceneObject(name, (x, y, w, h), {k: attributes[k] for k in specs})
+    # Every attribute of the class, in its declared order; omitted ones take the default.
+    attributes = {k: raw_attrs.get(k, spec.default) for k, spec in specs.items()}
+    return SceneObject(name, (x, y, w, h), attributes)
 
 
 def object_feature_dim(vocabulary: Vocabulary) -> int:

@@ -37,6 +37,11 @@ class Vocabulary:
     def class_names(self) -> tuple[str, ...]:
         return tuple(name for name, _ in self.classes)
 
+    @cached_property
+    def class_attributes(self) -> dict[str, dict[str, AttributeSpec]]:
+        """Class -> its attributes by name, in declaration order (scene validation's lookup)."""
+        return {name: {spec.name: spec for spec in attrs} for name, attrs in self.classes}
+
     def attributes_of(self, class_name: str) -> tuple[AttributeSpec, ...]:
         for name, attrs in self.classes:
             if name == class_name:
