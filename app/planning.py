@@ -103,8 +103,21 @@ class PlanService:
 
     # --- validation --------------------------------------------------------------------------
 
-    def validate(self, request: PlanRequest, prefix: Sequence[str | int] = ("body",)) -> PlanItem:
-        """The request as domain objects, or a 422 naming the field and the allowed values."""
+    @property
+    def bulk_batch_size(self) -> int:
+        """How many items of a caller's list (POST /plan/batch) one forward pass takes."""
+        return self.batcher.bulk_batch_size
+
+    def validate(
+        self,
+        request: PlanRequest,
+        prefix: Sequence[str | int] = ("body",),
+        *,
+        scene_dict: dict[str, Any] | None = None,
+    ) -> PlanItem:
+        """The request as domain objects, or a 422 naming the field and the allowed values.
+        `scene_dict`: the scene as sent, when the caller holds it (the request validated it
+        already; dumping the model again would only cost)."""
         loc = list(prefix)
         domain = self.serving_domain()
         if request.task not in domain.tasks:
@@ -112,7 +125,8 @@ class PlanService:
             if self.domain is not domain and request.task in self.domain.tasks:
                 message += " to the active models (added since they were trained: retrain)"
             raise invalid(loc + ["task"], message, list(domain.task_names))
-        scene_dict = request.scene.model_dump(by_alias=True, exclude_none=True)
+        if scene_dict is None:
+            scene_dict = request.scene.model_dump(by_alias=True, exclude_none=True)
         try:
             scene = Scene.from_dict(scene_dict, domain.vocabulary)
         except SceneError as exc:

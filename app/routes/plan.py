@@ -9,10 +9,12 @@ POST /plan/validate checks a /plan body without planning (and without a model).
 
 from __future__ import annotations
 
+import asyncio
 from typing import Any, Literal
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Response
 from pydantic import BaseModel, ValidationError
+from pydantic_core import to_json
 
 from app.deps import PlannerDep, SettingsDep, require_scope
 from app.errors import ApiError, invalid, summarize, validation_fields
@@ -21,6 +23,7 @@ from app.schemas import (
     ErrorResponse,
     PlanBatchRequest,
     PlanBatchResponse,
+    PlanItemError,
     PlanRequest,
     PlanResponse,
 )
@@ -38,12 +41,13 @@ ERRORS: dict[int | str, dict[str, Any]] = {
 
 
 @router.post("/plan", response_model=PlanResponse, responses=ERRORS)
-async def plan(body: PlanRequest, planner: PlannerDep) -> dict[str, Any]:
+async def plan(body: PlanRequest, planner: PlannerDep) -> Response:
     """Plan one task in one scene with the active model."""
     item = planner.validate(body)
     decoder = planner.resolve(body.decoder)
     planner.require_model(decoder)  # 503 naming the job to run
-    return await planner.plan(decoder, item)
+    # Built to PlanResponse's shape (tests hold it to it): serialised without validating again.
+    return Response(to_json(await planner.plan(decoder, item)), media_type="application/json")
 
 
 class PlanValidResponse(BaseModel):
@@ -68,7 +72,7 @@ async def plan_validate(body: PlanRequest, planner: PlannerDep) -> dict[str, boo
 @router.post("/plan/batch", response_model=PlanBatchResponse, responses=ERRORS)
 async def plan_batch(
     body: PlanBatchRequest, planner: PlannerDep, settings: SettingsDep
-) -> dict[str, Any]:
+) -> Response:
     """Plan many (task, scene) requests at once; results in order, an error per bad item."""
     limit = settings.plan_batch_limit
     if len(body.requests) > limit:
@@ -76,37 +80,73 @@ async def plan_batch(
             ["body", "requests"], f"at most {limit} requests per batch, got {len(body.requests)}"
         )
     results: list[dict[str, Any] | None] = [None] * len(body.requests)
-    by_decoder: dict[str, list[tuple[int, PlanItem]]] = {}
+    chunk = planner.bulk_batch_size
+    pending: dict[str, list[tuple[int, PlanItem]]] = {}
+    unavailable: dict[str, NoActiveModel] = {}
+    running: list[tuple[list[int], asyncio.Future]] = []
+    decoders: set[str] = set()  # of the valid items
+
+    def launch(decoder: str) -> None:
+        entries = pending.pop(decoder, [])
+        if entries:
+            task = asyncio.ensure_future(planner.plan_many(decoder, [i for _, i in entries]))
+            running.append(([index for index, _ in entries], task))
+
     for index, raw in enumerate(body.requests):
-        prefix: list[str | int] = ["body", "requests", index]
-        try:
-            request = PlanRequest.model_validate(raw)
-            item = planner.validate(request, prefix)
-        except ValidationError as exc:
-            fields = validation_fields(
-                [{**e, "loc": (*prefix, *e["loc"])} for e in exc.errors(include_url=False)]
-            )
-            results[index] = _item_error(index, ApiError(422, summarize(fields), fields=fields))
+        item, decoder, error = _validated(planner, raw, index)
+        if error is not None:
+            results[index] = _item_error(index, error)
             continue
-        except ApiError as exc:
-            results[index] = _item_error(index, exc)
+        if decoder not in decoders:
+            decoders.add(decoder)
+            try:
+                planner.require_model(decoder)
+            except NoActiveModel as exc:
+                unavailable[decoder] = exc
+        if decoder in unavailable:
+            results[index] = _item_error(index, unavailable[decoder])
             continue
-        by_decoder.setdefault(planner.resolve(request.decoder), []).append((index, item))
-    for decoder, entries in by_decoder.items():
+        pending.setdefault(decoder, []).append((index, item))
+        if len(pending[decoder]) >= chunk:
+            # A full chunk plans in the forward thread while this loop validates the next
+            # (torch releases the GIL in its kernels: the two overlap on two cores).
+            launch(decoder)
+            await asyncio.sleep(0)
+    for decoder in list(pending):
+        launch(decoder)
+    if len(decoders) == 1 and decoders <= unavailable.keys():
+        # The whole batch is unanswerable only if no item can be served.
+        raise next(iter(unavailable.values()))
+    for indices, task in running:
         try:
-            planner.require_model(decoder)
-            answers = await planner.plan_many(decoder, [item for _, item in entries])
-        except NoActiveModel as exc:
-            # The whole batch is unanswerable only if no item can be served.
-            if len(by_decoder) == 1:
+            answers = await task
+        except NoActiveModel as exc:  # deactivated while the batch ran
+            if len(decoders) == 1:
                 raise
-            for index, _ in entries:
-                results[index] = _item_error(index, exc)
-            continue
-        for (index, _), answer in zip(entries, answers, strict=True):
+            answers = [_item_error(index, exc) for index in indices]
+        for index, answer in zip(indices, answers, strict=True):
             results[index] = answer
-    return {"results": results}
+    # The results are built to the response model's shape already (tests hold them to it):
+    # serialising them as they are costs a tenth of validating 1,000 plans again.
+    return Response(to_json({"results": results}), media_type="application/json")
+
+
+def _validated(planner: Any, raw: Any, index: int) -> tuple[PlanItem | None, str, ApiError | None]:
+    """One item of a batch as (item, resolved decoder, None) or (None, "", its 4xx)."""
+    prefix: list[str | int] = ["body", "requests", index]
+    try:
+        request = PlanRequest.model_validate(raw)
+        item = planner.validate(request, prefix, scene_dict=raw["scene"])
+    except ValidationError as exc:
+        fields = validation_fields(
+            [{**e, "loc": (*prefix, *e["loc"])} for e in exc.errors(include_url=False)]
+        )
+        return None, "", ApiError(422, summarize(fields), fields=fields)
+    except ApiError as exc:
+        return None, "", exc
+    return item, planner.resolve(request.decoder), None
 
 
 def _item_error(index: int, error: ApiError) -> dict[str, Any]:
-    return {"index": index, **error.body()}
+    # Through the model: the documented shape (absent optional fields as null).
+    return PlanItemError.model_validate({"index": index, **error.body()}).model_dump(mode="json")
