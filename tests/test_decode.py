@@ -8,7 +8,7 @@ from action_helpers import domain
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ml.decode import PrefixAutomaton, compile_domain, decode
+from ml.decode import SMALL_BATCH, PrefixAutomaton, compile_domain, decode
 from ml.domain.aog import TASK_FAIL_ACTION, AtomicAction
 from ml.encode.plans import AtomicIndex
 
@@ -183,3 +183,9 @@ def test_tensor_validity_matches_the_list_version() -> None:
     got = automaton.valid_ids(tasks, ids, lengths).tolist()
     assert got == automaton.is_valid(tasks, plans)
     assert got[::3] == [True] * (len(plans) // 3)
+    # A few plans at a time take the walk over lists: the same answers.
+    assert len(plans) > SMALL_BATCH
+    for start in range(0, len(plans), SMALL_BATCH):
+        part = slice(start, start + SMALL_BATCH)
+        small = automaton.valid_ids(tasks[part], ids[part], lengths[part]).tolist()
+        assert small == got[part]
