@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from app.jobs.data import pool_pairs, required_objects
 from app.storage.domain import current_domain
-from app.storage.domain_changes import create_task
+from app.storage.task_changes import create_task
 from app.storage.scenes import create_scene
 
 NEW_TASK = "Task(A[ GetCup, Reach(bowl), pour_into(bowl), place_back(cup) ])"
