@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from app.jobs.data import pool_pairs, required_objects
 from app.storage.domain import current_domain
-from app.storage.task_changes import create_task
 from app.storage.scenes import create_scene
+from app.storage.task_changes import create_task
 
 NEW_TASK = "Task(A[ GetCup, Reach(bowl), pour_into(bowl), place_back(cup) ])"
 
