@@ -53,17 +53,7 @@ def create_task(
     if other is not None:
         raise Conflict(f"task number {index} is taken by {other.name!r}")
     domain = current_domain(session)
-    parsed, problems = check_task_text(
-        text,
-        domain.vocabulary,
-        name=name,
-        index=index,
-        title=title,
-        seen=seen,
-        library=stored_macros(session),
-    )
-    if problems:
-        raise TaskTextInvalid(problems)
+    parsed = _checked(session, text, name=name, index=index, title=title, seen=seen)
     t = parsed.definition
     new_task = MlTask(t.index, t.name, t.title, t.seen, parsed.aog)
     install_domain(
@@ -73,6 +63,16 @@ def create_task(
     )
     _memo(session).clear()
     return _current(session, get_task(session, name))
+
+
+def _checked(session: Session, text: str, **task: Any) -> Any:
+    """The task's text checked against the stored vocabulary and macros; TaskTextInvalid."""
+    parsed, problems = check_task_text(
+        text, current_domain(session).vocabulary, library=stored_macros(session), **task
+    )
+    if problems:
+        raise TaskTextInvalid(problems)
+    return parsed
 
 
 def _current(session: Session, task: Task) -> TaskVersion:
@@ -104,17 +104,7 @@ def edit_task(
         )
     title = stored.title if title is None else title
     seen = stored.seen if seen is None else seen
-    parsed, problems = check_task_text(
-        text,
-        current_domain(session).vocabulary,
-        name=name,
-        index=stored.index,
-        title=title,
-        seen=seen,
-        library=stored_macros(session),
-    )
-    if problems:
-        raise TaskTextInvalid(problems)
+    parsed = _checked(session, text, name=name, index=stored.index, title=title, seen=seen)
     t = parsed.definition
     if t.index != stored.index:
         raise TaskTextInvalid(

@@ -93,28 +93,18 @@ def check_domain_folder(folder: str | Path) -> DomainCheck:
         result.problems.extend(problems)
         for p in parsed:
             t = p.definition
+            clash = None
             if t.name in where:
                 first = where[t.name]
-                result.problems.append(
-                    Problem(
-                        str(path),
-                        t.line,
-                        1,
-                        f"duplicate task name {t.name!r} (also {first[0]}:{first[1]})",
-                    )
-                )
-                continue
-            if t.index in numbers:
+                clash = f"duplicate task name {t.name!r} (also {first[0]}:{first[1]})"
+            elif t.index in numbers:
                 other = numbers[t.index]
-                result.problems.append(
-                    Problem(
-                        str(path),
-                        t.line,
-                        1,
-                        f"task {t.name}: number {t.index} is already task {other[0]!r} "
-                        f"({other[1]}:{other[2]})",
-                    )
+                clash = (
+                    f"task {t.name}: number {t.index} is already task {other[0]!r} "
+                    f"({other[1]}:{other[2]})"
                 )
+            if clash:
+                result.problems.append(Problem(str(path), t.line, 1, clash))
                 continue
             where[t.name] = (str(path), t.line)
             numbers[t.index] = (t.name, str(path), t.line)
