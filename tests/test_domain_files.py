@@ -98,3 +98,21 @@ def test_vocabulary_errors(tmp_path):
     (folder / "vocabulary.json").write_text("{not json")
     with pytest.raises(DomainError, match="vocabulary.json: invalid JSON"):
         load_domain(folder)
+
+
+def test_a_folder_names_every_task_clash_with_both_places(tmp_path):
+    from ml.domain.folder import check_domain_folder
+
+    folder = write_domain(
+        tmp_path,
+        'task 3 t "t" seen = O{ grasp(cup) | ε }\ntask 2 v "v" seen = O{ grasp(cup) | ε }\n',
+    )
+    # read first (files in name order): more.aog
+    (folder / "more.aog").write_text('task 2 t "again" seen = O{ grasp(pot) | ε }\n')
+    checked = check_domain_folder(folder)
+    problems = [str(p) for p in checked.problems]
+    assert any(
+        "tasks.aog:1:1: duplicate task name 't' (also" in p and "more.aog:1)" in p for p in problems
+    ), problems
+    assert any("tasks.aog:2:1: task v: number 2 is already task 't'" in p for p in problems)
+    assert checked.domain is None
