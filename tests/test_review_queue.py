@@ -141,6 +141,40 @@ def test_a_confident_mistake_no_annotation_covers_comes_before_a_confident_right
     assert client.get("/review", params={"rank": "uncertainty"}).status_code == 200
 
 
+def test_a_correction_covers_the_state_it_shows_for_the_samples_still_pending(
+    client, settings
+) -> None:
+    scene = bowl_scene("empty", 0.10)
+    scene_id = client.post("/api/scenes", json={**scene, "split": "train", "task": TASK})
+    made = client.post(
+        "/api/annotations",
+        json={"scene_id": scene_id.json()["id"], "task": TASK, "choices": oracle_choices(scene)},
+    )
+    assert made.status_code in (200, 201), made.text
+    feasible = oracle_choices(scene)
+    first, second = bowl_scene("water", 0.15), bowl_scene("water", 0.25)
+    add_generated(client, settings, first, feasible, uncertainty=0.01)
+    add_generated(client, settings, second, feasible, uncertainty=0.01)
+    run_scoring(client, settings)
+    queue = client.get("/api/samples").json()["data"]
+    assert all(s["scores"]["coverage"] == 1.0 for s in queue)
+
+    # The reviewer corrects one: the full bowl makes the task infeasible.
+    fixed = client.post(
+        f"/api/samples/{queue[0]['id']}/review",
+        json={"action": "correct", "choices": oracle_choices(first)},
+    )
+    assert fixed.status_code == 200, fixed.text
+    result = run_scoring(client, settings)
+    assert result["samples"] == 1 and result["novel"] == 0
+    [left] = client.get("/api/samples", params={"review_state": "pending"}).json()["data"]
+    assert left["scores"]["coverage"] == 0.0
+    # The root's decision in this state is annotated now; the or-nodes inside the plan (that
+    # the correction's task_fail never reached) still were not, and say so.
+    assert not any(r.startswith("the plan uses") or "decides Task" in r for r in left["reasons"])
+    assert any(r.startswith(f"no annotation of {TASK} decides ") for r in left["reasons"])
+
+
 def test_an_unknown_ranking_is_a_422_naming_the_allowed_ones(client) -> None:
     bad = client.get("/api/samples", params={"rank": "loudest"})
     assert bad.status_code == 422
