@@ -50,7 +50,8 @@ class PlanSample:
     """A scene, a task and its atomic-action sequence: what the Action-LSTM learns from.
 
     `uncertainty` is None for annotated samples (always in the curriculum) and the
-    generated sample's uncertainty otherwise.
+    generated sample's uncertainty otherwise; `next_actions`, where set, are soft targets
+    the Action-LSTM is trained towards beside the plan (ActionLSTMConfig.distill).
     """
 
     task: str
@@ -59,3 +60,8 @@ class PlanSample:
     uncertainty: float | None = None
     sample_id: str = ""
     meta: dict = field(default_factory=dict, compare=False, hash=False)
+    # The teacher's distribution over the next atomic action at every step (ml.distill):
+    # per step, (atomic action text, probability) pairs, "" for stop; None: the plan alone.
+    next_actions: tuple[tuple[tuple[str, float], ...], ...] | None = field(
+        default=None, compare=False, hash=False
+    )

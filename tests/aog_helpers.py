@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ml.domain.domain import Domain, load_domain
+from ml.domain.scene import Scene
 from ml.household import load_household
 from ml.household.generator import generate
 from ml.samples import AnnotatedSample
@@ -43,6 +44,26 @@ def tiny_domain(folder: Path) -> Domain:
     (folder / "vocabulary.json").write_text(json.dumps(TINY_VOCABULARY))
     (folder / "tasks.aog").write_text(TINY_TASKS)
     return load_domain(folder)
+
+
+def tiny_scene(domain: Domain, i: int) -> Scene:
+    """Scene i of the tiny domain: the cup moves along x, the pot is empty or full."""
+    content = ["empty", "water"]
+    return Scene.from_dict(
+        {
+            "objects": [
+                {"class": "cup", "bbox": [0.05 * (i % 5), 0.5, 0.1, 0.1]},
+                {
+                    "class": "pot",
+                    "bbox": [0.6, 0.1, 0.1, 0.1],
+                    "attributes": {"content": content[i % 2]},
+                },
+                {"class": "kettle", "bbox": [0.3, 0.7, 0.1, 0.1]},
+                {"class": "tap", "bbox": [0.8, 0.8, 0.1, 0.1]},
+            ]
+        },
+        domain.vocabulary,
+    )
 
 
 @functools.cache

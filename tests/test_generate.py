@@ -7,7 +7,7 @@ import math
 
 import pytest
 import torch
-from aog_helpers import household_split, tiny_domain
+from aog_helpers import household_split, tiny_domain, tiny_scene
 
 from ml.encode.parses import encode_batch
 from ml.generate import entropy, generate_samples, predict_parses
@@ -87,7 +87,7 @@ def test_step_by_step_decoding_matches_teacher_forcing_on_its_own_choices(kind, 
         tasks = [domain.task_names[i % len(domain.task_names)] for i in range(len(scene_source))]
         scenes = [s.scene for s in scene_source]
         if domain.name == "tiny":
-            scenes = [_tiny_scene(domain, i) for i in range(len(tasks))]
+            scenes = [tiny_scene(domain, i) for i in range(len(tasks))]
         parses = predict_parses(model, tasks, scenes)
         choices = [parses.choices[i, : parses.lengths[i]].tolist() for i in range(len(tasks))]
         batch, targets = encode_batch(model.codec, tasks, scenes, choices)
@@ -97,27 +97,6 @@ def test_step_by_step_decoding_matches_teacher_forcing_on_its_own_choices(kind, 
         assert torch.allclose(
             probs[batch.mask], parses.distributions[:, :width][batch.mask], atol=1e-5
         )
-
-
-def _tiny_scene(domain, i):
-    from ml.domain.scene import Scene
-
-    content = ["empty", "water"]
-    return Scene.from_dict(
-        {
-            "objects": [
-                {"class": "cup", "bbox": [0.05 * (i % 5), 0.5, 0.1, 0.1]},
-                {
-                    "class": "pot",
-                    "bbox": [0.6, 0.1, 0.1, 0.1],
-                    "attributes": {"content": content[i % 2]},
-                },
-                {"class": "kettle", "bbox": [0.3, 0.7, 0.1, 0.1]},
-                {"class": "tap", "bbox": [0.8, 0.8, 0.1, 0.1]},
-            ]
-        },
-        domain.vocabulary,
-    )
 
 
 def test_bad_arguments_are_refused(trained, tmp_path):

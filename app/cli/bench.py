@@ -15,6 +15,11 @@ teaching loop instead (ml/household/benchmark/loop.py): rankings of the review q
 simulated oracle reviewer, retraining, accuracy on test, test_unseen and a shifted test set,
 recall of wrong labels, calibration; writes DIR/loop.json and DIR/loop.md (after each seed).
 About 4 minutes per pipeline (one before, one per ranking and k) per seed on 2 cores.
+
+`aogplan bench distill [--quick] [--seeds 0,1] [--weights 0,0.5] [--reviews 100]`: the
+Action-LSTM against its teacher (ml/household/benchmark/distill.py): one student per
+distillation weight, before and after a round of reviews, on test, test_unseen and the
+shifted test set; writes DIR/distill.json and DIR/distill.md.
 """
 
 from __future__ import annotations
@@ -45,9 +50,10 @@ def register(subparsers: Any) -> None:
     bench.add_argument(
         "what",
         nargs="?",
-        choices=["paper", "loop"],
+        choices=["paper", "loop", "distill"],
         default="paper",
-        help="paper: the paper's tables (default); loop: the teaching loop",
+        help="paper: the paper's tables (default); loop: the teaching loop; distill: the "
+        "Action-LSTM against its teacher",
     )
     schedule = bench.add_mutually_exclusive_group()
     schedule.add_argument("--quick", action="store_true", help="a small schedule (minutes)")
@@ -74,6 +80,15 @@ def register(subparsers: Any) -> None:
         default=None,
         help="loop: rankings reviewed and retrained on, comma-separated (default "
         "random,uncertainty,priority; every ranking's recall is reported)",
+    )
+    bench.add_argument(
+        "--weights",
+        type=_weights,
+        default=(0.0, 0.5),
+        help="distill: distillation weights in [0, 1], comma-separated (0,0.5)",
+    )
+    bench.add_argument(
+        "--reviews", type=int, default=100, help="distill: reviews in the round (100)"
     )
     bench.add_argument("--seed", type=_seed, default=0, help="the seed (default 0)")
     bench.add_argument("--out", default="bench-out", help="output folder (default bench-out)")
@@ -110,9 +125,23 @@ def _rankings(text: str) -> tuple[str, ...]:
     return values
 
 
+def _weights(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"weights: comma-separated numbers, got {text!r}"
+        ) from None
+    if not all(0 <= v <= 1 for v in values):
+        raise argparse.ArgumentTypeError(f"every weight must be in [0, 1], got {text!r}")
+    return values
+
+
 def _run(args: argparse.Namespace) -> int:
     if args.what == "loop":
         return _run_loop(args)
+    if args.what == "distill":
+        return _run_distill(args)
     # Deferred: torch loads only when the benchmark runs, not for `aogplan --help`.
     from ml.household.benchmark.charts import charts_available
     from ml.household.benchmark.run import run_bench
@@ -149,4 +178,20 @@ def _run_loop(args: argparse.Namespace) -> int:
     results = run_loop_bench(seeds, args.k, quick=args.quick, out=args.out, log=log, **kwargs)
     print((Path(args.out) / "loop.md").read_text(encoding="utf-8"))
     log(f"wrote {args.out}/loop.json, loop.md ({results['wall_seconds'] / 60:.1f} min)")
+    return 0
+
+
+def _run_distill(args: argparse.Namespace) -> int:
+    # Deferred: torch loads only when the benchmark runs, not for `aogplan --help`.
+    from ml.household.benchmark.distill import run_distill_bench
+
+    def log(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    seeds = args.seeds or (args.seed,)
+    results = run_distill_bench(
+        seeds, args.weights, reviews=args.reviews, quick=args.quick, out=args.out, log=log
+    )
+    print((Path(args.out) / "distill.md").read_text(encoding="utf-8"))
+    log(f"wrote {args.out}/distill.json, distill.md ({results['wall_seconds'] / 60:.1f} min)")
     return 0

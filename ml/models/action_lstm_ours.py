@@ -175,10 +175,15 @@ class ActionLSTMOurs(ActionLSTM):
         # allows at each step, beside eq. 7's loss on the two heads.
         allowed = batch.get("allowed")
         joint = joint if allowed is None else joint.masked_fill(~allowed, NEG)
-        loss = self._loss(logits, targets) + F.cross_entropy(
-            joint.flatten(0, 1), targets["atomic"].flatten(), ignore_index=IGNORE
-        )
-        return logits, loss
+        if "soft" in targets:  # distillation: the teacher's distribution (ml.distill)
+            soft = targets["soft"]  # (batch, T, J), zero rows where padded
+            nll = -(soft * joint.log_softmax(-1)).sum(-1)  # (batch, T)
+            joint_loss = nll.sum() / (targets["atomic"] != IGNORE).sum().clamp(min=1)
+        else:
+            joint_loss = F.cross_entropy(
+                joint.flatten(0, 1), targets["atomic"].flatten(), ignore_index=IGNORE
+            )
+        return logits, self._loss(logits, targets) + joint_loss
 
     def begin(self, features: dict[str, torch.Tensor]) -> Any:
         rnn_state, context = super().begin(features)

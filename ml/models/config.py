@@ -302,6 +302,9 @@ class ActionLSTMTraining(Config):
     tau_start: float = 0.2
     tau_step: float = 0.2
     curriculum_k: int = 5  # the paper: 100 (with hundreds of epochs)
+    # distillation: the weight of the teacher's next-action distribution (ml.distill) in the
+    # targets of samples that carry one; 0 = their argmax labels alone
+    distill: float = 0.0
     # model selection on val: every `eval_every` epochs, with this decoder
     eval_every: int = 5
     select_decoder: str = "constrained"
@@ -312,6 +315,9 @@ class ActionLSTMTraining(Config):
         self._choice(problems, "select_decoder", ("greedy", "constrained"))
         counts = ("epochs", "batch_size", "curriculum_k", "eval_every")
         self._check(problems, counts, integer=True, minimum=1)
+        self._check(problems, ("distill",), minimum=0)
+        if not any(p.startswith("distill=") for p in problems) and self.distill > 1:
+            problems.append(f"distill={self.distill!r}: must be <= 1")
         self._check(problems, ("lr",), above=0)
         self._check(problems, ("weight_decay", "momentum", "grad_clip"), minimum=0)
         return problems

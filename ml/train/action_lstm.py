@@ -24,6 +24,7 @@ from typing import Any
 import torch
 
 from ml.decode import compile_domain, decode
+from ml.distill import STOP
 from ml.encode.plans import ModelSpec, encode_features, encode_plans, model_spec
 from ml.encode.scenes import SceneEncoder
 from ml.models import DEFAULT_KIND, build_model, family, kinds_of
@@ -44,7 +45,9 @@ from ml.train.loop import (
 class EncodedSet:
     """Samples as tensors: features (model inputs) and teacher-forcing sequences."""
 
-    def __init__(self, domain: Any, spec: ModelSpec, samples: Sequence[PlanSample]) -> None:
+    def __init__(
+        self, domain: Any, spec: ModelSpec, samples: Sequence[PlanSample], distill: float = 0.0
+    ) -> None:
         encoder = SceneEncoder(domain.vocabulary)
         self.tasks = [s.task for s in samples]
         self.features = encode_features(domain, encoder, self.tasks, [s.scene for s in samples])
@@ -56,6 +59,7 @@ class EncodedSet:
         ids = torch.where(self.seq["action"] == spec.n_actions, stop, ids)
         self.target_ids = torch.where(self.seq["action"] < 0, stop, ids)
         self.allowed = self._allowed(domain, spec)
+        self.soft = soft_targets(spec, samples, self.seq["atomic"], self.allowed, distill)
 
     def _allowed(self, domain: Any, spec: ModelSpec) -> torch.Tensor:
         """(N, T, J): which candidates (the AOGs' atomic actions, then stop) the task's AOG
@@ -87,7 +91,42 @@ class EncodedSet:
         inputs["allowed"] = self.allowed[idx, :width]
         inputs["context_object"] = self.context_object[idx, :width]
         targets = {k: self.seq[k][idx, :width] for k in ("action", "object", "atomic")}
+        if self.soft is not None:
+            targets["soft"] = self.soft[idx, :width]
         return inputs, targets
+
+
+def soft_targets(
+    spec: ModelSpec,
+    samples: Sequence[PlanSample],
+    atomic: torch.Tensor,
+    allowed: torch.Tensor,
+    distill: float,
+) -> torch.Tensor | None:
+    """(N, T, J) training targets over the candidates: the plan's own next action (one-hot),
+    mixed for samples with `next_actions` (the teacher's distribution, ml.distill) as
+    `distill` x teacher + (1 - distill) x one-hot, restricted to what the grammar allows at
+    that step. None when nothing is distilled (the loss then takes the hard labels)."""
+    if distill <= 0 or not any(s.next_actions for s in samples):
+        return None
+    n_cand = allowed.shape[2]
+    column = {a: j for j, a in enumerate(spec.atomic_actions)}
+    column[STOP] = n_cand - 1
+    hard = torch.nn.functional.one_hot(atomic.clamp(min=0), n_cand).float()  # (N, T, J)
+    teacher = hard.clone()
+    for i, sample in enumerate(samples):
+        for t, step in enumerate(sample.next_actions or ()):
+            if t >= teacher.shape[1] or atomic[i, t] < 0:
+                break
+            row = torch.zeros(n_cand)
+            for action, p in step:
+                if action in column:  # one no AOG holds cannot be a target
+                    row[column[action]] = p
+            row = row * allowed[i, t]
+            if row.sum() > 0:
+                teacher[i, t] = row / row.sum()
+    mixed = distill * teacher + (1 - distill) * hard
+    return mixed * (atomic >= 0)[..., None]  # no target where padded
 
 
 @torch.no_grad()
@@ -152,7 +191,7 @@ def train_action_lstm(
     spec = model_spec(domain)
     with torch_threads(threads or DEFAULT_THREADS) as n_threads:
         model = build_model(kind, config, domain, spec=spec, seed=seed)
-        train_set = EncodedSet(domain, spec, samples)
+        train_set = EncodedSet(domain, spec, samples, config.training.distill)
         if kind == "nn":
             model.fit(
                 train_set.features["image"],

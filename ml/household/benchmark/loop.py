@@ -31,6 +31,7 @@ from typing import Any
 
 import torch
 
+from ml.distill import with_next_actions
 from ml.domain.aog import TASK_FAIL_ACTION
 from ml.encode.parses import encode_batch
 from ml.generate import generate_samples
@@ -165,6 +166,8 @@ class LoopBench:
         generated = generate_samples(aog, self.domain, list(pool))
         plans = [PlanSample(g.task, g.scene, g.plan, g.uncertainty) for g in generated]
         config = ActionLSTMConfig(epochs=s.action_epochs, curriculum_k=s.curriculum_k)
+        # As the service trains it: towards the teacher's distributions (config.distill).
+        plans = with_next_actions(aog, self.domain, plans, config.training.distill)
         action = train_action_lstm(
             self.domain, _plans(self.domain, annotated), plans, self.val, config, seed=self.seed
         ).model
