@@ -15,7 +15,7 @@ from app.jobs.worker import Worker
 from app.models import ModelVersion
 from app.storage.domain_changes import install_checked
 from app.storage.transfer import import_jsonl_file
-from ml.domain.validate import check_domain_folder
+from ml.domain.folder import check_domain_folder
 
 pytestmark = pytest.mark.slow
 
