@@ -104,6 +104,7 @@ def distilled(
 ) -> tuple[list[Any], dict[str, Any] | None]:
     """The generated plans with the teacher's next-action distributions (ml.distill) and
     the teacher's reference; unchanged, with a warning, when there is no AOG-LSTM to ask."""
+    # Deferred: torch loads only in the process that runs this job, not with the job list.
     from ml.distill import with_next_actions
 
     try:
