@@ -27,7 +27,8 @@ from typing import Any
 from ml.distill import with_next_actions
 from ml.generate import generate_samples
 from ml.household import load_household
-from ml.household.benchmark.loop import FULL, QUICK, SETS, LoopBench, _plans
+from ml.household.benchmark.loop import FULL, QUICK, LoopBench, _plans
+from ml.household.benchmark.loop_report import SETS
 from ml.household.benchmark.schedule import to_annotated
 from ml.models.config import ActionLSTMConfig, AOGLSTMConfig
 from ml.samples import AnnotatedSample, PlanSample
