@@ -246,7 +246,8 @@ def train_action_lstm(
             entry: dict[str, Any] = {
                 "epoch": epoch,
                 "loss": loss_sum / max(steps_sum, 1),
-                "tau": curriculum.threshold(epoch),
+                # None without a curriculum (its threshold is infinite; JSON has no Infinity)
+                "tau": tau if math.isfinite(tau := curriculum.threshold(epoch)) else None,
                 "n_samples": len(pool),
                 "seconds": time.perf_counter() - started,
             }
