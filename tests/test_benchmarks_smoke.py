@@ -118,3 +118,31 @@ def test_bench_decoding_compares_the_decoders_and_finds_the_same_plans(data, tmp
         assert row["same_plans"] is True
         assert row["step"] > 0 and row["one_pass"] > 0 and row["aog"] > 0
     assert "| 1 |" in done.stdout and "one pass vs step" in done.stdout
+
+
+def test_bench_checkouts_compares_two_servers_on_the_same_plans(data, tmp_path) -> None:
+    from ml.checkpoint import save_checkpoint
+    from ml.household import load_household
+    from ml.household.benchmark.schedule import QUICK, action_config, aog_config
+    from ml.models import build_model
+
+    domain = load_household()
+    models = tmp_path / "models"
+    models.mkdir()
+    action = build_model("action_lstm_ours", action_config("ours", QUICK), domain)
+    aog = build_model("aog_lstm_ours", aog_config("ours", 1), domain, seed=0)
+    save_checkpoint(models / "action_lstm.pt", action, domain=domain)
+    save_checkpoint(models / "aog_lstm.pt", aog, domain=domain)
+    out = tmp_path / "checkouts.json"
+    done = _run(
+        "bench_checkouts.py",
+        *("--baseline", str(ROOT), "--checkpoints", str(models), "--data", str(data)),
+        *("--rounds", "1", "--singles", "3", "--json", str(out)),
+    )
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    results = json.loads(out.read_text())
+    assert results["same_plans"] is True and results["seed"] == 0
+    (row,) = results["rounds"]
+    for side in ("baseline", "this"):
+        assert row[f"{side}_batch_plans_per_s"] > 0 and row[f"{side}_single_cpu_ms"] >= 0
+    assert "| POST /plan/batch of 1000, plans/s |" in done.stdout

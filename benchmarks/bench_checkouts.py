@@ -1,0 +1,219 @@
+"""Two checkouts of the service side by side: POST /plan/batch and one POST /plan at a time,
+each server's CPU per plan, in alternating rounds, on the same bodies and the same models.
+
+    .venv/bin/python benchmarks/bench_checkouts.py --baseline DIR --checkpoints MODELS
+        [--rounds 3] [--singles 100] [--seed 0] [--json OUT.json]
+
+`--baseline DIR` is another checkout of the repository (e.g. `git worktree add DIR COMMIT`,
+or `git archive COMMIT | tar -x -C DIR`); this checkout is the other side. Each side migrates
+its own data folder and registers the models of `--checkpoints` with its own code, then
+serves from it (`aogplan serve` with PYTHONPATH=its checkout, one uvicorn worker, 127.0.0.1).
+On a machine shared with other work the load moves from minute to minute: the two servers
+take turns within each round, so a ratio of the two is what to read, not either figure
+alone. Also checks that both sides gave the same plans (p to 1e-5).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from common import (
+    ROOT,
+    Server,
+    benchmark_data,
+    load_average,
+    log,
+    machine,
+    median,
+    read_splits,
+    scratch_dir,
+    ten_object_bodies,
+    write_json,
+)
+
+BATCH_ITEMS = 1000
+PREPARE = """
+import sys
+from pathlib import Path
+sys.path.insert(0, sys.argv[1] + "/benchmarks")
+from common import find_checkpoints, prepare_service
+from ml.checkpoint import load_checkpoint
+from ml.household import load_household
+domain = load_household()
+models = {k: load_checkpoint(p, domain) for k, p in find_checkpoints(Path(sys.argv[3])).items()}
+print(prepare_service(Path(sys.argv[2]), models))
+"""
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--baseline", type=Path, required=True, help="the other checkout")
+    parser.add_argument(
+        "--checkpoints", type=Path, required=True, help="action_lstm.pt, aog_lstm.pt"
+    )
+    parser.add_argument("--data", type=Path, help="benchmark folder (aogplan data build --out)")
+    parser.add_argument("--seed", type=int, default=0, help="data and bodies")
+    parser.add_argument("--rounds", type=int, default=3, help="alternating rounds (<= 10)")
+    parser.add_argument("--singles", type=int, default=100, help="POST /plan per round (<= 256)")
+    parser.add_argument("--json", type=Path, help="write the results here")
+    args = parser.parse_args(argv)
+    if not (args.baseline / "app" / "main.py").is_file():
+        parser.error(f"--baseline {args.baseline}: not a checkout of this repository")
+    if not 1 <= args.rounds <= 10 or not 1 <= args.singles <= 256:
+        parser.error("--rounds must be 1..10 and --singles 1..256")
+    return args
+
+
+def _prepare(checkout: Path, data_dir: Path, checkpoints: Path) -> str:
+    """Migrate `data_dir` and register the models with `checkout`'s own code; its API key."""
+    data_dir.mkdir()
+    done = subprocess.run(
+        [sys.executable, "-c", PREPARE, str(checkout), str(data_dir), str(checkpoints)],
+        env={**os.environ, "PYTHONPATH": str(checkout)},
+        cwd=checkout,  # `python -c` puts the working directory first on sys.path
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if done.returncode != 0:
+        raise SystemExit(f"{checkout}: preparing the service failed:\n{done.stderr[-2000:]}")
+    return done.stdout.strip().splitlines()[-1]
+
+
+def _batch(server: Server, key: str, requests: list[dict]) -> tuple[list[dict], float]:
+    import httpx
+
+    cpu = server.cpu_seconds()
+    response = httpx.post(
+        f"{server.url}/plan/batch",
+        json={"requests": requests},
+        headers={"Authorization": f"Bearer {key}"},
+        timeout=300,
+    )
+    if response.status_code != 200:
+        raise SystemExit(f"{server.name}: POST /plan/batch {response.status_code}")
+    return response.json()["results"], (server.cpu_seconds() - cpu) * 1000 / len(requests)
+
+
+def _singles(server: Server, key: str, bodies: list[dict]) -> tuple[list[dict], float]:
+    import httpx
+
+    out = []
+    with httpx.Client(headers={"Authorization": f"Bearer {key}"}, timeout=60) as client:
+        cpu = server.cpu_seconds()
+        for body in bodies:
+            response = client.post(f"{server.url}/plan", json=body)
+            if response.status_code != 200:
+                raise SystemExit(f"{server.name}: POST /plan {response.status_code}")
+            out.append(response.json())
+    return out, (server.cpu_seconds() - cpu) * 1000 / len(bodies)
+
+
+def same_plans(a: list[dict], b: list[dict]) -> bool:
+    for x, y in zip(a, b, strict=True):
+        if [(s["action"], s["object"]) for s in x["plan"]] != [
+            (s["action"], s["object"]) for s in y["plan"]
+        ]:
+            return False
+        if any(abs(s["p"] - t["p"]) > 1e-5 for s, t in zip(x["plan"], y["plan"], strict=True)):
+            return False
+    return True
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    from ml.household import load_household
+
+    log(f"bench_checkouts: seed {args.seed}, baseline {args.baseline}, {args.rounds} rounds")
+    domain = load_household()
+    sides = {"baseline": args.baseline.resolve(), "this": ROOT}
+    results: dict[str, Any] = {
+        "benchmark": "bench_checkouts",
+        "command": " ".join([Path(sys.executable).name, *sys.argv]),
+        "seed": args.seed,
+        "machine": machine(),
+        "sides": {name: str(path) for name, path in sides.items()},
+        "rounds": [],
+    }
+    with scratch_dir(False, "aogplan-bench-checkouts-") as scratch:
+        data_dir = benchmark_data(args.seed, args.data, scratch)
+        pool = read_splits(data_dir, domain, ("pool",))["pool"]
+        bodies = ten_object_bodies(domain, pool, 256, args.seed)
+        requests = [bodies[i % len(bodies)] for i in range(BATCH_ITEMS)]
+        keys, servers = {}, {}
+        env = {"AOGPLAN_PLAN_BATCHING": "true", "AOGPLAN_PLAN_REQUIRES_KEY": "true"}
+        for name, checkout in sides.items():
+            keys[name] = _prepare(checkout, scratch / name, args.checkpoints)
+            servers[name] = Server(scratch / name, {**env, "PYTHONPATH": str(checkout)}, name)
+        try:
+            for server in servers.values():
+                try:
+                    server.start(timeout=300)
+                except SystemExit:
+                    print(server.log_path.read_text()[-3000:], file=sys.stderr)
+                    raise
+                _batch(server, keys[server.name], requests[:200])  # warm-up
+                _singles(server, keys[server.name], bodies[:20])
+            answers: dict[str, Any] = {}
+            for _ in range(args.rounds):
+                row: dict[str, Any] = {"load_average": load_average()}
+                for name, server in servers.items():
+                    started = time.perf_counter()
+                    answers[name], cpu = _batch(server, keys[name], requests)
+                    row[f"{name}_batch_plans_per_s"] = BATCH_ITEMS / (time.perf_counter() - started)
+                    row[f"{name}_batch_cpu_ms_per_plan"] = cpu
+                    answers[f"{name}_single"], cpu = _singles(
+                        server, keys[name], bodies[: args.singles]
+                    )
+                    row[f"{name}_single_cpu_ms"] = cpu
+                results["rounds"].append(row)
+                log(" ".join(f"{k} {v:.3f}" for k, v in row.items() if k != "load_average"))
+        finally:
+            for server in servers.values():
+                server.stop()
+    results["same_plans"] = same_plans(answers["baseline"], answers["this"]) and same_plans(
+        answers["baseline_single"], answers["this_single"]
+    )
+    results["load_average_end"] = load_average()
+    print(report(results))
+    write_json(args.json, results)
+    return 0 if results["same_plans"] else 1
+
+
+def report(results: dict) -> str:
+    rounds = results["rounds"]
+
+    def figure(key: str) -> float:
+        return median([r[key] for r in rounds])
+
+    def ratio(key: str) -> float:  # this / baseline, per round, then the median
+        return median([r[f"this_{key}"] / r[f"baseline_{key}"] for r in rounds])
+
+    lines = [
+        f"machine: {results['machine']['nproc']} cores, load average at start "
+        f"{results['machine']['load_average']}, at end {results['load_average_end']}; "
+        f"seed {results['seed']}; {len(rounds)} rounds; same plans: {results['same_plans']}",
+        "",
+        "| figure | baseline | this checkout | this / baseline |",
+        "|---|---:|---:|---:|",
+    ]
+    for key, label in (
+        ("batch_plans_per_s", f"POST /plan/batch of {BATCH_ITEMS}, plans/s"),
+        ("batch_cpu_ms_per_plan", "POST /plan/batch, server CPU ms per plan"),
+        ("single_cpu_ms", "one POST /plan at a time, server CPU ms per request"),
+    ):
+        lines.append(
+            f"| {label} | {figure('baseline_' + key):.3f} | {figure('this_' + key):.3f} | "
+            f"{ratio(key):.2f}x |"
+        )
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
