@@ -24,6 +24,30 @@ def test_bad_arguments_get_one_readable_line(tmp_path: Path, capsys) -> None:  #
     assert "each one of random, uncertainty, priority; got 'random,loudest'" in (
         capsys.readouterr().err
     )
+    with pytest.raises(SystemExit):
+        main(["bench", "distill", "--weights", "0,1.5"])
+    assert "every weight must be in [0, 1], got '0,1.5'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["bench", "distill", "--weights", "half"])
+    assert "weights: comma-separated numbers, got 'half'" in capsys.readouterr().err
+
+
+def test_distill_report_shows_the_students_gap_to_its_teacher() -> None:
+    from ml.household.benchmark.distill import report
+
+    def scores(student: float) -> dict:
+        out: dict = {"val": {"constrained": student, "aog": 0.99}}
+        for name in ("test", "test_unseen", "shifted_seen", "shifted_unseen"):
+            out[name] = {"constrained": {"accuracy": student}, "aog": {"accuracy": 0.98}}
+        return out
+
+    rounds = {"0.0": scores(0.95), "0.5": scores(0.975)}
+    results = {"seeds": [0], "weights": [0.0, 0.5], "reviews": 100,
+               "runs": [{"seed": 0, "before": rounds, "after": rounds}]}  # fmt: skip
+    lines = report(results).splitlines()
+    assert "| before | 0.0 | 95.0 / 99.0 | 95.0 / 98.0 |" in lines[4]
+    assert lines[5].endswith("| -0.5 / -0.5 |") and lines[4].endswith("| -3.0 / -3.0 |")
+    assert lines[7].startswith("| after 100 reviews | 0.5 |")
 
 
 def test_quick_is_the_same_pipeline_on_a_smaller_schedule() -> None:
