@@ -27,15 +27,13 @@ from typing import Any
 from ml.distill import with_next_actions
 from ml.generate import generate_samples
 from ml.household import load_household
-from ml.household.benchmark.loop import FULL, QUICK, LoopBench, _plans
+from ml.household.benchmark.loop import FULL, QUICK, REVIEW_WEIGHT, LoopBench, _plans
 from ml.household.benchmark.loop_report import SETS
 from ml.household.benchmark.schedule import to_annotated
 from ml.models.config import ActionLSTMConfig, AOGLSTMConfig
 from ml.samples import AnnotatedSample, PlanSample
 from ml.train.action_lstm import train_action_lstm
 from ml.train.aog_lstm import train_aog_lstm
-
-REVIEW_WEIGHT = 3  # as the service weighs a reviewed sample (app/jobs/data.py)
 
 
 def _students(
