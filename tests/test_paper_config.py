@@ -18,6 +18,17 @@ from ml.models.config import AOGLSTMConfig
 from ml.train.aog_lstm import aog_metrics, train_aog_lstm
 
 
+def encoded_split(model):  # type: ignore[no-untyped-def]
+    """A small household split, and its batch and targets for `model`."""
+    samples = household_split(1, 0)
+    return samples, encode_batch(
+        model.codec,
+        [s.task for s in samples],
+        [s.scene for s in samples],
+        [s.choices for s in samples],
+    )
+
+
 @pytest.mark.parametrize(("field", "value"), [("loss_per", "batch"), ("select_on", "loss")])
 def test_an_unknown_loss_scale_or_selection_is_refused_with_the_allowed_ones(field, value):
     with pytest.raises(ValueError, match=f"AOGLSTMTraining.{field}='{value}': allowed: "):
@@ -29,13 +40,7 @@ def test_the_paper_config_sums_eq_2_over_each_samples_or_nodes():
     config = AOGLSTMConfig.paper(hidden=16, feature_hidden=16)
     assert (config.training.loss_per, config.training.select_on) == ("sample", "or_node")
     model = build_model("aog_lstm", config, domain, seed=0)
-    samples = household_split(1, 0)
-    batch, targets = encode_batch(
-        model.codec,
-        [s.task for s in samples],
-        [s.scene for s in samples],
-        [s.choices for s in samples],
-    )
+    samples, (batch, targets) = encoded_split(model)
     logits, loss = model(batch, targets)
     per_or_node = branch_nll(logits, targets, "or_node")
     n_or_nodes = int(batch.mask.sum())
@@ -128,13 +133,7 @@ def test_the_paper_aog_lstm_regularises_its_scene_path_only_while_training():
     config = AOGLSTMConfig.paper(hidden=16, feature_hidden=16)
     assert config.training.image_noise > 0 and config.training.image_decay > 0
     model = build_model("aog_lstm", config, domain, seed=0)
-    samples = household_split(1, 0)
-    batch, targets = encode_batch(
-        model.codec,
-        [s.task for s in samples],
-        [s.scene for s in samples],
-        [s.choices for s in samples],
-    )
+    samples, (batch, targets) = encoded_split(model)
     model.eval()
     assert torch.equal(model(batch, targets)[0], model(batch, targets)[0])
     model.train()

@@ -11,14 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 from ml.generate import generate_samples
-from ml.household.benchmark.schedule import (
-    action_config,
-    aog_config,
-    decoder_of,
-    kind_of,
-    subset,
-    to_annotated,
-)
+from ml.household.benchmark import schedule
 from ml.household.dataset import extra_train
 from ml.metrics import evaluate
 from ml.samples import PlanSample
@@ -47,26 +40,26 @@ class LearningCurve:
             curve = self.results["curve"].setdefault(name, {})
             for n in s.curve_sizes:
                 if n <= len(data["train"]):
-                    train = subset(data["train"], n)
+                    train = schedule.subset(data["train"], n)
                 else:
                     train = list(data["train"]) + extra[: n - len(data["train"])]
                 with self.stage(f"curve {name} n={n}"):
                     aog = train_aog_lstm(
                         self.domain,
-                        to_annotated(self.domain, train),
-                        to_annotated(self.domain, data["val"]),
+                        schedule.to_annotated(self.domain, train),
+                        schedule.to_annotated(self.domain, data["val"]),
                         # the same number of sample passes as at 215 annotations, at most
-                        aog_config(
+                        schedule.aog_config(
                             name, min(s.aog_epochs[name], -(-s.aog_epochs[name] * 215 // n))
                         ),
                         seed=self.seed,
-                        kind=kind_of(name, "aog_lstm"),
+                        kind=schedule.kind_of(name, "aog_lstm"),
                     ).model
                     generated = [
                         PlanSample(g.task, g.scene, g.plan, g.uncertainty)
                         for g in generate_samples(aog, self.domain, data["pool"])
                     ]
-                    config = action_config(name, s, epochs=s.curve_action_epochs)
+                    config = schedule.action_config(name, s, epochs=s.curve_action_epochs)
                     model = train_action_lstm(
                         self.domain,
                         train,
@@ -74,13 +67,13 @@ class LearningCurve:
                         data["val"],
                         config,
                         seed=self.seed,
-                        kind=kind_of(name, "action_lstm"),
+                        kind=schedule.kind_of(name, "action_lstm"),
                     ).model
                 curve[str(n)] = {
                     split: {
-                        "action_lstm": evaluate(model, self.domain, data[split], decoder_of(name))[
-                            "sequence_accuracy"
-                        ],
+                        "action_lstm": evaluate(
+                            model, self.domain, data[split], schedule.decoder_of(name)
+                        )["sequence_accuracy"],
                         "aog_lstm": evaluate(aog, self.domain, data[split], "aog")[
                             "sequence_accuracy"
                         ],
