@@ -123,6 +123,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         metavar="OUT.txt",
         help="also py-spy the production server under the largest client count (collapsed stacks)",
     )
+    parser.add_argument(
+        "--decoder",
+        choices=("constrained", "aog", "auto", "greedy"),
+        default="constrained",
+        help="what every POST /plan body asks for (default constrained: the Action-LSTM; "
+        "aog: the AOG-LSTM's parse, what `auto` serves when the teacher is better on val)",
+    )
     parser.add_argument("--json", type=Path, help="write the results here")
     parser.add_argument("--keep", action="store_true", help="keep the scratch folder")
     args = parser.parse_args(argv)
@@ -327,14 +334,20 @@ def main(argv: list[str] | None = None) -> int:
             "repeats": args.repeats,
             "clients": args.client_counts,
             "server_env": args.server_env,
+            "decoder": args.decoder,
         },
     }
-    log(f"bench_serving: seed {args.seed}, {args.tool}, clients {args.client_counts}")
+    log(
+        f"bench_serving: seed {args.seed}, {args.tool}, clients {args.client_counts}, "
+        f"decoder {args.decoder}"
+    )
     domain = load_household()
     with scratch_dir(args.keep, "aogplan-bench-serving-") as scratch:
         data_dir = benchmark_data(args.seed, args.data, scratch)
         pool = read_splits(data_dir, domain, ("pool",))["pool"]
         bodies = ten_object_bodies(domain, pool, N_BODIES, args.seed)
+        for body in bodies:
+            body["decoder"] = args.decoder
         bodies_file = scratch / "bodies.jsonl"
         bodies_file.write_text("".join(json.dumps(b, separators=(",", ":")) + "\n" for b in bodies))
         models, results["models"] = _models(args, domain, data_dir)
