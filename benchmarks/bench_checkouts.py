@@ -31,6 +31,7 @@ from common import (
     log,
     machine,
     median,
+    post_batch,
     read_splits,
     scratch_dir,
     ten_object_bodies,
@@ -84,21 +85,6 @@ def _prepare(checkout: Path, data_dir: Path, checkpoints: Path) -> str:
     if done.returncode != 0:
         raise SystemExit(f"{checkout}: preparing the service failed:\n{done.stderr[-2000:]}")
     return done.stdout.strip().splitlines()[-1]
-
-
-def _batch(server: Server, key: str, requests: list[dict]) -> tuple[list[dict], float]:
-    import httpx
-
-    cpu = server.cpu_seconds()
-    response = httpx.post(
-        f"{server.url}/plan/batch",
-        json={"requests": requests},
-        headers={"Authorization": f"Bearer {key}"},
-        timeout=300,
-    )
-    if response.status_code != 200:
-        raise SystemExit(f"{server.name}: POST /plan/batch {response.status_code}")
-    return response.json()["results"], (server.cpu_seconds() - cpu) * 1000 / len(requests)
 
 
 def _singles(server: Server, key: str, bodies: list[dict]) -> tuple[list[dict], float]:
@@ -158,14 +144,14 @@ def main(argv: list[str] | None = None) -> int:
                 except SystemExit:
                     print(server.log_path.read_text()[-3000:], file=sys.stderr)
                     raise
-                _batch(server, keys[server.name], requests[:200])  # warm-up
+                post_batch(server, keys[server.name], requests[:200])  # warm-up
                 _singles(server, keys[server.name], bodies[:20])
             answers: dict[str, Any] = {}
             for _ in range(args.rounds):
                 row: dict[str, Any] = {"load_average": load_average()}
                 for name, server in servers.items():
                     started = time.perf_counter()
-                    answers[name], cpu = _batch(server, keys[name], requests)
+                    answers[name], _, cpu = post_batch(server, keys[name], requests)
                     row[f"{name}_batch_plans_per_s"] = BATCH_ITEMS / (time.perf_counter() - started)
                     row[f"{name}_batch_cpu_ms_per_plan"] = cpu
                     answers[f"{name}_single"], cpu = _singles(

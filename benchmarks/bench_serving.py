@@ -48,6 +48,7 @@ from common import (
     log,
     machine,
     median,
+    post_batch,
     prepare_service,
     quick_models,
     read_splits,
@@ -279,25 +280,11 @@ def check_server(server: Server, key: str, body: dict) -> None:
 
 
 def run_batch(server: Server, key: str, bodies: list[dict], items: int) -> dict:
-    import httpx
-
     requests = [bodies[i % len(bodies)] for i in range(items)]
-    cpu = server.cpu_seconds()
-    started = time.perf_counter()
-    response = httpx.post(
-        f"{server.url}/plan/batch",
-        json={"requests": requests},
-        headers={"Authorization": f"Bearer {key}"},
-        timeout=300,
-    )
-    seconds = time.perf_counter() - started
-    if response.status_code != 200:
-        raise SystemExit(f"POST /plan/batch: {response.status_code} {response.text[:500]}")
-    results = response.json()["results"]
+    results, seconds, cpu_ms = post_batch(server, key, requests)
     bad = [r for r in results if "error" in r or not r.get("valid_parse")]
     if len(results) != items or bad:
         raise SystemExit(f"POST /plan/batch: {len(results)} results, {len(bad)} bad: {bad[:2]}")
-    cpu_ms = (server.cpu_seconds() - cpu) * 1000 / items
     return {"seconds": seconds, "plans_per_s": items / seconds, "cpu_ms_per_plan": cpu_ms}
 
 

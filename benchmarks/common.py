@@ -274,6 +274,28 @@ class Server:
                 self.process.wait()
 
 
+def post_batch(server: Server, key: str, requests: list[dict]) -> tuple[list[dict], float, float]:
+    """POST /plan/batch with `key`: (results, seconds, server CPU ms per plan); SystemExit
+    naming the server and the status when it is refused."""
+    import httpx
+
+    cpu = server.cpu_seconds()
+    started = time.perf_counter()
+    response = httpx.post(
+        f"{server.url}/plan/batch",
+        json={"requests": requests},
+        headers={"Authorization": f"Bearer {key}"},
+        timeout=300,
+    )
+    seconds = time.perf_counter() - started
+    if response.status_code != 200:
+        raise SystemExit(
+            f"{server.name}: POST /plan/batch {response.status_code} {response.text[:500]}"
+        )
+    cpu_ms = (server.cpu_seconds() - cpu) * 1000 / len(requests)
+    return response.json()["results"], seconds, cpu_ms
+
+
 @contextlib.contextmanager
 def scratch_dir(keep: bool, prefix: str) -> Iterator[Path]:
     path = Path(tempfile.mkdtemp(prefix=prefix))
