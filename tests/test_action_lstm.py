@@ -11,7 +11,7 @@ from ml.encode.plans import IGNORE, encode_features, encode_plans, model_spec
 from ml.encode.scenes import SceneEncoder
 from ml.models import build_model
 from ml.models.action_lstm_ours import ActionLSTMOurs
-from ml.models.config import ActionLSTMConfig
+from ml.models.config import ActionLSTMConfig, AOGLSTMConfig
 from ml.train.action_lstm import EncodedSet
 
 
@@ -49,6 +49,8 @@ def test_a_config_is_an_architecture_and_a_training() -> None:
     # the same architecture trained another way compares equal as an architecture
     longer = config.replace(epochs=70)
     assert longer.architecture == config.architecture and longer != config
+    with pytest.raises(ValueError, match="expected ActionLSTMArchitecture, got AOGLSTMArch"):
+        ActionLSTMConfig(architecture=AOGLSTMConfig().architecture)
 
 
 def test_paper_config_and_our_defaults() -> None:

@@ -108,6 +108,11 @@ class ModelConfig:
             )
         architecture = architecture or self.architecture_class()
         training = training or self.training_class()
+        for part, cls in ((architecture, self.architecture_class), (training, self.training_class)):
+            if not isinstance(part, cls):
+                raise ValueError(
+                    f"{type(self).__name__}: expected {cls.__name__}, got {type(part).__name__}"
+                )
         arch = {k: v for k, v in flat.items() if k in arch_names}
         train = {k: v for k, v in flat.items() if k in train_names}
         # both parts are checked before either error is raised: one message names every field
