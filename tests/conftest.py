@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 import sqlalchemy as sa
+from factories import make_dataset
 from sqlalchemy.engine import make_url
 
 from app.config import Settings
@@ -96,3 +97,11 @@ def domain(database: Database):  # type: ignore[no-untyped-def]
     with database.transaction() as session:
         install_domain(session, *load_domain_with_sources(DOMAIN_DIR))
     return load_household()
+
+
+@pytest.fixture
+def dataset(database: Database, domain) -> Database:  # type: ignore[no-untyped-def]
+    """The database with a small annotated data set (tests/factories.py)."""
+    with database.transaction() as session:
+        make_dataset(session, domain)
+    return database

@@ -1,180 +1,15 @@
-"""The job queue and its workers, on SQLite and PostgreSQL: claims, leases, cancel, crashes.
-
-The worker tests run the real training jobs on a tiny model and a tiny data set.
-"""
+"""Workers running the real training jobs on a tiny model and data set, and the jobs CLI."""
 
 from __future__ import annotations
 
-import datetime as dt
-import os
-import signal
-import subprocess
-import sys
-import threading
-import time
-from pathlib import Path
-
 import pytest
-from factories import make_dataset
+from job_helpers import TINY_AOG, enqueue, job, logs, run_in_thread, started_training, wait_for
 from sqlalchemy import select
 
 from app.config import Settings
-from app.db import Database
 from app.jobs import queue
 from app.jobs.worker import Worker
-from app.models import Job, JobLog, ModelVersion
-
-REPO = Path(__file__).resolve().parent.parent
-# A model small enough that an epoch takes milliseconds.
-TINY_AOG = dict(hidden=16, feature_hidden=16, scorer_hidden=16, batch_size=8, threads=1)
-
-
-def enqueue(database: Database, kind: str, params: dict | None = None, **options) -> int:
-    with database.transaction() as session:
-        return queue.enqueue(session, kind, params or {}, **options).id
-
-
-def job(database: Database, job_id: int) -> Job:
-    with database.transaction(readonly=True) as session:
-        return queue.get_job(session, job_id)
-
-
-def logs(database: Database, job_id: int) -> list[str]:
-    with database.transaction(readonly=True) as session:
-        return [line.message for line in queue.job_logs(session, job_id)]
-
-
-def wait_for(predicate, timeout: float, what: str, interval: float = 0.05):  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(interval)
-    raise AssertionError(f"timed out after {timeout}s waiting for {what}")
-
-
-@pytest.fixture
-def dataset(database: Database, domain) -> Database:  # type: ignore[no-untyped-def]
-    with database.transaction() as session:
-        make_dataset(session, domain)
-    return database
-
-
-# The queue -------------------------------------------------------------------------------
-
-
-def test_enqueue_checks_the_kind_and_its_parameters(database):
-    with pytest.raises(ValueError, match="unknown job kind 'train'; allowed: train_aog_lstm"):
-        enqueue(database, "train")
-    with pytest.raises(ValueError, match=r"split: Input should be 'test'.*\(got 'tset'\)"):
-        enqueue(database, "evaluate", {"split": "tset"})
-    with pytest.raises(ValueError, match="epoch: Extra inputs are not permitted"):
-        enqueue(database, "train_aog_lstm", {"epoch": 3})
-    job_id = enqueue(database, "evaluate", {"split": "val"})
-    assert job(database, job_id).params == {
-        "kind": "action_lstm",
-        "version": None,
-        "split": "val",
-        "decoder": None,
-    }
-
-
-def test_one_active_job_per_kind_unless_asked_for_parallel(database):
-    first = enqueue(database, "evaluate")
-    with pytest.raises(queue.JobConflict, match=f"already queued \\(job {first}\\)"):
-        enqueue(database, "evaluate")
-    second = enqueue(database, "evaluate", allow_parallel=True)
-    enqueue(database, "train_aog_lstm")  # another kind is independent
-    assert second > first
-
-
-def test_claim_takes_the_highest_priority_then_the_oldest(database):
-    low = enqueue(database, "evaluate")
-    high = enqueue(database, "train_aog_lstm", priority=5)
-    first = queue.claim(database, "w1", lease_seconds=30)
-    second = queue.claim(database, "w1", lease_seconds=30)
-    assert (first.job_id, second.job_id) == (high, low)
-    assert queue.claim(database, "w1", lease_seconds=30) is None
-    running = job(database, high)
-    assert (running.state, running.attempts, running.worker_id) == ("running", 1, "w1")
-
-
-def test_concurrent_claims_take_every_job_exactly_once(database):
-    ids = {enqueue(database, "evaluate", allow_parallel=True) for _ in range(30)}
-    claimed: list[int] = []
-    lock = threading.Lock()
-
-    def claimer(name: str) -> None:
-        while (held := queue.claim(database, name, lease_seconds=30)) is not None:
-            with lock:
-                claimed.append(held.job_id)
-
-    threads = [threading.Thread(target=claimer, args=(f"w{i}",)) for i in range(6)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    assert sorted(claimed) == sorted(ids)
-
-
-def test_an_expired_lease_requeues_the_job_then_fails_it_at_max_attempts(database):
-    job_id = enqueue(database, "evaluate", max_attempts=2)
-    first = queue.claim(database, "w1", lease_seconds=0.05)
-    time.sleep(0.1)
-    second = queue.claim(database, "w2", lease_seconds=0.05)  # re-queued, then claimed again
-    assert (second.job_id, second.attempt) == (job_id, 2)
-    assert second.token != first.token
-    time.sleep(0.1)
-    assert queue.claim(database, "w3", lease_seconds=30) is None
-    failed = job(database, job_id)
-    assert failed.state == "failed"
-    assert "worker w2 stopped renewing its lease" in failed.error
-    assert "attempt 2 of 2" in failed.error
-
-
-def test_a_worker_that_lost_its_lease_cannot_touch_the_job(database):
-    job_id = enqueue(database, "evaluate")
-    stale = queue.claim(database, "w1", lease_seconds=0.05)
-    time.sleep(0.1)
-    fresh = queue.claim(database, "w2", lease_seconds=30)
-    with pytest.raises(queue.LeaseLost):
-        queue.heartbeat(database, stale, lease_seconds=30)
-    with pytest.raises(queue.LeaseLost):
-        queue.complete(database, stale, {"from": "the stale worker"})
-    queue.heartbeat(database, fresh, lease_seconds=30)
-    queue.complete(database, fresh, {"from": "w2"})
-    done = job(database, job_id)
-    assert (done.state, done.result) == ("succeeded", {"from": "w2"})
-
-
-def test_cancel_a_queued_job_at_once_a_running_one_by_flag(database):
-    queued = enqueue(database, "evaluate")
-    running = enqueue(database, "train_aog_lstm")
-    held = queue.claim(database, "w1", lease_seconds=30, kinds=["train_aog_lstm"])
-    with database.transaction() as session:
-        assert queue.cancel(session, queued).state == "cancelled"
-        assert queue.cancel(session, running).state == "running"
-    assert queue.claim(database, "w2", lease_seconds=30) is None  # nothing left to run
-    assert queue.heartbeat(database, held, lease_seconds=30).cancel_requested
-    queue.mark_cancelled(database, held)
-    with database.transaction() as session, pytest.raises(queue.JobConflict, match="already ended"):
-        queue.cancel(session, running)
-    with database.transaction() as session, pytest.raises(queue.JobNotFound):
-        queue.cancel(session, 999)
-
-
-def test_list_jobs_filters_and_counts(database):
-    for _ in range(3):
-        enqueue(database, "evaluate", allow_parallel=True)
-    enqueue(database, "train_aog_lstm")
-    with database.transaction(readonly=True) as session:
-        jobs, total = queue.list_jobs(session, kind="evaluate", limit=2)
-        assert (len(jobs), total) == (2, 3)
-        assert jobs[0].id > jobs[1].id  # newest first
-        with pytest.raises(ValueError, match="unknown job state 'done'"):
-            queue.list_jobs(session, state="done")
-
+from app.models import Job, ModelVersion
 
 # Workers running the real jobs -----------------------------------------------------------
 
@@ -224,20 +59,10 @@ def test_a_job_without_data_fails_with_the_reason(settings, database, domain):
     assert "no annotations to train the AOG-LSTM on" in failed.error
 
 
-def _run_in_thread(worker: Worker) -> threading.Thread:
-    thread = threading.Thread(target=worker.run_forever, kwargs={"max_jobs": 1}, daemon=True)
-    thread.start()
-    return thread
-
-
-def _started_training(database: Database, job_id: int):  # type: ignore[no-untyped-def]
-    return lambda: job(database, job_id).progress.get("step", 0) >= 2
-
-
 def test_cancel_stops_a_running_training_between_epochs(settings, dataset):
     job_id = enqueue(dataset, "train_aog_lstm", {"config": {**TINY_AOG, "epochs": 5000}})
-    thread = _run_in_thread(Worker(settings, database=dataset))
-    wait_for(_started_training(dataset, job_id), 60, "training to start")
+    thread = run_in_thread(Worker(settings, database=dataset))
+    wait_for(started_training(dataset, job_id), 60, "training to start")
     with dataset.transaction() as session:
         queue.cancel(session, job_id)
     thread.join(timeout=30)
@@ -252,150 +77,13 @@ def test_cancel_stops_a_running_training_between_epochs(settings, dataset):
 def test_a_stopping_worker_hands_its_job_back_to_the_queue(settings, dataset):
     job_id = enqueue(dataset, "train_aog_lstm", {"config": {**TINY_AOG, "epochs": 5000}})
     worker = Worker(settings, database=dataset)
-    thread = _run_in_thread(worker)
-    wait_for(_started_training(dataset, job_id), 60, "training to start")
+    thread = run_in_thread(worker)
+    wait_for(started_training(dataset, job_id), 60, "training to start")
     worker.stop()
     thread.join(timeout=30)
     released = job(dataset, job_id)
     assert (released.state, released.attempts) == ("queued", 0)
     assert any("released: worker shutting down" in line for line in logs(dataset, job_id))
-
-
-# Real worker processes -------------------------------------------------------------------
-
-
-def _worker_env(settings: Settings, lease_seconds: float) -> dict[str, str]:
-    return {
-        **os.environ,
-        "AOGPLAN_DATABASE_URL": settings.database_url,
-        "AOGPLAN_DATA_DIR": str(settings.data_dir),
-        "AOGPLAN_ENVIRONMENT": "test",
-        "AOGPLAN_JOB_LEASE_SECONDS": str(lease_seconds),
-        "AOGPLAN_JOB_HEARTBEAT_SECONDS": "0.3",
-        "AOGPLAN_JOB_POLL_SECONDS": "0.1",
-        "PYTHONUNBUFFERED": "1",
-    }
-
-
-class WorkerProcess:
-    """A real `aogplan worker` subprocess whose output is collected as it comes."""
-
-    def __init__(self, settings: Settings, *args: str, lease_seconds: float = 20.0) -> None:
-        # A long lease by default: a loaded machine can starve a live worker's heartbeat for
-        # seconds, and an expired lease lets another worker run the same job a second time.
-        command = "import sys; from app.cli import main; sys.exit(main())"
-        self.process = subprocess.Popen(
-            [sys.executable, "-c", command, "worker", *args],
-            cwd=REPO,
-            env=_worker_env(settings, lease_seconds),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-        self.lines: list[str] = []
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def ready(self) -> WorkerProcess:
-        ready = wait_for(
-            lambda: (
-                any("waiting for jobs" in line for line in self.lines)
-                or self.process.poll() is not None
-            ),
-            60,
-            "the worker to start",
-        )
-        assert ready and self.process.poll() is None, self.output()
-        return self
-
-    def _read(self) -> None:
-        for line in self.process.stdout:
-            self.lines.append(line)
-
-    def output(self) -> str:
-        return "".join(self.lines)
-
-    def kill(self) -> None:
-        self.process.send_signal(signal.SIGKILL)
-        self.process.wait(timeout=10)
-
-    def wait(self, timeout: float) -> int:
-        try:
-            return self.process.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.kill()
-            raise AssertionError(f"worker did not exit in {timeout}s:\n{self.output()}") from None
-
-
-@pytest.mark.slow
-def test_a_job_survives_its_worker_being_killed(settings, dataset):
-    """SIGKILL a real `aogplan worker` mid-training: the lease expires, another worker re-runs
-    the job and it completes; the dead attempt left no model version behind."""
-    job_id = enqueue(dataset, "train_aog_lstm", {"config": {**TINY_AOG, "epochs": 40}})
-    # A short lease: the rescuer must see it expire once the worker is dead.
-    worker = WorkerProcess(settings, lease_seconds=2.0).ready()
-    try:
-        wait_for(_started_training(dataset, job_id), 60, "training to start")
-    finally:
-        worker.kill()
-    killed = job(dataset, job_id)
-    assert killed.state == "running" and killed.attempts == 1  # nobody knows it died yet
-
-    rescuer = Worker(settings.model_copy(update={"job_lease_seconds": 2.0}), database=dataset)
-    thread = _run_in_thread(rescuer)
-    thread.join(timeout=120)
-    done = job(dataset, job_id)
-    assert done.state == "succeeded", done.error
-    assert done.attempts == 2
-    assert done.worker_id == rescuer.worker_id
-    assert any("stopped renewing its lease" in line for line in logs(dataset, job_id))
-    with dataset.transaction(readonly=True) as session:
-        versions = list(session.scalars(select(ModelVersion)))
-    assert [(v.version, v.job_id) for v in versions] == [(1, job_id)]
-
-
-@pytest.mark.slow
-def test_two_worker_processes_never_run_the_same_job(settings, dataset):
-    ids = [
-        enqueue(
-            dataset,
-            "train_aog_lstm",
-            {"seed": i, "config": {**TINY_AOG, "epochs": 3}, "activate": False},
-            allow_parallel=True,
-        )
-        for i in range(4)
-    ]
-    workers = [WorkerProcess(settings, "--exit-when-idle", "--id", f"proc{i}") for i in range(2)]
-    for worker in workers:
-        assert worker.wait(timeout=180) == 0, worker.output()
-    with dataset.transaction(readonly=True) as session:
-        jobs = list(session.scalars(select(Job).where(Job.id.in_(ids))))
-        claims = list(
-            session.scalars(select(JobLog.message).where(JobLog.message.like("attempt %")))
-        )
-        versions = sorted(session.scalars(select(ModelVersion.version)))
-    assert all(j.state == "succeeded" for j in jobs), [(j.id, j.state, j.error) for j in jobs]
-    assert all(j.attempts == 1 for j in jobs)
-    assert len(claims) == len(ids)  # one claim per job, never two
-    assert {j.worker_id for j in jobs} == {"proc0", "proc1"}  # both really competed
-    assert versions == list(range(1, 5))  # registry numbering stays consistent under races
-
-
-def test_heartbeats_keep_a_long_job_alive_past_its_lease(settings, dataset):
-    """A job that runs longer than its lease is not re-queued while its worker is alive."""
-    # A beat every 0.2 s against a 4 s lease: only a worker stalled for 4 s would lose it.
-    short = settings.model_copy(update={"job_lease_seconds": 4.0, "job_heartbeat_seconds": 0.2})
-    job_id = enqueue(dataset, "train_aog_lstm", {"config": {**TINY_AOG, "epochs": 5000}})
-    thread = _run_in_thread(Worker(short, database=dataset))
-    wait_for(_started_training(dataset, job_id), 60, "training to start")
-    time.sleep(6.0)  # past the lease it was first given
-    assert queue.claim(dataset, "intruder", lease_seconds=1) is None
-    current = job(dataset, job_id)
-    assert (current.state, current.attempts) == ("running", 1)
-    assert current.lease_expires_at > dt.datetime.now(dt.UTC)
-    with dataset.transaction() as session:
-        queue.cancel(session, job_id)
-    thread.join(timeout=30)
 
 
 # The CLI ---------------------------------------------------------------------------------
