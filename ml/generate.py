@@ -3,7 +3,10 @@
 Every sample of a batch decodes together, one or-node per step: the parse states
 (task, choice prefix) are numbered up front (ml.encode.parse_states.ParseStates), so a step
 is one model step plus a table lookup of the next state; no per-sample Python until the results are
-written out. A sample's uncertainty is the mean entropy (nats) of its or-node distributions;
+written out. Where a step's scores depend on the parse state alone (our AOG-LSTM without its
+LSTM, the product's configuration), a small batch instead scores every state of its tasks at
+once and walks each parse through that table: one model call instead of one per or-node.
+A sample's uncertainty is the mean entropy (nats) of its or-node distributions;
 `generate_samples` ranks the samples by it, most uncertain first.
 
     from ml.generate import generate_samples
@@ -53,11 +56,20 @@ def entropy(probs: torch.Tensor) -> torch.Tensor:
     return -(probs * logs).sum(-1)
 
 
+# A batch whose tasks have more parse states than this, together, decodes step by step: the
+# one-pass work grows with the states, the step-by-step decoder's with the or-nodes decided.
+# Measured on the household domain (1 thread; about 44 states a sample): 1.6x faster for one
+# sample, 1.4x for 8, even at 64 (about 2,800 states), 1.1x slower at 128.
+MAX_STATES = 4096
+
+
 @torch.inference_mode()
 def predict_parses(
     model: AOGLSTM | AOGLSTMEnsemble, tasks: Sequence[str], scenes: Sequence[Scene]
 ) -> Parses:
-    """Greedy parses for one batch of (task, scene), every sample stepping together."""
+    """Greedy parses for one batch of (task, scene): every state of the tasks' parse trees
+    scored in one pass where the model allows it and the batch is small, else every sample
+    stepping together. Both give the same parses and distributions."""
     with eval_mode(model):
         batch, _ = encode_batch(model.codec, tasks, scenes)
         transitions = model.states.transitions()
@@ -65,26 +77,84 @@ def predict_parses(
         if transitions.shape[0] != n_states:
             raise RuntimeError("parse states were added after expand_all; a bug")
         ctx = model.begin(batch)
-        states = batch.states[:, 0]
-        size = len(batch)
-        active = torch.ones(size, dtype=torch.bool)
-        choices, dists, ents = [], [], []
-        max_steps = transitions.shape[0] + 1  # a parse never revisits a state
-        for _ in range(max_steps):
-            probs = model.step(ctx, states).softmax(-1)  # (B, n_b)
-            choice = probs.argmax(-1)  # (B,)
-            choices.append(torch.where(active, choice, -1))
-            dists.append(probs * active.unsqueeze(-1))
-            ents.append(entropy(probs) * active)
-            nxt = transitions[states, choice]
-            active = active & (nxt != COMPLETE)
-            if not active.any():
-                break
-            # Finished samples keep stepping on their last state (masked): cheaper than
-            # re-slicing every tensor of the decoding context each step.
-            states = torch.where(active, nxt, states)
-        choice_t = torch.stack(choices, 1)
-        return Parses(choice_t, torch.stack(dists, 1), (choice_t >= 0).sum(1), torch.stack(ents, 1))
+        per_item = [model.states.of_task(r) for r in batch.rows.tolist()]
+        if _scores_states_at_once(model) and sum(map(len, per_item)) <= MAX_STATES:
+            return _parse_in_one_pass(model, ctx, batch.states[:, 0], per_item)
+        return _parse_step_by_step(model, ctx, batch.states[:, 0], transitions)
+
+
+def _scores_states_at_once(model: AOGLSTM | AOGLSTMEnsemble) -> bool:
+    """Whether a step's scores depend on the parse state alone (no LSTM state carried from
+    the previous step), so that every state can be scored at once: a single model with the
+    base class's step and no LSTM."""
+    return isinstance(model, AOGLSTM) and type(model).step is AOGLSTM.step and not model.uses_lstm
+
+
+def _parse_step_by_step(
+    model: AOGLSTM | AOGLSTMEnsemble,
+    ctx: dict,
+    states: torch.Tensor,
+    transitions: torch.Tensor,
+) -> Parses:
+    size = states.shape[0]
+    active = torch.ones(size, dtype=torch.bool)
+    choices, dists, ents = [], [], []
+    max_steps = transitions.shape[0] + 1  # a parse never revisits a state
+    for _ in range(max_steps):
+        probs = model.step(ctx, states).softmax(-1)  # (B, n_b)
+        choice = probs.argmax(-1)  # (B,)
+        choices.append(torch.where(active, choice, -1))
+        dists.append(probs * active.unsqueeze(-1))
+        ents.append(entropy(probs) * active)
+        nxt = transitions[states, choice]
+        active = active & (nxt != COMPLETE)
+        if not active.any():
+            break
+        # Finished samples keep stepping on their last state (masked): cheaper than
+        # re-slicing every tensor of the decoding context each step.
+        states = torch.where(active, nxt, states)
+    choice_t = torch.stack(choices, 1)
+    return Parses(choice_t, torch.stack(dists, 1), (choice_t >= 0).sum(1), torch.stack(ents, 1))
+
+
+def _parse_in_one_pass(
+    model: AOGLSTM,
+    ctx: dict,
+    roots: torch.Tensor,
+    per_item: Sequence[Sequence[int]],
+) -> Parses:
+    """Score every state of each sample's task in one `_scores` call (states play the role of
+    steps), then walk each parse from its root through the scored table."""
+    size, width = len(per_item), max(map(len, per_item))
+    # (B, S): each sample's task states, padded with its root (scored, never read).
+    states = roots[:, None].repeat(1, width)
+    for b, ids in enumerate(per_item):
+        states[b, : len(ids)] = torch.tensor(ids)
+    probs = model._scores(ctx, states, None).softmax(-1)  # (B, S, n_b)
+    choice = probs.argmax(-1)  # (B, S)
+    choice_list = choice.tolist()
+    next_state = model.states.transitions().tolist()
+    # The walk: per sample, the flat (b * S + position) of each state its parse passes.
+    picked: list[list[int]] = []
+    for b, (ids, root) in enumerate(zip(per_item, roots.tolist(), strict=True)):
+        position = {state: i for i, state in enumerate(ids)}
+        state, path = root, []
+        while state != COMPLETE:
+            i = position[state]
+            path.append(b * width + i)
+            state = next_state[state][choice_list[b][i]]
+        picked.append(path)
+    steps = max(map(len, picked))
+    flat = torch.tensor([path + [0] * (steps - len(path)) for path in picked])  # (B, T)
+    active = torch.tensor([[t < len(path) for t in range(steps)] for path in picked])
+    rows = probs.view(size * width, -1)[flat]  # (B, T, n_b)
+    choices = torch.where(active, choice.view(-1)[flat], -1)
+    return Parses(
+        choices,
+        rows * active.unsqueeze(-1),
+        active.sum(1),
+        entropy(rows) * active,
+    )
 
 
 def generate_samples(

@@ -9,6 +9,7 @@ import pytest
 import torch
 from aog_helpers import household_split, tiny_domain, tiny_scene
 
+from ml import generate
 from ml.encode.parses import encode_batch
 from ml.generate import entropy, generate_samples, predict_parses
 from ml.household import load_household
@@ -97,6 +98,34 @@ def test_step_by_step_decoding_matches_teacher_forcing_on_its_own_choices(kind, 
         assert torch.allclose(
             probs[batch.mask], parses.distributions[:, :width][batch.mask], atol=1e-5
         )
+
+
+@pytest.mark.parametrize("batch", [1, 5, 64])
+def test_scoring_every_parse_state_at_once_gives_the_step_decoders_parses(
+    trained, batch, monkeypatch
+):
+    """Our AOG-LSTM without the LSTM scores a state from the state alone, so small batches
+    score every state of their tasks in one pass and walk the table: the same choices,
+    distributions and entropies (to float rounding) as deciding one or-node a step."""
+    domain, model = trained
+    samples = household_split(2, 8) + household_split(2, 9, seen=False)
+    tasks = [domain.task_names[i % len(domain.task_names)] for i in range(len(samples))]
+    scenes = [s.scene for s in samples]
+    assert generate._scores_states_at_once(model)
+    lengths = []
+    for start in range(0, len(tasks), batch):
+        part = tasks[start : start + batch], scenes[start : start + batch]
+        at_once = predict_parses(model, *part)
+        with monkeypatch.context() as patched:
+            patched.setattr(generate, "MAX_STATES", -1)
+            stepped = predict_parses(model, *part)
+        assert torch.equal(at_once.choices, stepped.choices)
+        assert torch.equal(at_once.lengths, stepped.lengths)
+        # The same arithmetic over more rows: equal up to float rounding.
+        assert torch.allclose(at_once.distributions, stepped.distributions, rtol=0, atol=1e-6)
+        assert torch.allclose(at_once.entropy, stepped.entropy, rtol=0, atol=1e-6)
+        lengths += at_once.lengths.tolist()
+    assert len(set(tasks)) == len(domain.tasks) and max(lengths) >= 4 and min(lengths) >= 1
 
 
 def test_bad_arguments_are_refused(trained, tmp_path):

@@ -41,6 +41,7 @@ class ParseStates:
         self._next: dict[tuple[int, int], int] = {}
         self._tensors: dict[str, torch.Tensor] | None = None
         self._transitions: torch.Tensor | None = None
+        self._by_task: dict[int, list[int]] | None = None
 
     def __len__(self) -> int:
         return len(self._keys)
@@ -62,6 +63,7 @@ class ParseStates:
         self._ids[key] = len(self._keys)
         self._keys.append(key)
         self._tensors = None
+        self._by_task = None
         return self._ids[key]
 
     def _describe(self, row: int, aog: AOG, prefix: tuple[int, ...], walk) -> dict:
@@ -123,6 +125,15 @@ class ParseStates:
     def sequence(self, task_row: int, choices: Sequence[int]) -> list[int]:
         """The states a complete choice list passes through, one per or-node decision."""
         return [self.state(task_row, choices[:k]) for k in range(len(choices))]
+
+    def of_task(self, task_row: int) -> list[int]:
+        """The ids of the task's states numbered so far, its root first."""
+        if self._by_task is None:
+            by_task: dict[int, list[int]] = {}
+            for state, (row, _) in enumerate(self._keys):
+                by_task.setdefault(row, []).append(state)
+            self._by_task = by_task
+        return self._by_task.get(int(task_row), [])
 
     def tensors(self) -> dict[str, torch.Tensor]:
         if self._tensors is None:
