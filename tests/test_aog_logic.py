@@ -1,0 +1,31 @@
+"""Soft logic over the AOG (ml/models/aog_logic.py): planning runs it as TorchScript, training
+eagerly; both must give the same log-odds, to the bit."""
+
+from __future__ import annotations
+
+import torch
+
+from ml.household import load_household
+from ml.models import build_model
+from ml.models.aog_logic import aggregate_feasibility
+from ml.models.config import AOGLSTMConfig
+
+
+def test_planning_and_training_compute_the_same_feasibility() -> None:
+    domain = load_household()
+    model = build_model("aog_lstm_ours", AOGLSTMConfig(hidden=32, feature_hidden=32), domain)
+    buffers = dict(model.named_buffers())
+    n_rows, n_leaves = buffers["leaf_node"].shape
+    generator = torch.Generator().manual_seed(0)
+    for rows in (torch.tensor([3]), torch.arange(n_rows).repeat(4)):
+        logit = 4 * torch.randn(len(rows), n_leaves, generator=generator)
+        trained = aggregate_feasibility(model.tables, buffers, rows, logit.requires_grad_())
+        with torch.inference_mode():
+            planned = aggregate_feasibility(model.tables, buffers, rows, logit.detach())
+        assert trained.requires_grad and not planned.requires_grad
+        assert torch.equal(trained.detach(), planned)
+        # Leaves that surely hold make every subtree surely feasible; the FALSE column never.
+        with torch.inference_mode():
+            sure = aggregate_feasibility(model.tables, buffers, rows, torch.full_like(logit, 30))
+        roots = sure[:, 0]
+        assert (roots > 5).all() and (sure[:, -1] < -5).all()
