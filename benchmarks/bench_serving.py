@@ -29,7 +29,6 @@ repeats of requests/s, p50 and p99, server CPU per request (from /proc), the tar
 from __future__ import annotations
 
 import argparse
-import asyncio
 import json
 import os
 import shutil
@@ -56,12 +55,12 @@ from common import (
     ten_object_bodies,
     write_json,
 )
+from load_tools import run_httpx, run_wrk
+from serving_report import report, summarize, summary
 
-HERE = Path(__file__).resolve().parent
 MAX_CLIENTS = 256
 MAX_SECONDS = 60
 MAX_REPEATS = 10
-MAX_REQUESTS = 500_000  # per run, httpx client only (wrk is bounded by time)
 # mode -> (server, method, path, whether the request carries the API key)
 MODES = {
     "healthz": ("production", "GET", "/healthz", False),
@@ -74,17 +73,6 @@ MODES = {
 DEFAULT_MODES = "healthz,validate_demo,validate,plan_demo,plan"
 N_BODIES = 256
 BATCH_ITEMS = 1000
-
-# The targets, all on the production path (a key on every request).
-TARGETS = {
-    "validate_key_vs_demo": 0.9,  # POST /plan/validate at the most clients, key vs none
-    "validate_vs_healthz": 0.4,  # the same with a key vs GET /healthz
-    "plan_vs_validate": 0.6,  # POST /plan vs POST /plan/validate, both with a key
-    "p99_ms_8": 15.0,  # POST /plan at 8 clients
-    "cpu_ms_alone": 2.5,  # server CPU of one POST /plan at a time (1 client)
-    "batch_plans_per_s": 10000.0,  # POST /plan/batch with 1,000 scenes
-    "batched_vs_naive": 5.0,  # micro-batching vs one forward per request (naive mode)
-}
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -162,97 +150,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
-# -- load generators ---------------------------------------------------------------------
-
-
-def run_wrk(
-    url: str, method: str, path: str, key: str, bodies: Path, clients: int, seconds: float
-) -> dict:
-    command = [
-        "wrk",
-        "-t1",  # one client thread: on a 2-core machine every other core serves
-        f"-c{clients}",
-        f"-d{max(1, round(seconds))}s",
-        "--timeout",
-        "30s",
-        "-s",
-        str(HERE / "plan_load.lua"),
-        url,
-        "--",
-        path,
-        key or "-",
-        str(bodies),
-        method,
-    ]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=seconds + 60)
-    line = next((x for x in done.stdout.splitlines() if x.startswith("WRK_JSON ")), None)
-    if done.returncode != 0 or line is None:
-        raise SystemExit(f"wrk failed ({done.returncode}): {done.stdout[-2000:]}{done.stderr}")
-    raw = json.loads(line.removeprefix("WRK_JSON "))
-    errors = sum(raw[k] for k in ("connect", "read", "write", "status", "timeout"))
-    seconds_run = raw["duration_us"] / 1e6
-    return {
-        "requests": raw["requests"],
-        "errors": errors,
-        "rps": raw["requests"] / seconds_run,
-        "p50_ms": raw["p50_us"] / 1000,
-        "p90_ms": raw["p90_us"] / 1000,
-        "p99_ms": raw["p99_us"] / 1000,
-        "max_ms": raw["max_us"] / 1000,
-    }
-
-
-def run_httpx(
-    url: str, method: str, path: str, key: str, bodies: list[dict], clients: int, seconds: float
-) -> dict:
-    import httpx
-    import numpy as np
-
-    latencies: list[float] = []
-    errors = 0
-    encoded = [json.dumps(b).encode() for b in bodies]
-    headers = {"Content-Type": "application/json"}
-    if key:
-        headers["Authorization"] = f"Bearer {key}"
-
-    async def client(http: httpx.AsyncClient, offset: int, until: float) -> None:
-        nonlocal errors
-        i = offset
-        while time.perf_counter() < until and len(latencies) < MAX_REQUESTS:
-            i = (i + 1) % len(encoded)
-            started = time.perf_counter()
-            try:
-                if method == "GET":
-                    response = await http.get(path)
-                else:
-                    response = await http.post(path, content=encoded[i], headers=headers)
-                ok = response.status_code == 200
-            except httpx.HTTPError:
-                ok = False
-            latencies.append(time.perf_counter() - started)
-            errors += not ok
-
-    async def main() -> float:
-        limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
-        async with httpx.AsyncClient(base_url=url, limits=limits, timeout=30) as http:
-            started = time.perf_counter()
-            until = started + seconds
-            await asyncio.gather(*(client(http, k * 17, until) for k in range(clients)))
-            return time.perf_counter() - started
-
-    elapsed = asyncio.run(main())
-    ms = np.asarray(latencies) * 1000
-    return {
-        "requests": len(latencies),
-        "errors": errors,
-        "rps": len(latencies) / elapsed,
-        "p50_ms": float(np.percentile(ms, 50)),
-        "p90_ms": float(np.percentile(ms, 90)),
-        "p99_ms": float(np.percentile(ms, 99)),
-        "max_ms": float(ms.max()),
-    }
-
-
 # -- checks ------------------------------------------------------------------------------
 
 
@@ -289,18 +186,6 @@ def run_batch(server: Server, key: str, bodies: list[dict], items: int) -> dict:
 
 
 # -- the run -----------------------------------------------------------------------------
-
-
-def summarize(runs: list[dict]) -> dict:
-    return {
-        "rps": median([r["rps"] for r in runs]),
-        "p50_ms": median([r["p50_ms"] for r in runs]),
-        "p99_ms": median([r["p99_ms"] for r in runs]),
-        "cpu_ms_per_request": median([r["cpu_ms_per_request"] for r in runs]),
-        "errors": sum(r["errors"] for r in runs),
-        "requests": sum(r["requests"] for r in runs),
-        "runs": runs,
-    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -386,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
                 server.stop()
     results["load_average_end"] = load_average()
     results["wall_seconds"] = round(time.perf_counter() - started, 1)
-    results["summary"] = _summary(results, args.client_counts)
+    results["summary"] = summary(results, args.client_counts)
     print(report(results))
     write_json(args.json, results)
     errors = sum(v["errors"] for v in results["runs"].values())
@@ -489,107 +374,6 @@ def _profile(
     for frame, own, inclusive in top:
         print(f"  {inclusive * 100:5.1f}% incl {own * 100:5.1f}% own  {frame}")
     return {"file": str(args.profile), "clients": clients, "run": run, "top": top}
-
-
-def _summary(results: dict, client_counts: list[int]) -> dict:
-    runs = results["runs"]
-    top = max(client_counts)
-    out: dict[str, Any] = {"clients_max": top}
-
-    def paired(a: str, b: str) -> float | None:
-        # Ratios per repeat (the two ran back to back), then the median.
-        if a not in runs or b not in runs:
-            return None
-        pairs = zip(runs[a]["runs"], runs[b]["runs"], strict=True)
-        return median([x["rps"] / y["rps"] for x, y in pairs])
-
-    ratios = {
-        "validate_key_vs_demo": paired(f"validate@{top}", f"validate_demo@{top}"),
-        "validate_vs_healthz": paired(f"validate@{top}", f"healthz@{top}"),
-        "plan_vs_validate": paired(f"plan@{top}", f"validate@{top}"),
-        "plan_demo_vs_validate_demo": paired(f"plan_demo@{top}", f"validate_demo@{top}"),
-        "batched_vs_naive": paired(f"plan@{top}", f"naive@{top}"),
-    }
-    out.update({name: value for name, value in ratios.items() if value is not None})
-    if "plan@8" in runs:
-        out["p99_ms_8"] = runs["plan@8"]["p99_ms"]
-    if "plan@1" in runs:
-        out["cpu_ms_alone"] = runs["plan@1"]["cpu_ms_per_request"]
-    out["batch_plans_per_s"] = results["plan_batch"]["plans_per_s"]
-    out["rss_mib"] = max(m["rss_mib"] for m in results["memory_end"].values())
-    return out
-
-
-NAMES = {
-    "healthz": "GET /healthz",
-    "validate_demo": "POST /plan/validate, no key (demo)",
-    "validate": "POST /plan/validate, key (production)",
-    "plan_demo": "POST /plan, no key (demo)",
-    "plan": "POST /plan, key (production)",
-    "naive": "POST /plan, key, one forward per request",
-}
-
-
-def report(results: dict) -> str:
-    """The results as the markdown of docs/benchmarks.md."""
-    runs, summary = results["runs"], results["summary"]
-    lines = [
-        f"machine: {results['machine']['nproc']} cores ({results['machine']['cpu']}), "
-        f"load average at start {results['machine']['load_average']}, "
-        f"at end {results['load_average_end']}; load tool {results['tool']}; "
-        f"models: {results['models']['source']}; seed {results['seed']}",
-        "",
-        "| endpoint | clients | requests/s | p50 ms | p99 ms | server CPU ms/request | errors |",
-        "|---|---:|---:|---:|---:|---:|---:|",
-    ]
-    order = list(NAMES)
-    for key in sorted(runs, key=lambda k: (int(k.split("@")[1]), order.index(k.split("@")[0]))):
-        name, clients = key.split("@")
-        r = runs[key]
-        lines.append(
-            f"| {NAMES[name]} | {clients} | {r['rps']:.0f} | {r['p50_ms']:.1f} | "
-            f"{r['p99_ms']:.1f} | {r['cpu_ms_per_request']:.2f} | {r['errors']} |"
-        )
-    batch = results["plan_batch"]
-    lines += [
-        "",
-        f"POST /plan/batch, {batch['items']} scenes, key: {batch['plans_per_s']:.0f} plans/s, "
-        f"server CPU {batch['cpu_ms_per_plan']:.3f} ms/plan (median of {len(batch['runs'])})",
-        "",
-        "| target | measured | met |",
-        "|---|---:|:---:|",
-    ]
-    top = summary["clients_max"]
-    rows = [
-        ("validate_key_vs_demo", f"POST /plan/validate@{top} with a key vs without", ">=", "x"),
-        ("validate_vs_healthz", f"POST /plan/validate@{top} with a key vs GET /healthz", ">=", "x"),
-        ("plan_vs_validate", f"POST /plan@{top} vs POST /plan/validate@{top} (keys)", ">=", "x"),
-        ("p99_ms_8", "p99 of POST /plan at 8 clients (key), ms", "<=", ""),
-        ("cpu_ms_alone", "server CPU of one POST /plan alone (key), ms", "<=", ""),
-        ("batch_plans_per_s", f"POST /plan/batch of {batch['items']}, plans/s", ">=", ""),
-        ("batched_vs_naive", f"POST /plan@{top} micro-batched vs naive", ">=", "x"),
-    ]
-    for name, text, op, unit in rows:
-        if name not in summary:
-            continue
-        value, target = summary[name], TARGETS[name]
-        met = value >= target if op == ">=" else value <= target
-        shown = f"{value:.2f}{unit}" if unit or value < 100 else f"{value:.0f}"
-        lines.append(f"| {text} {op} {target:g}{unit} | {shown} | {'yes' if met else 'no'} |")
-    if "plan_demo_vs_validate_demo" in summary:
-        lines.append(
-            f"\n- without a key (demo): POST /plan@{top} vs POST /plan/validate@{top}: "
-            f"{summary['plan_demo_vs_validate_demo']:.2f}x"
-        )
-    for stage in ("memory_idle", "memory_warm", "memory_end"):
-        mem = results[stage]
-        lines.append(
-            f"- RSS {stage.removeprefix('memory_')}: "
-            + ", ".join(
-                f"{n} {m['rss_mib']:.0f} MiB (peak {m['peak_rss_mib']:.0f})" for n, m in mem.items()
-            )
-        )
-    return "\n".join(lines)
 
 
 if __name__ == "__main__":

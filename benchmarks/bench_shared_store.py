@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bench_serving import _models, run_httpx
+from bench_serving import _models
 from common import (
     Server,
     benchmark_data,
@@ -39,6 +39,7 @@ from common import (
     ten_object_bodies,
     write_json,
 )
+from load_tools import run_httpx
 
 MAX_SECONDS = 60.0
 MAX_CLIENTS = 64
