@@ -53,6 +53,7 @@ class Planner:
         # No scene cache: a service plans a new scene with every request, hashing each one
         # costs a third of encoding it in a batch, and a hit saves little (ml/encode/scenes.py).
         self.scene_encoder = SceneEncoder(domain.vocabulary, cache_size=0)
+        self._walked: dict[tuple[str, tuple[int, ...]], tuple[list[AtomicAction], list[int]]] = {}
 
     @classmethod
     def for_model(cls, domain: Any, model: Any) -> Planner:
@@ -144,6 +145,19 @@ class Planner:
             steps.append(self._aog_step_probs(task, sample.choices, sample.distributions))
         return self._results([t for t, _ in items], steps)
 
+    def _leaves_reached(
+        self, task: str, choices: tuple[int, ...]
+    ) -> tuple[list[AtomicAction], list[int]]:
+        """The parse's plan and, per or-node decision k, how many leaves precede it. A task
+        has a few hundred parses at most, so each is walked once per planner."""
+        key = (task, choices)
+        found = self._walked.get(key)
+        if found is None:
+            aog = self.domain.tasks[task].aog
+            reached = [len(aog.walk(list(choices[:k])).plan) for k in range(len(choices))]
+            found = self._walked[key] = (aog.plan(list(choices)), reached)
+        return found
+
     def _aog_step_probs(
         self,
         task: str,
@@ -152,10 +166,7 @@ class Planner:
     ) -> list[tuple[AtomicAction, float]]:
         """Each leaf's p: the product of the branch probabilities chosen since the previous
         leaf (1 for a leaf the graph forces)."""
-        aog = self.domain.tasks[task].aog
-        plan = aog.plan(list(choices))
-        # reached[k] = how many leaves precede the (k+1)-th or-node decision.
-        reached = [len(aog.walk(list(choices[:k])).plan) for k in range(len(choices))]
+        plan, reached = self._leaves_reached(task, tuple(choices))
         probs = [1.0] * len(plan)
         for k, (c, dist) in enumerate(zip(choices, distributions, strict=True)):
             leaf = reached[k]

@@ -80,8 +80,10 @@ class AOGLSTM(nn.Module):
         self.tables = self.codec.tables
         self.n_tasks = domain.n_tasks
         self.max_branches = self.tables.max_branches
-        for name, value in self.tables.tensors().items():
+        tables = self.tables.tensors()
+        for name, value in tables.items():
             self.register_buffer(name, value, persistent=False)
+        self.table_names = tuple(tables)  # the graph tables' buffers, by name
         self.dropout = nn.Dropout(config.architecture.dropout)
         if self.uses_lstm:
             self.encoder = ImageTaskEncoder(self.codec.scenes.image_dim, domain.n_tasks, config)

@@ -74,7 +74,7 @@ class AOGLSTMOurs(AOGLSTM):
             self.leaf_preceding[rows],
             self.leaf_context[rows],
         )  # (B, L)
-        buffers = dict(self.named_buffers())
+        buffers = {name: getattr(self, name) for name in self.table_names}
         ctx["feasibility"] = aggregate_feasibility(self.tables, buffers, rows, logit)
         ctx["object_state"] = state
         return ctx
