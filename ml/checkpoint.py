@@ -111,14 +111,28 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     return payload
 
 
+# The sequence models' fields that change what a trained model computes, at the values that
+# files written before the field existed were trained with.
+_ACTION_LSTM_BEFORE = {"distance_scale": 1.0, "absent_distance": 0.0, "scene_boxes": True}
+
+
 def _migrate(payload: dict[str, Any]) -> None:
     """Files saved before the kinds named the architecture say it in config["variant"]
-    (paper or ours) beside a family-wide kind: read them as the kind it names now."""
+    (paper or ours) beside a family-wide kind: read them as the kind it names now. A
+    sequence model's file without a field of `_ACTION_LSTM_BEFORE` gets its old value."""
     config = payload.get("config")
     if isinstance(config, dict) and "variant" in config and isinstance(payload.get("kind"), str):
         variant = config.pop("variant")
         with contextlib.suppress(ValueError):  # an unknown pair is refused below by kind
             payload["kind"] = legacy_kind(payload["kind"], variant)
+    kind = payload.get("kind")
+    if not isinstance(config, dict) or kind not in KINDS or KINDS[kind].family != "action_lstm":
+        return
+    part = config.get("architecture")
+    part = part if isinstance(part, dict) else config
+    for name, value in _ACTION_LSTM_BEFORE.items():
+        if name not in part and name not in config:
+            part[name] = value
 
 
 def load_checkpoint(path: str | os.PathLike, domain: Any = None) -> Any:

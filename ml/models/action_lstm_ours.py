@@ -2,7 +2,10 @@
 for the LSTM to find alone, all of it generic:
 
 - every object as a token of its own (its scene row, its distances to the agent and to every
-  other object, which token it is), encoded and pooled into h0;
+  other object, which token it is), encoded and pooled into h0; the rows that the tokens,
+  the candidate scorer and feasibility read hold an object's state (present + attributes)
+  but not its box (`scene_boxes`): where it is reaches them as distances only, so that
+  other box sizes and layouts do not move their inputs;
 - as LSTM input, besides the one-hots, the previous step's object's distances to every token;
 - a candidate scorer: every atomic action that occurs in some AOG (and stop) is scored at
   every step from its action and object embeddings, its object's scene row, an attention
@@ -12,8 +15,9 @@ for the LSTM to find alone, all of it generic:
   graph context: the object of the leaf before it in the task's AOG (what a pour_into(cup)
   pours from), read off the prefix automaton; and how much farther the candidate's object
   is than the nearest object among the other allowed candidates (alternatives compete, as
-  two water sources do). Its score joins the two heads' logits into one distribution over
-  atomic actions;
+  two water sources do). Those distances are scaled up (`distance_scale`, the AOG-LSTM's
+  10) and an absent object's are far (`absent_distance`), as our AOG-LSTM reads them.
+  Its score joins the two heads' logits into one distribution over atomic actions;
 - feasibility from the AOG's own logic: every leaf of the task's graph gets a "can be done"
   logit from its action, its object's scene row and the previous leaf's object's row;
   and-nodes need all children, or-nodes any (ml.models.aog_logic); the best non-fail branch
@@ -60,6 +64,8 @@ class ActionLSTMOurs(ActionLSTM):
             raise ValueError(f"{self.kind} needs object tokens: spec.object_dim is 0")
         if domain is None:
             raise ValueError(f"{self.kind} needs the domain (its task graphs)")
+        # The rows' columns past the state (present + attribute one-hots): box and centre.
+        self.state_dim = 1 + sum(len(v) for _, v in domain.vocabulary.feature_groups)
         self.objects = ObjectTokens(config, spec)
         self.encoder = SceneTaskEncoder(config, spec, 2 * config.architecture.object_hidden)
         # Each step also reads the previous object's distances to every token (the start
@@ -77,6 +83,8 @@ class ActionLSTMOurs(ActionLSTM):
 
     def _context(self, features: dict[str, torch.Tensor]) -> dict[str, Any]:
         """h0 and what the inputs and the candidate scorer read per sample."""
+        if not self.config.architecture.scene_boxes:
+            features = self._without_boxes(features)
         tokens, pooled = self.objects(features)
         return {
             "h0": self.encoder(features, pooled),
@@ -84,6 +92,19 @@ class ActionLSTMOurs(ActionLSTM):
             "rows": features["rows"],
             "prepared": self.candidates.prepare(tokens, features),
             "feasible": self.feasibility(features),  # (batch,) log-odds
+        }
+
+    def _without_boxes(self, features: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """The features with every box and centre column of the object rows at 0: boxes
+        change with the objects' sizes and positions with the layout, while the decisions
+        turn on distances (given apart) and states. (f^I keeps them: h0 is the paper's.)"""
+        s, row_dim = self.state_dim, self.spec.row_dim
+        keep = torch.ones(features["objects"].shape[-1])
+        keep[s:row_dim] = 0.0
+        return {
+            **features,
+            "rows": features["rows"] * keep[:row_dim],
+            "objects": features["objects"] * keep,
         }
 
     def _inputs(

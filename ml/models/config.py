@@ -280,6 +280,15 @@ class ActionLSTMArchitecture(Config):
     object_hidden: int = 32  # ours: object token size
     embed_dim: int = 16  # ours: action and object embeddings of the candidate scorer
     scorer_hidden: int = 32  # ours: the candidate scorer's MLP
+    # ours: the candidate scorer reads distances times this (the AOG-LSTM's scale), and an
+    # absent object's at this distance (farther than any two points; 0: at 0, as the scene
+    # tensors have it). Checkpoints written without these fields read 1 and 0.
+    distance_scale: float = 10.0
+    absent_distance: float = 2.0
+    # ours: the object tokens, candidate scorer and feasibility read each object's box and
+    # centre; False: its state only (present + attributes), so that where an object is
+    # matters through distances alone, as in our AOG-LSTM (files without it read True)
+    scene_boxes: bool = False
     dropout: float = 0.1  # ours: chosen on a dev set (extra_train seed 1); the paper: 0
 
     def problems(self) -> list[str]:
@@ -287,6 +296,8 @@ class ActionLSTMArchitecture(Config):
         sizes = ("hidden", "feature_hidden", "object_hidden", "embed_dim", "scorer_hidden")
         self._check(problems, sizes, integer=True, minimum=1)
         self._check(problems, ("dropout",), minimum=0, below=1)
+        self._check(problems, ("distance_scale",), above=0)
+        self._check(problems, ("absent_distance",), minimum=0)
         return problems
 
 

@@ -79,6 +79,8 @@ class CandidateScorer(nn.Module):
         self.register_buffer("cand_object", torch.tensor(objects), persistent=False)
         self.register_buffer("cand_table", torch.tensor(table), persistent=False)
         self.n_actions = spec.n_actions
+        self.distance_scale = config.architecture.distance_scale
+        self.absent_distance = config.architecture.absent_distance
         e, d, att = (
             config.architecture.embed_dim,
             config.architecture.scorer_hidden,
@@ -103,6 +105,19 @@ class CandidateScorer(nn.Module):
         self.margin = nn.Linear(spec.n_actions, d, bias=False)
         self.out = nn.Sequential(nn.ReLU(), nn.Linear(d, d), nn.ReLU(), nn.Linear(d, 1))
 
+    def geometry(self, features: dict[str, Any]) -> torch.Tensor:
+        """(batch, K, K) the distances the scorer reads: scaled up, since decisions turn on a
+        few hundredths of the image and a small first layer only resolves them at a larger
+        scale; an absent object far away rather than at distance 0 (where the scene tensors
+        put it), unless absent_distance is 0. The agent (the last token) is always there."""
+        distances = features["distances"]
+        if self.absent_distance > 0:
+            present = features["rows"][..., 0] > 0  # each row's present flag
+            present = torch.cat([present[:, :-1], present.new_ones(present.shape[0], 1)], 1)
+            both = present[:, :, None] & present[:, None, :]
+            distances = torch.where(both, distances, distances.new_tensor(self.absent_distance))
+        return distances * self.distance_scale if self.distance_scale != 1 else distances
+
     def prepare(self, tokens: torch.Tensor, features: dict[str, torch.Tensor]) -> Any:
         batch = tokens.shape[0]
         emb = torch.cat([self.action_emb(self.cand_action), self.object_emb(self.cand_object)], -1)
@@ -112,7 +127,7 @@ class CandidateScorer(nn.Module):
         weights = weights.masked_fill(~features["object_mask"][:, None, :], NEG).softmax(-1)
         read = torch.einsum("bjk,bka->bja", weights, v)  # (batch, J, att)
         rows = features["rows"][:, self.cand_object]  # (batch, J, row_dim)
-        dist = features["distances"][:, self.cand_object]  # (batch, J, K); column K-1 = agent
+        dist = self.geometry(features)[:, self.cand_object]  # (batch, J, K); column K-1 = agent
         static = self.static(
             torch.cat([emb.expand(batch, *emb.shape), rows, dist[..., -1:], read], dim=-1)
         )  # (batch, J, d)
@@ -147,7 +162,7 @@ class CandidateScorer(nn.Module):
         index = last_object[:, :, None, :].expand(batch, steps, n_cand, self.n_actions)
         rel = dist[:, None].expand(batch, steps, n_cand, n_cols).gather(3, index)
         # The graph context's object: its row and its distances to where the plan has been.
-        distances = features["distances"]  # (batch, K, K)
+        distances = self.geometry(features)  # (batch, K, K)
         flat = graph_context.reshape(batch, steps * n_cand)
         ctx_dist = distances.gather(1, flat[..., None].expand(*flat.shape, n_cols))
         ctx_dist = ctx_dist.view(batch, steps, n_cand, n_cols).gather(3, index)
