@@ -11,6 +11,7 @@ from action_helpers import MODEL_CASES, domain, splits, tiny_config
 
 from ml.checkpoint import CheckpointError, load_checkpoint, read_checkpoint, save_checkpoint
 from ml.domain.domain import Domain
+from ml.models import build_model
 from ml.models.config import AOGLSTMConfig
 from ml.planner import Planner
 from ml.train.action_lstm import train_action_lstm
@@ -116,3 +117,31 @@ def test_bad_files_get_clear_errors(tmp_path: Path) -> None:
     torch.save({"format": 99}, tmp_path / "future.pt")
     with pytest.raises(CheckpointError, match="format 1"):
         load_checkpoint(tmp_path / "future.pt", domain())
+
+
+def test_a_file_written_before_the_geometry_fields_plans_as_it_was_trained(
+    tmp_path: Path,
+) -> None:
+    # A model trained with the old reading (raw distances, absent objects at 0, boxes in the
+    # rows), saved, then stripped of the fields as older files are: it must load with that
+    # reading, not today's defaults, and plan exactly as before.
+    data = splits()
+    old = dict(distance_scale=1.0, absent_distance=0.0, scene_boxes=True)
+    config = tiny_config(epochs=1, **old)
+    model = train_action_lstm(
+        domain(), data["train"][:40], [], data["val"][:8], config, seed=0, kind="action_lstm_ours"
+    ).model
+    path = tmp_path / "old.pt"
+    save_checkpoint(path, model, domain=domain())
+    payload = torch.load(path, weights_only=True)
+    for name in old:
+        del payload["config"]["architecture"][name]
+    torch.save(payload, path)
+    loaded = load_checkpoint(path, domain())
+    assert {name: getattr(loaded.config.architecture, name) for name in old} == old
+    assert _plans(loaded, "constrained") == _plans(model, "constrained")
+    # The same weights read with today's defaults plan otherwise: the fields matter.
+    today = build_model("action_lstm_ours", tiny_config(epochs=1), domain(), spec=model.spec)
+    today.load_state_dict(model.state_dict())
+    today.eval()
+    assert _plans(today, "constrained") != _plans(model, "constrained")
