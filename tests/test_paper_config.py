@@ -148,3 +148,19 @@ def test_the_paper_aog_lstm_regularises_its_scene_path_only_while_training():
 def test_a_negative_scene_path_regulariser_is_refused(field):
     with pytest.raises(ValueError, match=f"AOGLSTMTraining.{field}=-0.1: must be >= 0"):
         AOGLSTMConfig.paper(**{field: -0.1})
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--set", "epochs"], "--set 'epochs': expected FIELD=VALUE"),
+        (["--set", "colour=red"], "unknown fields colour"),
+        (["--set", "image_noise=-1"], "AOGLSTMTraining.image_noise=-1: must be >= 0"),
+    ],
+)
+def test_the_aog_lstm_screen_refuses_a_bad_field_before_training(argv, message, capsys):  # type: ignore[no-untyped-def]
+    from ml.household.benchmark import aog_screen
+
+    with pytest.raises(SystemExit):
+        aog_screen.main(argv)
+    assert message in capsys.readouterr().err

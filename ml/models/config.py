@@ -245,11 +245,14 @@ class AOGLSTMConfig(ModelConfig):
     At the per-or-node mean, lr 0.1 moves the paper's model too little: after 60 epochs its
     training loss was still 0.58 (train or-node accuracy 67%, gradient norms 0.1-0.2), so its
     outputs stayed near uniform. At eq. 2's per-sample sum it fits the annotations (100% by
-    epoch ~110 of 150), and memorises them: f^I's coordinates tell the 215 scenes apart. Two
-    regularisers of the scene path W_fI (the paper's architecture and inputs unchanged) make
-    that costlier: an L2 penalty of 1e-2 on W_fI and Gaussian noise of std 0.1 on f^I while
-    training. On a dev set they lift EmptyCup from 81% to 88% and still fit the annotations
-    (99%). docs/benchmark.md has the evidence."""
+    epoch ~110 of 150), and memorises them: f^I tells the 215 scenes apart, and the decisions
+    its features cannot teach (distances, water sources) are learnt by scene, through the
+    same shared state that reads the one bit EmptyCup needs. Two regularisers of the scene
+    path (the paper's architecture and inputs unchanged) make that costlier: an L2 penalty
+    of 1e-2 on W_fI and Gaussian noise of std 0.3 on f^I while training. At std 0.1 val
+    EmptyCup was 92-93% (two seeds); at 0.3, 97-99% (100% on val at the chosen epoch of a
+    250-epoch run), while memorising slows: the epoch val chooses fits ~84% of the
+    annotations (96% by the end of 250 epochs). docs/benchmark.md has the evidence."""
 
     architecture_class = AOGLSTMArchitecture
     training_class = AOGLSTMTraining
@@ -266,7 +269,7 @@ class AOGLSTMConfig(ModelConfig):
         loss_per="sample",
         select_on="or_node",
         image_decay=1e-2,
-        image_noise=0.1,
+        image_noise=0.3,
     )
 
 
