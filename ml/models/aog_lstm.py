@@ -58,9 +58,9 @@ class ImageTaskEncoder(nn.Module):
 
     def forward(self, image: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
         if self.training and self.noise > 0:
-            # Gaussian noise on f^I while training. Over f^I's ~300 inputs, std 0.3 is as large
-            # as a scene's whole 0/1 pattern: a poor key to memorise a scene by; one bit (the
-            # cup's content) read through one weight stays readable.
+            # Gaussian noise on f^I while training. Over f^I's ~300 inputs, std 0.3 outweighs a
+            # scene's whole f^I: a poor key to memorise a scene by; one bit (the cup's content)
+            # read through one weight stays readable.
             image = image + self.noise * torch.randn_like(image)
         f_it = torch.cat([F.relu(self.image(image)), F.relu(self.task(task))], dim=-1)
         return self.h0(self.dropout(f_it))  # (B, hidden)
