@@ -2,7 +2,7 @@
 each server's CPU per plan, in alternating rounds, on the same bodies and the same models.
 
     .venv/bin/python benchmarks/bench_checkouts.py --baseline DIR --checkpoints MODELS
-        [--rounds 3] [--singles 100] [--seed 0] [--json OUT.json]
+        [--rounds 3] [--singles 100] [--decoder constrained] [--seed 0] [--json OUT.json]
 
 `--baseline DIR` is another checkout of the repository (e.g. `git worktree add DIR COMMIT`,
 or `git archive COMMIT | tar -x -C DIR`); this checkout is the other side. Each side migrates
@@ -62,6 +62,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--seed", type=int, default=0, help="data and bodies")
     parser.add_argument("--rounds", type=int, default=3, help="alternating rounds (<= 10)")
     parser.add_argument("--singles", type=int, default=100, help="POST /plan per round (<= 256)")
+    parser.add_argument(
+        "--decoder",
+        choices=("constrained", "aog", "auto", "greedy"),
+        default="constrained",
+        help="what every POST /plan body asks for (as bench_serving.py --decoder)",
+    )
     parser.add_argument("--json", type=Path, help="write the results here")
     args = parser.parse_args(argv)
     if not (args.baseline / "app" / "main.py").is_file():
@@ -123,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         "benchmark": "bench_checkouts",
         "command": " ".join([Path(sys.executable).name, *sys.argv]),
         "seed": args.seed,
+        "decoder": args.decoder,
         "machine": machine(),
         "sides": {name: str(path) for name, path in sides.items()},
         "rounds": [],
@@ -131,6 +138,8 @@ def main(argv: list[str] | None = None) -> int:
         data_dir = benchmark_data(args.seed, args.data, scratch)
         pool = read_splits(data_dir, domain, ("pool",))["pool"]
         bodies = ten_object_bodies(domain, pool, 256, args.seed)
+        for body in bodies:
+            body["decoder"] = args.decoder
         requests = [bodies[i % len(bodies)] for i in range(BATCH_ITEMS)]
         keys, servers = {}, {}
         env = {"AOGPLAN_PLAN_BATCHING": "true", "AOGPLAN_PLAN_REQUIRES_KEY": "true"}
