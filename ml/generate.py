@@ -86,8 +86,9 @@ def predict_parses(
 def _scores_states_at_once(model: AOGLSTM | AOGLSTMEnsemble) -> bool:
     """Whether a step's scores depend on the parse state alone (no LSTM state carried from
     the previous step), so that every state can be scored at once: a single model with the
-    base class's step and no LSTM."""
-    return isinstance(model, AOGLSTM) and type(model).step is AOGLSTM.step and not model.uses_lstm
+    base class's step (not overridden, on the class or the object) and no LSTM."""
+    step = getattr(model.step, "__func__", None)
+    return isinstance(model, AOGLSTM) and step is AOGLSTM.step and not model.uses_lstm
 
 
 def _parse_step_by_step(
