@@ -252,7 +252,9 @@ class AOGLSTMConfig(ModelConfig):
     of 1e-2 on W_fI and Gaussian noise of std 0.3 on f^I while training. At std 0.1 val
     EmptyCup was 92-93% (two seeds); at 0.3, 97-99% (100% on val at the chosen epoch of a
     250-epoch run), while memorising slows: the epoch val chooses fits ~84% of the
-    annotations (96% by the end of 250 epochs). docs/benchmark.md has the evidence."""
+    annotations (96% by the end of 250 epochs), and in one downstream run its less confident
+    labels taught the Action-LSTM 8 unseen-task plans of 75 where 0.1's taught 13.
+    docs/benchmark.md has the evidence."""
 
     architecture_class = AOGLSTMArchitecture
     training_class = AOGLSTMTraining
