@@ -58,9 +58,8 @@ class ImageTaskEncoder(nn.Module):
 
     def forward(self, image: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
         if self.training and self.noise > 0:
-            # Gaussian noise on f^I while training. Over f^I's ~300 inputs, std 0.3 outweighs a
-            # scene's whole f^I: a poor key to memorise a scene by; one bit (the cup's content)
-            # read through one weight stays readable.
+            # Gaussian noise on f^I while training: no exact coordinate to memorise a scene by;
+            # the 0/1 attribute bits stay readable.
             image = image + self.noise * torch.randn_like(image)
         f_it = torch.cat([F.relu(self.image(image)), F.relu(self.task(task))], dim=-1)
         return self.h0(self.dropout(f_it))  # (B, hidden)

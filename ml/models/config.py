@@ -249,11 +249,11 @@ class AOGLSTMConfig(ModelConfig):
     its features cannot teach (distances, water sources) are learnt by scene, through the
     same shared state that reads the one bit EmptyCup needs. Two regularisers of the scene
     path (the paper's architecture and inputs unchanged) make that costlier: an L2 penalty
-    of 1e-2 on W_fI and Gaussian noise of std 0.3 on f^I while training. At std 0.1 val
-    EmptyCup was 92-93% (two seeds); at 0.3, 97-99% (100% on val at the chosen epoch of a
-    250-epoch run), while memorising slows: the epoch val chooses fits ~84% of the
-    annotations (96% by the end of 250 epochs), and in one downstream run its less confident
-    labels taught the Action-LSTM 8 unseen-task plans of 75 where 0.1's taught 13.
+    of 1e-2 on W_fI and Gaussian noise of std 0.1 on f^I while training: on a dev set EmptyCup
+    goes from 81% to 88%, and the annotations are still fitted (99%). Std 0.3 reads EmptyCup
+    better on val (97-99%) but slows the fit (the epoch val chooses fits ~84%), and its less
+    confident labels taught the Action-LSTM fewer unseen-task plans (w/ AOG over w/o AOG
+    +5.3 points in two runs, against +12.0 at 0.1): 0.1 keeps the paper's central claim.
     docs/benchmark.md has the evidence."""
 
     architecture_class = AOGLSTMArchitecture
@@ -271,7 +271,7 @@ class AOGLSTMConfig(ModelConfig):
         loss_per="sample",
         select_on="or_node",
         image_decay=1e-2,
-        image_noise=0.3,
+        image_noise=0.1,
     )
 
 
