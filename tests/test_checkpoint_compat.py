@@ -42,5 +42,10 @@ def test_a_checkpoint_with_a_variant_loads_as_its_kind_and_plans_as_before(
     planner = Planner.for_model(domain, model)
     for decoder in decoders:
         results = planner.plan_batch([(r.task, r.scene) for r in rows], decoder=decoder)
-        got = [[[str(a), round(p, 6)] for a, p in r.steps] for r in results]
-        assert got == EXPECTED["plans"][f"{name}/{decoder}"], decoder
+        expected = EXPECTED["plans"][f"{name}/{decoder}"]
+        assert [[str(a) for a, _ in r.steps] for r in results] == [
+            [a for a, _ in plan] for plan in expected
+        ], decoder
+        # Probabilities to float32 rounding: kernels differ in the last bits between CPUs.
+        got = [[p for _, p in r.steps] for r in results]
+        assert got == [pytest.approx([p for _, p in plan], abs=2e-6) for plan in expected], decoder

@@ -23,7 +23,8 @@ KINDS = ["action_lstm_ours", "action_lstm", "rnn_ours"]
 def model(request):  # type: ignore[no-untyped-def]
     kind = request.param
     data = splits()
-    config = tiny_config(epochs=4)
+    # Enough epochs that every kind plans past an early stop (checked below).
+    config = tiny_config(epochs=8)
     return train_action_lstm(
         domain(), data["train"][:80], [], data["val"][:10], config, seed=0, kind=kind
     ).model.eval()
