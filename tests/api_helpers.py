@@ -129,14 +129,17 @@ def register_model(
     return version.version
 
 
-def wait_until(condition: Any, timeout: float = 10.0, interval: float = 0.02) -> Any:
+def wait_until(
+    condition: Any, timeout: float = 10.0, interval: float = 0.02, what: str = "the condition"
+) -> Any:
+    """Poll `condition` until it returns something truthy (returned), or fail after `timeout`."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         value = condition()
         if value:
             return value
         time.sleep(interval)
-    raise AssertionError(f"condition not met within {timeout}s")
+    raise AssertionError(f"timed out after {timeout}s waiting for {what}")
 
 
 @contextlib.asynccontextmanager

@@ -7,8 +7,9 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
+
+from api_helpers import wait_until
 
 from app.config import Settings
 from app.db import Database
@@ -37,13 +38,7 @@ def logs(database: Database, job_id: int) -> list[str]:
 
 
 def wait_for(predicate, timeout: float, what: str, interval: float = 0.05):  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(interval)
-    raise AssertionError(f"timed out after {timeout}s waiting for {what}")
+    return wait_until(predicate, timeout, interval, what=what)
 
 
 def run_in_thread(worker: Worker) -> threading.Thread:
