@@ -33,6 +33,10 @@ MAX_EXAMPLES = 10
 _SPEC_APP = create_app(make_settings(Path(tempfile.mkdtemp(prefix="aogplan-spec-"))))
 schema = schemathesis.openapi.from_dict(_SPEC_APP.openapi())
 ADMIN_PATHS = ("/api/users", "/api/keys", "/api/domain", "/api/deletions")
+# Documented: an invalid item of a batch gets its own 422 in `results`, an invalid row or
+# element of an import file its own entry in `rejected`, and the request still answers 200
+# (tests/test_api_plan.py, test_import_export.py and test_import_hardening.py check them).
+PER_ITEM_ERRORS = ("/plan/batch", "/api/import/jsonl", "/api/import/coco")
 CHECKS = [
     st_checks.not_a_server_error,
     st_checks.status_code_conformance,
@@ -87,8 +91,6 @@ def test_the_api_keeps_its_own_contract_for_a_signed_in_person(case, server) -> 
 def _check(case, base: str, headers: dict[str, str]) -> None:  # type: ignore[no-untyped-def]
     response = case.call(base_url=base, headers=headers, timeout=30)
     checks = CHECKS
-    if case.path == "/plan/batch":
-        # Documented: an invalid item gets its own 422 in `results`, the batch still answers
-        # 200 (tests/test_api_plan.py checks those per-item errors).
+    if case.path in PER_ITEM_ERRORS:
         checks = [c for c in CHECKS if c is not st_checks.negative_data_rejection]
     case.validate_response(response, checks=checks, headers=headers)
