@@ -8,7 +8,7 @@ learning curve; prints the report and writes DIR/bench.json, DIR/report.md and t
 The full run takes about 20 minutes on 2 cores (docs/benchmark.md is one); --quick runs the
 same code on a small schedule in about two minutes (a smoke test: indicative numbers);
 --paper-schedule trains the paper's configuration on the paper's own epoch counts (300 epochs,
-tau += 0.2 every K = 100; no learning curve): about 1 h 45 min on an idle 2-core box.
+tau += 0.2 every K = 100; no learning curve): about 2 hours on 2 cores.
 
 `aogplan bench loop [--quick] [--seeds 0,1] [--k 50,100] [--rankings random,priority]`: the
 teaching loop instead (ml/household/benchmark/loop.py): rankings of the review queue, a

@@ -76,7 +76,7 @@ def paper_only(base: Schedule, **paper: Any) -> Schedule:
 # K = 100 epochs, 300 epochs for the Action-LSTMs (ActionLSTMConfig.paper()) so that tau
 # reaches 0.8; the paper gives no epoch count for the AOG-LSTM, which gets the same 300. Ours
 # keeps FULL's schedule; no learning curve (five more pipelines at these epochs). The paper
-# configuration alone: about 1 h on an idle 2-core box (estimated from FULL's stage times).
+# configuration alone: 2 h 2 min on the shared 2-core box (docs/benchmark.md).
 PAPER = paper_only(
     FULL,
     aog_epochs=300,
