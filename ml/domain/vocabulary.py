@@ -62,6 +62,12 @@ class Vocabulary:
         return tuple((k, tuple(v)) for k, v in groups.items())
 
     @cached_property
+    def state_dim(self) -> int:
+        """The leading columns of an object's scene row that are its state: the present flag
+        and every attribute one-hot (its box and centre follow)."""
+        return 1 + sum(len(v) for _, v in self.feature_groups)
+
+    @cached_property
     def action_tokens(self) -> tuple[str, ...]:
         """What a model predicts as the primitive action: the actions plus task_fail."""
         return self.actions + (TASK_FAIL,)

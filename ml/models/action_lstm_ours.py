@@ -64,8 +64,11 @@ class ActionLSTMOurs(ActionLSTM):
             raise ValueError(f"{self.kind} needs object tokens: spec.object_dim is 0")
         if domain is None:
             raise ValueError(f"{self.kind} needs the domain (its task graphs)")
-        # The rows' columns past the state (present + attribute one-hots): box and centre.
-        self.state_dim = 1 + sum(len(v) for _, v in domain.vocabulary.feature_groups)
+        # 1 over an object's state (present + attribute one-hots) and past its row, 0 over the
+        # row's box and centre: what `scene_boxes: false` keeps of each object's features.
+        keep = torch.ones(spec.object_dim)
+        keep[domain.vocabulary.state_dim : spec.row_dim] = 0.0
+        self.register_buffer("state_columns", keep, persistent=False)
         self.objects = ObjectTokens(config, spec)
         self.encoder = SceneTaskEncoder(config, spec, 2 * config.architecture.object_hidden)
         # Each step also reads the previous object's distances to every token (the start
@@ -98,12 +101,10 @@ class ActionLSTMOurs(ActionLSTM):
         """The features with every box and centre column of the object rows at 0: boxes
         change with the objects' sizes and positions with the layout, while the decisions
         turn on distances (given apart) and states. (f^I keeps them: h0 is the paper's.)"""
-        s, row_dim = self.state_dim, self.spec.row_dim
-        keep = torch.ones(features["objects"].shape[-1])
-        keep[s:row_dim] = 0.0
+        keep = self.state_columns
         return {
             **features,
-            "rows": features["rows"] * keep[:row_dim],
+            "rows": features["rows"] * keep[: self.spec.row_dim],
             "objects": features["objects"] * keep,
         }
 

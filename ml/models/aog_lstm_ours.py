@@ -49,7 +49,7 @@ class AOGLSTMOurs(AOGLSTM):
     def _make_scorer(self, config: AOGLSTMConfig, domain: Domain) -> None:
         # The object rows' present flag and attribute one-hots (not the boxes: where an object
         # is matters through distances only).
-        self.state_dim = 1 + sum(len(v) for _, v in domain.vocabulary.feature_groups)
+        self.state_dim = domain.vocabulary.state_dim
         classes = set(domain.vocabulary.class_names)
         is_class = torch.tensor(
             [o in classes for o in domain.vocabulary.object_tokens], dtype=torch.float32
