@@ -9,6 +9,12 @@ While one batch runs (in a worker thread, so the event loop keeps accepting requ
 one fills up, so under load batches grow by themselves and a lone request waits at most
 `max_wait_ms`, usually not at all.
 
+A request that finds nothing to share a pass with (no other request pending, the forward
+thread idle) plans on the event loop itself (`inline_lone`): handing one plan to the thread
+and back costs about a tenth of an "aog" plan's CPU, and the loop would only wait for it.
+Requests that arrive together still batch: a request yields to the loop once before it
+decides, so that the others read in the same poll reach `submit()` too.
+
 `enabled=False` is the naive mode (one forward pass per request, still off the event loop),
 kept selectable so that the serving benchmark can compare the two (docs/benchmarks.md).
 
@@ -71,6 +77,7 @@ class MicroBatcher:
         max_wait_ms: float = 5.0,
         enabled: bool = True,
         bulk_batch_size: int | None = None,
+        inline_lone: bool = True,
     ) -> None:
         if max_batch_size < 1:
             raise ValueError(f"max_batch_size must be >= 1, got {max_batch_size}")
@@ -85,7 +92,10 @@ class MicroBatcher:
             raise ValueError(f"bulk_batch_size must be >= 1, got {bulk_batch_size}")
         self.max_wait = max_wait_ms / 1000.0
         self.enabled = enabled
+        self.inline_lone = inline_lone
         self.stats = BatchStats()
+        self._submitting = 0  # submit() calls not yet answered
+        self._running = 0  # passes handed to the forward thread and not yet done
         # One thread: torch already spreads one forward pass over the cores, and two passes at
         # once would only fight for them.
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="plan-forward")
@@ -129,9 +139,34 @@ class MicroBatcher:
             return result[0]
         if self._queue is None:
             raise RuntimeError("MicroBatcher.start() was not called")
-        future = loop.create_future()
-        await self._queue.put(_Pending(key, payload, future, time.perf_counter()))
-        return await future
+        self._submitting += 1
+        try:
+            if self.inline_lone:
+                await asyncio.sleep(0)  # the requests read in the same poll get here first
+                if self._submitting == 1 and self._running == 0 and self._queue.empty():
+                    return self._run_inline(key, payload)
+            future = loop.create_future()
+            await self._queue.put(_Pending(key, payload, future, time.perf_counter()))
+            return await future
+        finally:
+            self._submitting -= 1
+
+    def _run_inline(self, key: Hashable, payload: Any) -> Any:
+        # Requests that arrive while the loop plans are read after it; this pass saw one.
+        self._recent.append(1)
+        try:
+            return self._run(key, [payload])[0]
+        except Exception:
+            log.exception("plan batch of 1 failed")
+            raise
+
+    async def _in_thread(self, key: Hashable, payloads: list[Any]) -> list[Any]:
+        loop = asyncio.get_running_loop()
+        self._running += 1
+        try:
+            return await loop.run_in_executor(self._executor, self._run, key, payloads)
+        finally:
+            self._running -= 1
 
     async def submit_many(self, key: Hashable, payloads: Sequence[Any]) -> list[Any]:
         """Results for a list the caller already holds (POST /plan/batch): batches of
@@ -139,11 +174,10 @@ class MicroBatcher:
 
         They bypass the queue (no wait is needed to fill them) but share the forward thread.
         """
-        loop = asyncio.get_running_loop()
         results: list[Any] = []
         for start in range(0, len(payloads), self.bulk_batch_size):
             chunk = list(payloads[start : start + self.bulk_batch_size])
-            results.extend(await loop.run_in_executor(self._executor, self._run, key, chunk))
+            results.extend(await self._in_thread(key, chunk))
         return results
 
     def _run(self, key: Hashable, payloads: list[Any]) -> list[Any]:
@@ -156,7 +190,6 @@ class MicroBatcher:
     async def _collect(self) -> None:
         assert self._queue is not None
         queue = self._queue
-        loop = asyncio.get_running_loop()
         while True:
             first = await queue.get()
             batch = [first]
@@ -189,9 +222,7 @@ class MicroBatcher:
                 groups.setdefault(pending.key, []).append(pending)
             for key, group in groups.items():
                 try:
-                    results = await loop.run_in_executor(
-                        self._executor, self._run, key, [p.payload for p in group]
-                    )
+                    results = await self._in_thread(key, [p.payload for p in group])
                 except Exception as exc:  # noqa: BLE001 - handed to every waiting request
                     log.exception("plan batch of %d failed", len(group))
                     for pending in group:

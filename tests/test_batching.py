@@ -87,6 +87,48 @@ def test_a_lone_request_goes_at_once_instead_of_waiting_the_max_wait() -> None:
     assert len(recorder.calls) == 20  # alone, each request is its own batch
 
 
+def test_a_lone_request_plans_on_the_event_loop_and_a_crowd_in_the_forward_thread() -> None:
+    recorder = Recorder()
+
+    async def main() -> None:
+        batcher = MicroBatcher(recorder, max_batch_size=64, max_wait_ms=5)
+        await batcher.start()
+        try:
+            assert await batcher.submit("k", 1) == 10
+            assert recorder.threads == {threading.current_thread().name}
+            recorder.threads.clear()
+            # Eight at once: shared passes, off the loop.
+            assert await asyncio.gather(*(batcher.submit("k", i) for i in range(8))) == [
+                i * 10 for i in range(8)
+            ]
+            assert recorder.threads and all(t.startswith("plan-forward") for t in recorder.threads)
+            assert sum(len(p) for _, p in recorder.calls[1:]) == 8 and len(recorder.calls) <= 3
+        finally:
+            await batcher.stop()
+
+    run(main())
+
+
+def test_a_lone_request_waits_for_a_forward_pass_already_running() -> None:
+    # While the forward thread plans a bulk list, a lone request joins the thread's line
+    # instead of planning beside it on the loop.
+    recorder = Recorder(cost=0.05)
+
+    async def main() -> None:
+        batcher = MicroBatcher(recorder, max_batch_size=4, max_wait_ms=5)
+        await batcher.start()
+        try:
+            bulk = asyncio.ensure_future(batcher.submit_many("k", list(range(8))))
+            await asyncio.sleep(0.01)  # the first chunk is running
+            assert await batcher.submit("k", 100) == 1000
+            await bulk
+        finally:
+            await batcher.stop()
+
+    run(main())
+    assert all(t.startswith("plan-forward") for t in recorder.threads), recorder.threads
+
+
 def test_different_keys_go_to_separate_calls() -> None:
     recorder = Recorder()
 
@@ -201,6 +243,31 @@ def test_32_concurrent_plan_requests_share_a_few_forward_passes(served_settings)
     assert len(plans) == 1  # the same request gets the same plan, batched or not
     assert items == 32
     assert calls <= 8, f"{calls} forward passes for 32 concurrent requests"
+
+
+def test_a_lone_plan_request_planned_on_the_loop_answers_as_the_forward_thread_does(
+    served_settings,
+) -> None:
+    from api_helpers import PLAN_BODY, api_key, serving
+
+    from app.main import create_app
+
+    app = create_app(served_settings)
+    headers = api_key(served_settings, "plan")
+
+    async def main() -> list[bytes]:
+        async with serving(app) as client:
+            batcher = app.state.planner.batcher
+            answers = []
+            for inline in (True, False, True):
+                batcher.inline_lone = inline
+                response = await client.post("/plan", json=PLAN_BODY, headers=headers)
+                assert response.status_code == 200, response.text
+                answers.append(response.content)
+            return answers
+
+    inline, threaded, again = run(main())
+    assert inline == threaded == again
 
 
 def test_naive_mode_runs_one_forward_pass_per_plan_request(served_settings) -> None:
