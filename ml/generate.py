@@ -77,9 +77,10 @@ def predict_parses(
         if transitions.shape[0] != n_states:
             raise RuntimeError("parse states were added after expand_all; a bug")
         ctx = model.begin(batch)
-        per_item = [model.states.of_task(r) for r in batch.rows.tolist()]
+        task_rows = batch.rows.tolist()
+        per_item = [model.states.of_task(r) for r in task_rows]
         if _scores_states_at_once(model) and sum(map(len, per_item)) <= MAX_STATES:
-            return _parse_in_one_pass(model, ctx, batch.states[:, 0], per_item)
+            return _parse_in_one_pass(model, ctx, batch.states[:, 0], per_item, task_rows)
         return _parse_step_by_step(model, ctx, batch.states[:, 0], transitions)
 
 
@@ -123,22 +124,26 @@ def _parse_in_one_pass(
     ctx: dict,
     roots: torch.Tensor,
     per_item: Sequence[Sequence[int]],
+    task_rows: Sequence[int],
 ) -> Parses:
     """Score every state of each sample's task in one `_scores` call (states play the role of
     steps), then walk each parse from its root through the scored table."""
     size, width = len(per_item), max(map(len, per_item))
     # (B, S): each sample's task states, padded with its root (scored, never read).
-    states = roots[:, None].repeat(1, width)
-    for b, ids in enumerate(per_item):
-        states[b, : len(ids)] = torch.tensor(ids)
+    indexed = [model.states.task_index(row) for row in task_rows]
+    if size == 1:
+        states = indexed[0][0][None]
+    else:
+        states = roots[:, None].repeat(1, width)
+        for b, (ids, _) in enumerate(indexed):
+            states[b, : len(ids)] = ids
     probs = model._scores(ctx, states, None).softmax(-1)  # (B, S, n_b)
     choice = probs.argmax(-1)  # (B, S)
     choice_list = choice.tolist()
-    next_state = model.states.transitions().tolist()
+    next_state = model.states.transition_rows()
     # The walk: per sample, the flat (b * S + position) of each state its parse passes.
     picked: list[list[int]] = []
-    for b, (ids, root) in enumerate(zip(per_item, roots.tolist(), strict=True)):
-        position = {state: i for i, state in enumerate(ids)}
+    for b, ((_, position), root) in enumerate(zip(indexed, roots.tolist(), strict=True)):
         state, path = root, []
         while state != COMPLETE:
             i = position[state]

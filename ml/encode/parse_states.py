@@ -42,6 +42,8 @@ class ParseStates:
         self._tensors: dict[str, torch.Tensor] | None = None
         self._transitions: torch.Tensor | None = None
         self._by_task: dict[int, list[int]] | None = None
+        self._task_index: dict[int, tuple[torch.Tensor, dict[int, int]]] = {}
+        self._transition_rows: tuple[torch.Tensor, list[list[int]]] | None = None
 
     def __len__(self) -> int:
         return len(self._keys)
@@ -135,6 +137,17 @@ class ParseStates:
             self._by_task = by_task
         return self._by_task.get(int(task_row), [])
 
+    def task_index(self, task_row: int) -> tuple[torch.Tensor, dict[int, int]]:
+        """`of_task` as a tensor, and each state's position in it; built once per task (a
+        planner asks for them with every request)."""
+        found = self._task_index.get(task_row)
+        if found is None:
+            ids = self.of_task(task_row)
+            with torch.inference_mode(False):  # kept for calls with gradients on too
+                found = (torch.tensor(ids), {state: i for i, state in enumerate(ids)})
+            self._task_index[task_row] = found
+        return found
+
     def tensors(self) -> dict[str, torch.Tensor]:
         if self._tensors is None:
             keys = self._rows[0].keys() if self._rows else ()
@@ -180,6 +193,14 @@ class ParseStates:
                 table[s, b] = target
             self._transitions = table
         return self._transitions
+
+    def transition_rows(self) -> list[list[int]]:
+        """`transitions()` as Python lists, for walks that read one entry at a time; converted
+        once per table, not once per walk."""
+        table = self.transitions()
+        if self._transition_rows is None or self._transition_rows[0] is not table:
+            self._transition_rows = (table, table.tolist())
+        return self._transition_rows[1]
 
     def advance(self, states: torch.Tensor, choices: torch.Tensor) -> torch.Tensor:
         """Next states for (B,) states and their chosen branches; COMPLETE where done."""

@@ -164,17 +164,18 @@ def task_one_hot(indices: torch.Tensor, n_tasks: int) -> torch.Tensor:
 
 
 def branch_distances(
-    scenes: SceneTensors, first_object: torch.Tensor, last_object: torch.Tensor
+    distances: torch.Tensor, first_object: torch.Tensor, last_object: torch.Tensor
 ) -> torch.Tensor:
     """Distance from each branch's first-leaf object to where the plan so far has been.
 
-    first_object: (B, n_b) object tokens (n = the agent column); last_object: (B, n_a)
-    per primitive action the object of its most recent leaf (or the agent column).
+    distances: (B, n + 1, n + 1) a batch's `SceneTensors.distances`; first_object: (B, n_b)
+    object tokens (n = the agent column); last_object: (B, n_a) per primitive action the
+    object of its most recent leaf (or the agent column).
     Returns (B, n_b, n_a + 1): one distance per action slot, then to the agent's start.
     """
     batch, n_b = first_object.shape
-    n_cols = scenes.distances.shape[-1]
+    n_cols = distances.shape[-1]
     agent = torch.full((batch, 1), n_cols - 1, dtype=last_object.dtype)
     targets = torch.cat([last_object, agent], dim=1)  # (B, n_a + 1)
-    rows = scenes.distances.gather(1, first_object.unsqueeze(-1).expand(batch, n_b, n_cols))
+    rows = distances.gather(1, first_object.unsqueeze(-1).expand(batch, n_b, n_cols))
     return rows.gather(2, targets.unsqueeze(1).expand(batch, n_b, targets.shape[1]))

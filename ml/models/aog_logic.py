@@ -7,13 +7,10 @@ feasibility logits into per-node ones with `aggregate_feasibility`.
 
 from __future__ import annotations
 
-import functools
-import warnings
-from collections.abc import Callable
-
 import torch
 
 from ml.encode.graphs import GraphTables
+from ml.models.scripting import planning_version
 
 
 def _log1mexp(x: torch.Tensor) -> torch.Tensor:
@@ -43,8 +40,7 @@ def aggregate_feasibility(
     args = (rows, buffers["leaf_node"], buffers["leaf_mask"], levels, leaf_logit)
     # Planning calls this once per request on tiny tensors, where the cost is the ~200
     # operations' dispatch from Python; training, once per batch of many samples.
-    soft_logic = _soft_logic if torch.is_grad_enabled() else _scripted_soft_logic()
-    return soft_logic(*args, tables.n_nodes + 2, floor)
+    return planning_version(_soft_logic)(*args, tables.n_nodes + 2, floor)
 
 
 def _soft_logic(
@@ -81,16 +77,3 @@ def _soft_logic(
         log_p = log_p.scatter(1, nodes, new_p)
         log_q = log_q.scatter(1, nodes, new_q)
     return log_p - log_q
-
-
-@functools.cache
-def _scripted_soft_logic() -> Callable[..., torch.Tensor]:
-    """`_soft_logic` as TorchScript: the same kernels in the same order (the same bits), run
-    from C++ (2.3x faster for one sample). TorchScript is deprecated; where it is gone, the
-    function runs as it is."""
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", DeprecationWarning)
-            return torch.jit.script(_soft_logic)
-    except Exception:  # noqa: BLE001 - any failure to script leaves the eager function
-        return _soft_logic

@@ -34,8 +34,9 @@ from ml.encode.parses import AOGBatch
 from ml.encode.scenes import SceneTensors, branch_distances
 from ml.models.aog_logic import aggregate_feasibility
 from ml.models.aog_lstm import AOGLSTM, NEG_INF
-from ml.models.aog_scores import BranchScorer, LeafFeasibility
+from ml.models.aog_scores import BranchScorer, LeafFeasibility, branch_kinds
 from ml.models.config import AOGLSTMConfig
+from ml.models.scripting import planning_version
 
 DISTANCE_SCALE = 10.0
 ABSENT_DISTANCE = 2.0  # farther than any two points of the image
@@ -84,43 +85,26 @@ class AOGLSTMOurs(AOGLSTM):
     ) -> torch.Tensor:
         """Branch logits (B, T, n_b) for states (B, T) and LSTM outputs h (B, T, hidden)."""
         table = self.states.tensors()
-        valid = self._valid(states)  # (B, T, n_b)
-        batch, steps = states.shape
-        n_b, s = self.max_branches, self.state_dim
-        nodes = table["branch_node"][states].view(batch, -1)  # (B, T * n_b)
-        feasible = ctx["feasibility"].gather(1, nodes).view(batch, steps, n_b, 1)
-        # As log-odds and as a log-probability: the latter saturates at 0 for what can surely
-        # be done, so that two feasible alternatives can be compared on the rest (distance)
-        # rather than on how sure the model is of each.
-        feasible = torch.cat([feasible.clamp(-15, 15), F.logsigmoid(feasible).clamp(min=-15)], -1)
-        feasible = feasible / 5  # to the scale of the other inputs
         scenes: SceneTensors = ctx["scenes"]
-        first_object = table["first_object"][states]  # (B, T, n_b)
-        last_object = table["last_object"][states]  # (B, T, n_a)
-        dist = branch_distances(
-            _repeat_scenes(scenes, steps), first_object.flatten(0, 1), last_object.flatten(0, 1)
-        ).view(batch, steps, n_b, -1)  # (B, T, n_b, n_a + 1)
-        # Decisions turn on differences of a few hundredths of the image: scale distances up
-        # so that a linear score reaches a confident margin with weights of moderate size.
-        # An absent object is far away, not at distance 0 (the scene tensors' convention).
-        present = scenes.present.gather(
-            1, first_object.flatten(1).clamp(max=scenes.present.shape[1] - 1)
+        feasible, dist, x, kind, valid = planning_version(branch_inputs)(
+            ctx["feasibility"],
+            ctx["object_state"],
+            scenes.distances,
+            scenes.present,
+            states,
+            table["branch_node"],
+            table["first_object"],
+            table["last_object"],
+            table["last_leaf_object"],
+            table["branch_kind"],
+            table["first_action"],
+            table["n_branches"],
+            self.max_branches,
+            self.scorer.n_a,
         )
-        dist = torch.where(present.view(batch, steps, n_b, 1), dist, ABSENT_DISTANCE)
-        dist = dist * DISTANCE_SCALE
-        # The state of what the branch is about: its first leaf's object, or, where that is
-        # no scene object (pour_away(water)), the object the plan touched last.
-        state = ctx["object_state"]  # (B, n + 1, s)
-        first_state = state.gather(1, first_object.view(batch, -1, 1).expand(-1, -1, s))
-        first_state = first_state.view(batch, steps, n_b, s)
-        previous = table["last_leaf_object"][states]  # (B, T)
-        prev_state = state.gather(1, previous.unsqueeze(-1).expand(-1, -1, s))  # (B, T, s)
-        in_scene = first_state[..., :1] > 0  # the present flag
-        x = torch.where(in_scene, first_state, prev_state.unsqueeze(2))  # (B, T, n_b, s)
-        kind = self.scorer.kinds(table["branch_kind"][states], table["first_action"][states])
         hidden = None
         if h is not None:
-            hidden = self.dropout(h).unsqueeze(2).expand(-1, -1, n_b, -1)
+            hidden = self.dropout(h).unsqueeze(2).expand(-1, -1, self.max_branches, -1)
         logits = self.scorer(feasible, dist, x, kind, hidden)  # (B, T, n_b)
         return logits.masked_fill(~valid, NEG_INF)
 
@@ -136,9 +120,60 @@ class AOGLSTMOurs(AOGLSTM):
         )
 
 
-def _repeat_scenes(scenes: SceneTensors, steps: int) -> SceneTensors:
-    """Each scene repeated for its T steps, batch-major: (B * T, ...) views where possible."""
-    if steps == 1:
-        return scenes
-    distances = scenes.distances.unsqueeze(1).expand(-1, steps, -1, -1).flatten(0, 1)
-    return SceneTensors(scenes.image, scenes.objects, scenes.present, scenes.positions, distances)
+def branch_inputs(
+    feasibility: torch.Tensor,
+    object_state: torch.Tensor,
+    distances: torch.Tensor,
+    present: torch.Tensor,
+    states: torch.Tensor,
+    branch_node: torch.Tensor,
+    first_object_of: torch.Tensor,
+    last_object_of: torch.Tensor,
+    last_leaf_object_of: torch.Tensor,
+    branch_kind: torch.Tensor,
+    first_action: torch.Tensor,
+    n_branches: torch.Tensor,
+    n_b: int,
+    n_a: int,
+    absent_distance: float = ABSENT_DISTANCE,
+    distance_scale: float = DISTANCE_SCALE,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """What the branch scorer reads at the or-nodes of parse states (B, T): feasibility
+    (B, T, n_b, 2), distances (B, T, n_b, n_a + 1), the subject's state (B, T, n_b, s), the
+    kind (B, T, n_b), and which branch slots the or-nodes have (B, T, n_b).
+
+    The tables (branch_node ... n_branches) are the parse states' (`ParseStates.tensors()`),
+    indexed by state; a function of tensors, so that planning can run it as TorchScript."""
+    batch, steps = states.shape
+    s = object_state.shape[-1]
+    valid = torch.arange(n_b) < n_branches[states].unsqueeze(-1)  # (B, T, n_b)
+    nodes = branch_node[states].view(batch, -1)  # (B, T * n_b)
+    feasible = feasibility.gather(1, nodes).view(batch, steps, n_b, 1)
+    # As log-odds and as a log-probability: the latter saturates at 0 for what can surely
+    # be done, so that two feasible alternatives can be compared on the rest (distance)
+    # rather than on how sure the model is of each.
+    feasible = torch.cat([feasible.clamp(-15, 15), F.logsigmoid(feasible).clamp(min=-15)], -1)
+    feasible = feasible / 5  # to the scale of the other inputs
+    first_object = first_object_of[states]  # (B, T, n_b)
+    last_object = last_object_of[states]  # (B, T, n_a)
+    # Each scene repeated for its T steps, batch-major: (B * T, n + 1, n + 1).
+    repeated = distances.unsqueeze(1).expand(-1, steps, -1, -1).flatten(0, 1)
+    dist = branch_distances(repeated, first_object.flatten(0, 1), last_object.flatten(0, 1)).view(
+        batch, steps, n_b, -1
+    )  # (B, T, n_b, n_a + 1)
+    # Decisions turn on differences of a few hundredths of the image: scale distances up
+    # so that a linear score reaches a confident margin with weights of moderate size.
+    # An absent object is far away, not at distance 0 (the scene tensors' convention).
+    seen = present.gather(1, first_object.flatten(1).clamp(max=present.shape[1] - 1))
+    dist = torch.where(seen.view(batch, steps, n_b, 1), dist, absent_distance)
+    dist = dist * distance_scale
+    # The state of what the branch is about: its first leaf's object, or, where that is
+    # no scene object (pour_away(water)), the object the plan touched last.
+    first_state = object_state.gather(1, first_object.view(batch, -1, 1).expand(-1, -1, s))
+    first_state = first_state.view(batch, steps, n_b, s)
+    previous = last_leaf_object_of[states]  # (B, T)
+    prev_state = object_state.gather(1, previous.unsqueeze(-1).expand(-1, -1, s))  # (B, T, s)
+    in_scene = first_state[..., :1] > 0  # the present flag
+    x = torch.where(in_scene, first_state, prev_state.unsqueeze(2))  # (B, T, n_b, s)
+    kind = branch_kinds(branch_kind[states], first_action[states], n_a)
+    return feasible, dist, x, kind, valid

@@ -15,6 +15,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ml.encode.graphs import GraphTables
+from ml.models.scripting import planning_version
 
 if TYPE_CHECKING:
     from ml.models.config import AOGLSTMConfig
@@ -68,31 +69,70 @@ class LeafFeasibility(nn.Module):
         preceding: torch.Tensor,
         context: torch.Tensor,
     ) -> torch.Tensor:
-        # object_state: (B, n + 1, s) with a zero row for "no object"; leaves: (B, L);
-        # preceding: (B, L, n_a * n_o); context: (B, L, n_o) objects involved before the leaf
-        s = object_state.shape[-1]
-        a = leaf_action.clamp(max=self.n_a - 1)  # padding leaves are masked downstream
-        o = leaf_object.clamp(max=self.n_o - 1)
-        pair = a * self.n_o + o
-        own = object_state.gather(1, leaf_object.unsqueeze(-1).expand(-1, -1, s))  # (B, L, s)
-        weights = self.pair(pair) + self.action(a)  # (B, L, s)
-        logit = (weights * own).sum(-1) + self.bias(pair).squeeze(-1)  # (B, L)
-        logit = logit + (self.preceding(pair) * preceding).sum(-1)
-        states = object_state[:, None, : self.n_o]  # (B, 1, n_o, s)
-        relation = self.context.weight.view(-1, self.n_o, s)[pair]  # (B, L, n_o, s)
-        logit = logit + ((relation * states).sum(-1) * context).sum(-1)
-        involved = (context + F.one_hot(o, self.n_o)).clamp(max=1)  # (B, L, n_o)
-        need = (self.involved.weight * object_state[:, : self.n_o]).sum(-1)  # (B, n_o)
-        logit = logit + (involved * need.unsqueeze(1)).sum(-1)
-        # Scene objects the leaf involves that the scene lacks (never `water`: no class).
-        absent = (1 - object_state[:, : self.n_o, 0]) * self.is_class  # (B, n_o)
-        return logit + self.absent * (involved * absent.unsqueeze(1)).sum(-1)
+        return planning_version(leaf_logit)(
+            object_state,
+            leaf_action,
+            leaf_object,
+            preceding,
+            context,
+            self.pair.weight,
+            self.action.weight,
+            self.preceding.weight,
+            self.context.weight,
+            self.involved.weight,
+            self.bias.weight,
+            self.absent,
+            self.is_class,
+            self.n_a,
+            self.n_o,
+        )
 
     def l1(self) -> torch.Tensor:
         # Only the specific weights (per pair) pay: shared ones (per action, per object
         # involved) are few and hold across pairs, the explanation to prefer. (Measured on
         # a dev set: penalising the shared ones too costs ~1 point of sequence accuracy.)
         return sum(e.weight.abs().sum() for e in (self.pair, self.preceding, self.context))
+
+
+def leaf_logit(
+    object_state: torch.Tensor,
+    leaf_action: torch.Tensor,
+    leaf_object: torch.Tensor,
+    preceding: torch.Tensor,
+    context: torch.Tensor,
+    pair_weight: torch.Tensor,
+    action_weight: torch.Tensor,
+    preceding_weight: torch.Tensor,
+    context_weight: torch.Tensor,
+    involved_weight: torch.Tensor,
+    bias_weight: torch.Tensor,
+    absent_weight: torch.Tensor,
+    is_class: torch.Tensor,
+    n_a: int,
+    n_o: int,
+) -> torch.Tensor:
+    """`LeafFeasibility`'s log-odds (B, L), a function of its weights (so that planning can
+    run it as TorchScript).
+
+    object_state: (B, n + 1, s) with a zero row for "no object"; leaves: (B, L);
+    preceding: (B, L, n_a * n_o); context: (B, L, n_o) objects involved before the leaf."""
+    s = object_state.shape[-1]
+    a = leaf_action.clamp(max=n_a - 1)  # padding leaves are masked downstream
+    o = leaf_object.clamp(max=n_o - 1)
+    pair = a * n_o + o
+    own = object_state.gather(1, leaf_object.unsqueeze(-1).expand(-1, -1, s))  # (B, L, s)
+    weights = torch.embedding(pair_weight, pair) + torch.embedding(action_weight, a)  # (B, L, s)
+    logit = (weights * own).sum(-1) + torch.embedding(bias_weight, pair).squeeze(-1)  # (B, L)
+    logit = logit + (torch.embedding(preceding_weight, pair) * preceding).sum(-1)
+    states = object_state[:, None, :n_o]  # (B, 1, n_o, s)
+    relation = context_weight.view(-1, n_o, s)[pair]  # (B, L, n_o, s)
+    logit = logit + ((relation * states).sum(-1) * context).sum(-1)
+    involved = (context + F.one_hot(o, n_o)).clamp(max=1)  # (B, L, n_o)
+    need = (involved_weight * object_state[:, :n_o]).sum(-1)  # (B, n_o)
+    logit = logit + (involved * need.unsqueeze(1)).sum(-1)
+    # Scene objects the leaf involves that the scene lacks (never `water`: no class).
+    absent = (1 - object_state[:, :n_o, 0]) * is_class  # (B, n_o)
+    return logit + absent_weight * (involved * absent.unsqueeze(1)).sum(-1)
 
 
 class BranchScorer(nn.Module):
@@ -153,8 +193,7 @@ class BranchScorer(nn.Module):
         return self.weights.weight.abs().sum()
 
     def kinds(self, branch_kind: torch.Tensor, first_action: torch.Tensor) -> torch.Tensor:
-        leaf_kind = first_action.clamp(max=self.n_a - 1)
-        return torch.where(branch_kind == 0, leaf_kind, self.n_a + branch_kind - 1)
+        return branch_kinds(branch_kind, first_action, self.n_a)
 
     def forward(
         self,
@@ -165,24 +204,18 @@ class BranchScorer(nn.Module):
         h: torch.Tensor | None = None,
     ) -> torch.Tensor:
         # feasible: (..., 2); distances: (..., n_a + 1); x: (..., dim); kind: (...) -> (...)
-        inputs = kind != self.n_a  # empty branches read nothing
-        now = (distances * self.where.softmax(0)).sum(-1) * inputs  # (...)
-        # A subtree is weighed by whether it can be carried out and how far away it starts,
-        # not by its first object's state directly: that way what source choices teach
-        # about an object's state has to go through feasibility, which the root's
-        # "plan or fail" of every task (unseen ones too) reads.
-        x = x * (kind < self.n_a).unsqueeze(-1)
-        # Alternatives that can all be carried out are compared on the rest: among subtrees,
-        # feasibility enters only as the log-probability, which saturates at 0.
-        among = kind == self.n_a + 1
-        feasible = torch.stack([feasible[..., 0] * ~among, feasible[..., 1]], dim=-1)
-        # Whether to take an optional single step is not a question of whether it can be
-        # taken: single-leaf branches read no feasibility, so that the leaf model learns
-        # "can be carried out" from plan-or-fail and source choices only.
-        subtree = kind > self.n_a
-        score = (F.softplus(self.feasible(kind)) * feasible).sum(-1) * subtree
-        score = score + self.distance(kind).squeeze(-1) * now
-        score = score + (self.weights(kind) * x).sum(-1) + self.bias(kind).squeeze(-1)
+        score, feasible, now, x, inputs = planning_version(linear_branch_score)(
+            feasible,
+            distances,
+            x,
+            kind,
+            self.feasible.weight,
+            self.distance.weight,
+            self.weights.weight,
+            self.bias.weight,
+            self.where,
+            self.n_a,
+        )
         if self.lstm is not None and h is not None:
             score = score + (self.lstm(kind) * h).sum(-1)
         if self.mlp is not None:
@@ -190,3 +223,46 @@ class BranchScorer(nn.Module):
             extra = torch.cat([feasible * inputs.unsqueeze(-1), now.unsqueeze(-1), x, onehot], -1)
             score = score + self.mlp(extra).squeeze(-1)
         return score
+
+
+def branch_kinds(branch_kind: torch.Tensor, first_action: torch.Tensor, n_a: int) -> torch.Tensor:
+    """`BranchScorer`'s kind of each branch: its first leaf's action, or empty / subtree."""
+    leaf_kind = first_action.clamp(max=n_a - 1)
+    return torch.where(branch_kind == 0, leaf_kind, n_a + branch_kind - 1)
+
+
+def linear_branch_score(
+    feasible: torch.Tensor,
+    distances: torch.Tensor,
+    x: torch.Tensor,
+    kind: torch.Tensor,
+    feasible_weight: torch.Tensor,
+    distance_weight: torch.Tensor,
+    state_weight: torch.Tensor,
+    bias_weight: torch.Tensor,
+    where: torch.Tensor,
+    n_a: int,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """`BranchScorer`'s linear score (...) as a function of its weights, and the inputs as it
+    read them (feasibility, distance now, subject state, whether it reads any), which the
+    optional MLP reads too."""
+    inputs = kind != n_a  # empty branches read nothing
+    now = (distances * where.softmax(0)).sum(-1) * inputs  # (...)
+    # A subtree is weighed by whether it can be carried out and how far away it starts,
+    # not by its first object's state directly: that way what source choices teach
+    # about an object's state has to go through feasibility, which the root's
+    # "plan or fail" of every task (unseen ones too) reads.
+    x = x * (kind < n_a).unsqueeze(-1)
+    # Alternatives that can all be carried out are compared on the rest: among subtrees,
+    # feasibility enters only as the log-probability, which saturates at 0.
+    among = kind == n_a + 1
+    feasible = torch.stack([feasible[..., 0] * ~among, feasible[..., 1]], dim=-1)
+    # Whether to take an optional single step is not a question of whether it can be
+    # taken: single-leaf branches read no feasibility, so that the leaf model learns
+    # "can be carried out" from plan-or-fail and source choices only.
+    subtree = kind > n_a
+    score = (F.softplus(torch.embedding(feasible_weight, kind)) * feasible).sum(-1) * subtree
+    score = score + torch.embedding(distance_weight, kind).squeeze(-1) * now
+    score = score + (torch.embedding(state_weight, kind) * x).sum(-1)
+    score = score + torch.embedding(bias_weight, kind).squeeze(-1)
+    return score, feasible, now, x, inputs

@@ -1,0 +1,65 @@
+"""Our AOG-LSTM's leaf feasibility and branch scores (ml/models/aog_scores.py,
+ml/models/aog_lstm_ours.py): planning runs them as TorchScript, training eagerly; both must
+give the same logits, to the bit, and each planning function must really script (a failure
+to script falls back to the eager function: the same answers, at the old speed)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from aog_helpers import household_split
+
+from ml.encode.parses import encode_batch
+from ml.household import load_household
+from ml.models import build_model
+from ml.models.aog_logic import _soft_logic
+from ml.models.aog_lstm_ours import branch_inputs
+from ml.models.aog_scores import leaf_logit, linear_branch_score
+from ml.models.config import AOGLSTMConfig
+from ml.models.scripting import planning_version, scripted
+
+
+@pytest.mark.parametrize("fn", [leaf_logit, linear_branch_score, branch_inputs, _soft_logic])
+def test_every_planning_function_scripts(fn) -> None:
+    assert isinstance(scripted(fn), torch.jit.ScriptFunction)
+    assert planning_version(fn) is fn  # gradients are on here: training's eager function
+    with torch.inference_mode():
+        assert planning_version(fn) is scripted(fn)
+
+
+def _model(scorer_hidden: int):
+    domain = load_household()
+    config = AOGLSTMConfig(hidden=32, feature_hidden=32, scorer_hidden=scorer_hidden)
+    model = build_model("aog_lstm_ours", config, domain).eval()
+    generator = torch.Generator().manual_seed(0)
+    with torch.no_grad():  # weights away from their initial zeros, so every input counts
+        for parameter in model.parameters():
+            parameter.add_(torch.randn(parameter.shape, generator=generator))
+    return domain, model
+
+
+@pytest.mark.parametrize("scorer_hidden", [0, 8])
+@pytest.mark.parametrize("batch", [1, 15])
+def test_planning_and_training_score_every_parse_state_alike(scorer_hidden, batch) -> None:
+    domain, model = _model(scorer_hidden)
+    samples = household_split(1, 3) + household_split(1, 4, seen=False)
+    tasks = [s.task for s in samples][:batch]
+    scenes = [s.scene for s in samples][:batch]
+    encoded, _ = encode_batch(model.codec, tasks, scenes)
+    per_item = [model.states.of_task(r) for r in encoded.rows.tolist()]
+    width = max(map(len, per_item))
+    states = torch.tensor([ids + ids[:1] * (width - len(ids)) for ids in per_item])  # (B, S)
+
+    def scores() -> tuple[torch.Tensor, torch.Tensor]:
+        ctx = model.begin(encoded)
+        return ctx["feasibility"], model._scores(ctx, states, None)
+
+    trained_feasibility, trained = scores()
+    with torch.inference_mode():
+        planned_feasibility, planned = scores()
+    assert trained.requires_grad and not planned.requires_grad
+    assert torch.equal(trained_feasibility.detach(), planned_feasibility)
+    assert torch.equal(trained.detach(), planned)
+    # Not a constant: the scores tell branches and scenes apart.
+    real = planned[planned > -1e8]
+    assert real.std() > 0.1 and len(set(tasks)) == batch
