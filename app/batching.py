@@ -10,10 +10,12 @@ one fills up, so under load batches grow by themselves and a lone request waits 
 `max_wait_ms`, usually not at all.
 
 A request that finds nothing to share a pass with (no other request pending, the forward
-thread idle) plans on the event loop itself (`inline_lone`): handing one plan to the thread
-and back costs about a tenth of an "aog" plan's CPU, and the loop would only wait for it.
-Requests that arrive together still batch: a request yields to the loop once before it
-decides, so that the others read in the same poll reach `submit()` too.
+thread idle, the last few passes alone too) plans on the event loop itself (`inline_lone`):
+handing one plan to the thread and back costs about a tenth of an "aog" plan's CPU, and the
+loop would only wait for it. Requests that arrive together still batch: a request yields to
+the loop once before it decides, so that the others read in the same poll reach `submit()`
+too, and after a crowd the next few lone requests go through the queue, whose passes
+measure the concurrency again.
 
 `enabled=False` is the naive mode (one forward pass per request, still off the event loop),
 kept selectable so that the serving benchmark can compare the two (docs/benchmarks.md).
@@ -143,13 +145,19 @@ class MicroBatcher:
         try:
             if self.inline_lone:
                 await asyncio.sleep(0)  # the requests read in the same poll get here first
-                if self._submitting == 1 and self._running == 0 and self._queue.empty():
+                if self._lone() and self._queue.empty():
                     return self._run_inline(key, payload)
             future = loop.create_future()
             await self._queue.put(_Pending(key, payload, future, time.perf_counter()))
             return await future
         finally:
             self._submitting -= 1
+
+    def _lone(self) -> bool:
+        """Whether this request has nobody to share a pass with: no other request pending, the
+        forward thread idle, and the last few passes alone too (inside a crowd one request
+        may find the others still on their way; it waits for them in the queue instead)."""
+        return self._submitting == 1 and self._running == 0 and max(self._recent, default=1) <= 1
 
     def _run_inline(self, key: Hashable, payload: Any) -> Any:
         # Requests that arrive while the loop plans are read after it; this pass saw one.

@@ -109,6 +109,33 @@ def test_a_lone_request_plans_on_the_event_loop_and_a_crowd_in_the_forward_threa
     run(main())
 
 
+def test_after_a_crowd_lone_requests_go_through_the_queue_until_the_crowd_is_gone() -> None:
+    # Inside a crowd one request may find the others still on their way: it must not plan
+    # alone on the loop. Once the last few passes were alone, lone requests plan inline again.
+    from app.batching import RECENT_BATCHES
+
+    recorder = Recorder()
+    loop_thread = threading.current_thread().name
+
+    async def main() -> list[str]:
+        batcher = MicroBatcher(recorder, max_batch_size=64, max_wait_ms=5)
+        await batcher.start()
+        where = []
+        try:
+            await asyncio.gather(*(batcher.submit("k", i) for i in range(8)))
+            for i in range(RECENT_BATCHES + 2):
+                recorder.threads.clear()
+                assert await batcher.submit("k", i) == i * 10
+                (thread,) = recorder.threads
+                where.append("loop" if thread == loop_thread else "forward")
+        finally:
+            await batcher.stop()
+        return where
+
+    where = run(main())
+    assert where[0] == "forward" and where[-1] == "loop", where
+
+
 def test_a_lone_request_waits_for_a_forward_pass_already_running() -> None:
     # While the forward thread plans a bulk list, a lone request joins the thread's line
     # instead of planning beside it on the loop.
