@@ -106,6 +106,7 @@ class PrefixAutomaton:
         self.allowed = torch.cat([table >= 0, self.accepting[:, None]], dim=1)
         self.roots = torch.tensor(roots, dtype=torch.long)  # (tasks,)
         self._accepting = accepting
+        self._roots = roots
         self._rows: dict[int, list[int]] = {}
 
     @property
@@ -165,19 +166,25 @@ class PrefixAutomaton:
         return out
 
     def is_valid(self, tasks: Sequence[str], plans: Sequence[Sequence[AtomicAction]]) -> list[bool]:
-        """Whether each plan is the plan of some parse of its task's AOG."""
+        """Whether each plan is the plan of some parse of its task's AOG (a walk over the
+        table's rows as lists, as `valid_ids` for a few plans)."""
+        rows = self._rows
         out = []
-        for task, plan in zip(tasks, plans, strict=True):
-            state = int(self.root_states([task])[0])
+        for row, plan in zip(self.domain.task_rows(tasks), plans, strict=True):
+            state = self._roots[row]
             for atomic in plan:
                 try:
                     atomic_id = self.index.id_of(atomic)
                 except ValueError:
                     state = -1
+                    break
+                table_row = rows.get(state)
+                if table_row is None:
+                    table_row = rows[state] = self.next_state[state].tolist()
+                state = table_row[atomic_id]
                 if state < 0:
                     break
-                state = int(self.next_state[state, atomic_id])
-            out.append(state >= 0 and bool(self.accepting[state]))
+            out.append(state >= 0 and self._accepting[state])
         return out
 
 

@@ -62,6 +62,9 @@ def entropy(probs: torch.Tensor) -> torch.Tensor:
 # sample, 1.4x for 8, even at 64 (about 2,800 states), 1.1x slower at 128.
 MAX_STATES = 4096
 
+# (task, choices) -> the parse's plan and the branch count of each or-node it decides.
+Walks = dict[tuple[str, tuple[int, ...]], tuple[tuple[AtomicAction, ...], list[int]]]
+
 
 @torch.inference_mode()
 def predict_parses(
@@ -170,8 +173,12 @@ def generate_samples(
     batch_size: int = 512,
     *,
     threads: int = 1,
+    walks: Walks | None = None,
 ) -> list[GeneratedSample]:
-    """Label every pool item with its greedy parse; ranked by uncertainty, descending."""
+    """Label every pool item with its greedy parse; ranked by uncertainty, descending.
+
+    `walks`: where to keep each (task, parse)'s plan and or-node widths across calls (a
+    planner that labels one scene a call passes its own; a few hundred parses per domain)."""
     if batch_size < 1:
         raise ValueError(f"batch_size={batch_size!r}; must be >= 1")
     # The same object is the same domain: hashing it (a JSON dump of every AOG) costs more
@@ -179,7 +186,7 @@ def generate_samples(
     if model.domain is not domain and model.domain.hash() != domain.hash():
         raise ValueError("the model was trained on another domain (its AOG hash differs)")
     with torch_threads(threads):
-        return _generate(model, domain, pool_items, batch_size)
+        return _generate(model, domain, pool_items, batch_size, {} if walks is None else walks)
 
 
 def _generate(
@@ -187,10 +194,10 @@ def _generate(
     domain: Domain,
     pool_items: Sequence[PoolItem],
     batch_size: int,
+    walked: Walks,
 ) -> list[GeneratedSample]:
     out: list[tuple[float, int, GeneratedSample]] = []
     # Parses repeat across scenes (a few hundred distinct per domain): walk each once.
-    walked: dict[tuple[str, tuple[int, ...]], tuple[tuple[AtomicAction, ...], list[int]]] = {}
     for start in range(0, len(pool_items), batch_size):
         chunk = pool_items[start : start + batch_size]
         parses = predict_parses(model, [p.task for p in chunk], [p.scene for p in chunk])

@@ -26,7 +26,7 @@ from ml.domain.aog import TASK_FAIL_ACTION, AtomicAction
 from ml.domain.scene import Scene
 from ml.encode.plans import encode_features
 from ml.encode.scenes import SceneEncoder
-from ml.generate import generate_samples
+from ml.generate import Walks, generate_samples
 from ml.models import check_decoder, family, model_kind
 from ml.samples import PoolItem
 from ml.train.context import eval_mode, torch_threads
@@ -54,6 +54,7 @@ class Planner:
         # costs a third of encoding it in a batch, and a hit saves little (ml/encode/scenes.py).
         self.scene_encoder = SceneEncoder(domain.vocabulary, cache_size=0)
         self._walked: dict[tuple[str, tuple[int, ...]], tuple[list[AtomicAction], list[int]]] = {}
+        self._parse_walks: Walks = {}  # generate_samples' own, kept across requests
 
     @classmethod
     def for_model(cls, domain: Any, model: Any) -> Planner:
@@ -137,7 +138,7 @@ class Planner:
 
     def _plan_aog(self, items: Sequence[tuple[str, Scene]]) -> list[PlanResult]:
         pool = [PoolItem(task, scene, sample_id=str(i)) for i, (task, scene) in enumerate(items)]
-        generated = generate_samples(self.aog_model, self.domain, pool)
+        generated = generate_samples(self.aog_model, self.domain, pool, walks=self._parse_walks)
         by_id = {g.sample_id: g for g in generated}
         steps = []
         for i, (task, _) in enumerate(items):
