@@ -27,6 +27,7 @@ from ml.domain.domain import Domain
 from ml.domain.scene import Scene
 from ml.encode.parse_states import COMPLETE
 from ml.encode.parses import encode_batch
+from ml.encode.scenes import SceneEncoder
 from ml.models.aog_lstm import AOGLSTM
 from ml.models.ensemble import AOGLSTMEnsemble
 from ml.samples import GeneratedSample, PoolItem
@@ -68,13 +69,18 @@ Walks = dict[tuple[str, tuple[int, ...]], tuple[tuple[AtomicAction, ...], list[i
 
 @torch.inference_mode()
 def predict_parses(
-    model: AOGLSTM | AOGLSTMEnsemble, tasks: Sequence[str], scenes: Sequence[Scene]
+    model: AOGLSTM | AOGLSTMEnsemble,
+    tasks: Sequence[str],
+    scenes: Sequence[Scene],
+    *,
+    scene_encoder: SceneEncoder | None = None,
 ) -> Parses:
     """Greedy parses for one batch of (task, scene): every state of the tasks' parse trees
     scored in one pass where the model allows it and the batch is small, else every sample
-    stepping together. Both give the same parses and distributions."""
+    stepping together. Both give the same parses and distributions. `scene_encoder`: see
+    `encode_batch`."""
     with eval_mode(model):
-        batch, _ = encode_batch(model.codec, tasks, scenes)
+        batch, _ = encode_batch(model.codec, tasks, scenes, scene_encoder=scene_encoder)
         transitions = model.states.transitions()
         n_states = model.states.tensors()["n_branches"].shape[0]
         if transitions.shape[0] != n_states:
@@ -174,11 +180,13 @@ def generate_samples(
     *,
     threads: int = 1,
     walks: Walks | None = None,
+    scene_encoder: SceneEncoder | None = None,
 ) -> list[GeneratedSample]:
     """Label every pool item with its greedy parse; ranked by uncertainty, descending.
 
-    `walks`: where to keep each (task, parse)'s plan and or-node widths across calls (a
-    planner that labels one scene a call passes its own; a few hundred parses per domain)."""
+    A planner that labels one scene a call passes its own `walks` (where each (task, parse)'s
+    plan and or-node widths are kept across calls; a few hundred parses per domain) and its
+    own `scene_encoder` (one that caches nothing: it never sees a scene twice)."""
     if batch_size < 1:
         raise ValueError(f"batch_size={batch_size!r}; must be >= 1")
     # The same object is the same domain: hashing it (a JSON dump of every AOG) costs more
@@ -186,7 +194,8 @@ def generate_samples(
     if model.domain is not domain and model.domain.hash() != domain.hash():
         raise ValueError("the model was trained on another domain (its AOG hash differs)")
     with torch_threads(threads):
-        return _generate(model, domain, pool_items, batch_size, {} if walks is None else walks)
+        walked = {} if walks is None else walks
+        return _generate(model, domain, pool_items, batch_size, walked, scene_encoder)
 
 
 def _generate(
@@ -195,12 +204,14 @@ def _generate(
     pool_items: Sequence[PoolItem],
     batch_size: int,
     walked: Walks,
+    scene_encoder: SceneEncoder | None,
 ) -> list[GeneratedSample]:
     out: list[tuple[float, int, GeneratedSample]] = []
     # Parses repeat across scenes (a few hundred distinct per domain): walk each once.
     for start in range(0, len(pool_items), batch_size):
         chunk = pool_items[start : start + batch_size]
-        parses = predict_parses(model, [p.task for p in chunk], [p.scene for p in chunk])
+        tasks, scenes = [p.task for p in chunk], [p.scene for p in chunk]
+        parses = predict_parses(model, tasks, scenes, scene_encoder=scene_encoder)
         lengths = parses.lengths.tolist()
         choices = parses.choices.tolist()
         dists = parses.distributions.tolist()

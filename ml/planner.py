@@ -138,7 +138,13 @@ class Planner:
 
     def _plan_aog(self, items: Sequence[tuple[str, Scene]]) -> list[PlanResult]:
         pool = [PoolItem(task, scene, sample_id=str(i)) for i, (task, scene) in enumerate(items)]
-        generated = generate_samples(self.aog_model, self.domain, pool, walks=self._parse_walks)
+        generated = generate_samples(
+            self.aog_model,
+            self.domain,
+            pool,
+            walks=self._parse_walks,
+            scene_encoder=self.scene_encoder,
+        )
         by_id = {g.sample_id: g for g in generated}
         steps = []
         for i, (task, _) in enumerate(items):

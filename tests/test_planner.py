@@ -137,3 +137,30 @@ def test_scoring_only_allowed_candidates_changes_nothing(ours) -> None:  # type:
     for a, b in zip(fast, slow, strict=True):
         assert a.plan == b.plan
         assert [p for _, p in a.steps] == pytest.approx([p for _, p in b.steps], abs=1e-5)
+
+
+def test_aog_plans_one_request_at_a_time_as_in_one_batch_and_cache_no_scene() -> None:
+    # The planner encodes scenes with its own encoder (a service never sees a scene twice)
+    # and keeps each parse's walk across requests: the same plans and p, bit for bit, as a
+    # batch through the model's own (caching) encoder.
+    d = domain()
+    annotated = [
+        AnnotatedSample(s.task, s.scene, tuple(d.tasks[s.task].aog.choices_for_plan(s.plan)))
+        for s in splits()["train"][:40]
+    ]
+    config = AOGLSTMConfig(epochs=1, hidden=16, feature_hidden=16)
+    aog = train_aog_lstm(d, annotated, [], config, seed=0).model
+    items = _items(12)
+    planner = Planner(d, aog_model=aog)
+    one_by_one = [planner.plan_batch([item], decoder="aog")[0] for item in items * 2]
+    assert not any(scene in aog.codec.scenes._cache for _, scene in items)
+    from ml.generate import generate_samples
+    from ml.samples import PoolItem
+
+    pool = [PoolItem(t, s, sample_id=str(i)) for i, (t, s) in enumerate(items)]
+    by_id = {g.sample_id: g for g in generate_samples(aog, d, pool)}
+    for i, result in enumerate(one_by_one):
+        sample = by_id[str(i % len(items))]
+        assert result.plan == list(sample.plan)
+        expected = planner._aog_step_probs(result.task, sample.choices, sample.distributions)
+        assert result.steps == expected

@@ -61,13 +61,17 @@ def encode_batch(
     tasks: Sequence[str],
     scenes: Sequence[Scene],
     choices: Sequence[Sequence[int]] | None = None,
+    *,
+    scene_encoder: SceneEncoder | None = None,
 ) -> tuple[AOGBatch, torch.Tensor | None]:
     """Encode samples once (a step of its own): the batch and, given choices, targets (B, T).
 
     Without choices the batch holds only each sample's first state (for decoding).
+    `scene_encoder`: instead of the codec's (which caches every scene it encodes), e.g. a
+    planner's, which never sees a scene twice.
     """
     rows = codec.task_rows(tasks)
-    scene_tensors = codec.scenes.encode(scenes)
+    scene_tensors = (scene_encoder or codec.scenes).encode(scenes)
     if choices is None:
         first = [codec.states.state(int(r), ()) for r in rows.tolist()]
         states = torch.tensor(first, dtype=torch.long).unsqueeze(1)
