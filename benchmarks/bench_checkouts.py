@@ -2,7 +2,8 @@
 each server's CPU per plan, in alternating rounds, on the same bodies and the same models.
 
     .venv/bin/python benchmarks/bench_checkouts.py --baseline DIR --checkpoints MODELS
-        [--rounds 3] [--singles 100] [--decoder constrained] [--seed 0] [--json OUT.json]
+        [--rounds 3] [--singles 100] [--decoder constrained] [--fresh] [--seed 0]
+        [--json OUT.json]
 
 `--baseline DIR` is another checkout of the repository (e.g. `git worktree add DIR COMMIT`,
 or `git archive COMMIT | tar -x -C DIR`); this checkout is the other side. Each side migrates
@@ -68,6 +69,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default="constrained",
         help="what every POST /plan body asks for (as bench_serving.py --decoder)",
     )
+    parser.add_argument(
+        "--fresh",
+        action="store_true",
+        help="every request of every round a scene no server has seen (as a service sees "
+        "them); default: the same 256 scenes in every round",
+    )
     parser.add_argument("--json", type=Path, help="write the results here")
     args = parser.parse_args(argv)
     if not (args.baseline / "app" / "main.py").is_file():
@@ -130,6 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         "command": " ".join([Path(sys.executable).name, *sys.argv]),
         "seed": args.seed,
         "decoder": args.decoder,
+        "fresh": args.fresh,
         "machine": machine(),
         "sides": {name: str(path) for name, path in sides.items()},
         "rounds": [],
@@ -137,10 +145,23 @@ def main(argv: list[str] | None = None) -> int:
     with scratch_dir(False, "aogplan-bench-checkouts-") as scratch:
         data_dir = benchmark_data(args.seed, args.data, scratch)
         pool = read_splits(data_dir, domain, ("pool",))["pool"]
-        bodies = ten_object_bodies(domain, pool, 256, args.seed)
+        per_round = BATCH_ITEMS + args.singles
+        n_bodies = 220 + args.rounds * per_round if args.fresh else 256
+        bodies = ten_object_bodies(domain, pool, n_bodies, args.seed)
         for body in bodies:
             body["decoder"] = args.decoder
         requests = [bodies[i % len(bodies)] for i in range(BATCH_ITEMS)]
+
+        def round_bodies(index: int) -> tuple[list[dict], list[dict]]:
+            """The round's /plan/batch items and single requests."""
+            if not args.fresh:
+                return requests, bodies[: args.singles]
+            start = 220 + index * per_round  # after the warm-up's
+            return (
+                bodies[start : start + BATCH_ITEMS],
+                bodies[start + BATCH_ITEMS : start + per_round],
+            )
+
         keys, servers = {}, {}
         env = {"AOGPLAN_PLAN_BATCHING": "true", "AOGPLAN_PLAN_REQUIRES_KEY": "true"}
         for name, checkout in sides.items():
@@ -156,16 +177,15 @@ def main(argv: list[str] | None = None) -> int:
                 post_batch(server, keys[server.name], requests[:200])  # warm-up
                 _singles(server, keys[server.name], bodies[:20])
             answers: dict[str, Any] = {}
-            for _ in range(args.rounds):
+            for index in range(args.rounds):
                 row: dict[str, Any] = {"load_average": load_average()}
+                items, singles = round_bodies(index)
                 for name, server in servers.items():
                     started = time.perf_counter()
-                    answers[name], _, cpu = post_batch(server, keys[name], requests)
+                    answers[name], _, cpu = post_batch(server, keys[name], items)
                     row[f"{name}_batch_plans_per_s"] = BATCH_ITEMS / (time.perf_counter() - started)
                     row[f"{name}_batch_cpu_ms_per_plan"] = cpu
-                    answers[f"{name}_single"], cpu = _singles(
-                        server, keys[name], bodies[: args.singles]
-                    )
+                    answers[f"{name}_single"], cpu = _singles(server, keys[name], singles)
                     row[f"{name}_single_cpu_ms"] = cpu
                 results["rounds"].append(row)
                 log(" ".join(f"{k} {v:.3f}" for k, v in row.items() if k != "load_average"))

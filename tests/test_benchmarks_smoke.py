@@ -137,11 +137,11 @@ def test_bench_checkouts_compares_two_servers_on_the_same_plans(data, tmp_path) 
     done = _run(
         "bench_checkouts.py",
         *("--baseline", str(ROOT), "--checkpoints", str(models), "--data", str(data)),
-        *("--rounds", "1", "--singles", "3", "--json", str(out)),
+        *("--rounds", "1", "--singles", "3", "--fresh", "--json", str(out)),
     )
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     results = json.loads(out.read_text())
-    assert results["same_plans"] is True and results["seed"] == 0
+    assert results["same_plans"] is True and results["seed"] == 0 and results["fresh"]
     (row,) = results["rounds"]
     for side in ("baseline", "this"):
         assert row[f"{side}_batch_plans_per_s"] > 0 and row[f"{side}_single_cpu_ms"] >= 0
