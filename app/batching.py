@@ -143,7 +143,9 @@ class MicroBatcher:
             raise RuntimeError("MicroBatcher.start() was not called")
         self._submitting += 1
         try:
-            if self.inline_lone:
+            # Checked before yielding too: inside a crowd the queue's path stays exactly as it
+            # is (a yield there alone shrank 8 clients' batches from 7 to 6, measured).
+            if self.inline_lone and self._lone():
                 await asyncio.sleep(0)  # the requests read in the same poll get here first
                 if self._lone() and self._queue.empty():
                     return self._run_inline(key, payload)
