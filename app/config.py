@@ -53,6 +53,11 @@ class Settings(BaseSettings):
     plan_batching: bool = Field(
         default=True, description="False = one forward pass per request (the naive baseline)"
     )
+    plan_inline_lone: bool = Field(
+        default=True,
+        description="a request alone plans on the event loop, without the forward thread's "
+        "hand-off (app.batching)",
+    )
     plan_batch_limit: int = Field(default=1000, ge=1, description="items per POST /plan/batch")
     # One: on a 2-core machine the event loop needs the other core, and under load two
     # intra-op threads made a forward pass 8x costlier (docs/benchmarks.md).

@@ -222,6 +222,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             max_batch_size=settings.plan_batch_max_size,
             max_wait_ms=settings.plan_batch_max_wait_ms,
             batching=settings.plan_batching,
+            inline_lone=settings.plan_inline_lone,
             torch_threads=settings.plan_torch_threads,
         )
         await planner.start()

@@ -80,6 +80,7 @@ class PlanService:
         max_wait_ms: float = 5.0,
         batching: bool = True,
         torch_threads: int = 1,
+        inline_lone: bool = True,
     ) -> None:
         self.domain = domain
         self.models = models
@@ -90,6 +91,7 @@ class PlanService:
             max_wait_ms=max_wait_ms,
             enabled=batching,
             bulk_batch_size=max(max_batch_size, BULK_BATCH_SIZE),
+            inline_lone=inline_lone,
         )
         # Planner objects precompile the task automata: rebuilt only when a model changes.
         self._planner: Any = None

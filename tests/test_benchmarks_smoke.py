@@ -146,3 +146,31 @@ def test_bench_checkouts_compares_two_servers_on_the_same_plans(data, tmp_path) 
     for side in ("baseline", "this"):
         assert row[f"{side}_batch_plans_per_s"] > 0 and row[f"{side}_single_cpu_ms"] >= 0
     assert "| POST /plan/batch of 1000, plans/s |" in done.stdout
+
+
+def test_bench_inline_compares_the_loop_and_the_thread_on_the_same_plans(data, tmp_path) -> None:
+    from ml.checkpoint import save_checkpoint
+    from ml.household import load_household
+    from ml.household.benchmark.schedule import QUICK, action_config, aog_config
+    from ml.models import build_model
+
+    domain = load_household()
+    models = tmp_path / "models"
+    models.mkdir()
+    action = build_model("action_lstm_ours", action_config("ours", QUICK), domain)
+    aog = build_model("aog_lstm_ours", aog_config("ours", 1), domain, seed=0)
+    save_checkpoint(models / "action_lstm.pt", action, domain=domain)
+    save_checkpoint(models / "aog_lstm.pt", aog, domain=domain)
+    out = tmp_path / "inline.json"
+    done = _run(
+        "bench_inline.py",
+        *("--checkpoints", str(models), "--data", str(data), "--rounds", "2"),
+        *("--per-turn", "3", "--clients", "2", "--seconds", "0.3", "--json", str(out)),
+    )
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    results = json.loads(out.read_text())
+    assert results["same_plans"] is True and results["decoder"] == "aog"
+    assert set(results["one_client_cpu_ms_per_request"]) == {"thread", "inline"}
+    assert [row["mode"] for row in results["crowd"]] == ["thread", "inline"] * 2
+    assert all(row["requests"] > 0 for row in results["crowd"])
+    assert "one client, server CPU ms per request: thread" in done.stdout
