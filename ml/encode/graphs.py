@@ -103,6 +103,25 @@ class GraphTables:
                     children[r, j] = kids
                     assert node.type in (AND, OR)
             self.levels.append((nodes, children, is_or))
+        # Per row, the levels its aggregation must run: those holding one of its nodes, and, if
+        # it has padding anywhere, one level with padding (padding writes the TRUE column, with
+        # the same value however often), so that leaving out the others changes no bit.
+        self.row_levels: list[tuple[int, ...]] = []
+        for r in range(self.n_rows):
+            level_nodes = [nodes[r] for nodes, _, _ in self.levels]
+            real = [h for h, nodes in enumerate(level_nodes) if (nodes < true_col).any()]
+            padded = [h for h, nodes in enumerate(level_nodes) if (nodes == true_col).any()]
+            if padded and not set(padded) & set(real):
+                real.append(padded[0])
+            self.row_levels.append(tuple(sorted(real)))
+
+    def levels_for(self, rows: torch.Tensor) -> tuple[int, ...]:
+        """The levels an aggregation over these task rows runs: the union of `row_levels`
+        (a shallow task need not pay for the deepest graph's levels)."""
+        distinct = set(rows.tolist())
+        if len(distinct) == 1:
+            return self.row_levels[distinct.pop()]
+        return tuple(sorted(set().union(*(self.row_levels[r] for r in distinct))))
 
     def tensors(self) -> dict[str, torch.Tensor]:
         """The static tables as tensors (what the models register as buffers)."""

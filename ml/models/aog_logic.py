@@ -35,7 +35,7 @@ def aggregate_feasibility(
     """
     levels = [
         (buffers[f"level{h}_nodes"], buffers[f"level{h}_children"], buffers[f"level{h}_is_or"])
-        for h in range(len(tables.levels))
+        for h in tables.levels_for(rows)
     ]  # per level, over every task row: (rows, M), (rows, M, C), (rows, M)
     args = (rows, buffers["leaf_node"], buffers["leaf_mask"], levels, leaf_logit)
     # Planning calls this once per request on tiny tensors, where the cost is the ~200
