@@ -12,7 +12,9 @@ one fills up, so under load batches grow by themselves and a lone request waits 
 A request that finds nothing to share a pass with (no other request pending, the forward
 thread idle, the last few passes alone too) plans on the event loop itself (`inline_lone`):
 handing one plan to the thread and back costs about a tenth of an "aog" plan's CPU, and the
-loop would only wait for it. Requests that arrive together still batch: a request yields to
+loop would only wait for it (a request that arrives meanwhile is read when the plan is done:
+it would have waited for that pass in the forward thread too). Requests that arrive together
+still batch: a request yields to
 the loop once before it decides, so that the others read in the same poll reach `submit()`
 too, and after a crowd the next few lone requests go through the queue, whose passes
 measure the concurrency again.
