@@ -41,6 +41,7 @@ def _config(kind: str, **kw) -> AOGLSTMConfig:
         ("l1", -1.0),
         ("ensemble", 0),
         ("scorer_hidden", -1),
+        ("select_from", 1.0),
     ],
 )
 def test_a_bad_config_value_is_refused_by_name(field, value):
@@ -195,6 +196,21 @@ def test_training_reports_every_epoch_and_can_be_cancelled():
             domain, train, val, _config("aog_lstm_ours", epochs=10), seed=0, callbacks=stopper
         )
     assert info.value.epoch == 3 and len(stopper.epochs) == 2
+
+
+def test_val_checks_early_in_training_do_not_select_the_model():
+    """With `select_from` 0.5 of 6 epochs, checked every epoch, the kept model is the best on
+    val of the second half, whatever val says of the first; the early checks are recorded."""
+    domain = load_household()
+    train, val = household_split(2, 0), household_split(1, 1)
+    config = _config("aog_lstm_ours", epochs=6, val_every=1, select_from=0.5)
+    result = train_aog_lstm(domain, train, val, config, seed=0)
+    checks = {h["epoch"]: h["val_sequence_accuracy"] for h in result.history if "val_loss" in h}
+    assert sorted(checks) == [1, 2, 3, 4, 5, 6]
+    chosen = result.metrics["selected_epochs"][0]
+    assert chosen in (4, 5, 6)
+    assert checks[chosen] == max(checks[e] for e in (4, 5, 6))
+    assert result.metrics["sequence_accuracy"] == checks[chosen]
 
 
 def test_the_same_seed_trains_the_same_model():

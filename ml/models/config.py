@@ -221,6 +221,10 @@ class AOGLSTMTraining(Config):
     # which val score picks the epoch first: the greedy parse's "sequence" accuracy, or the
     # teacher-forced "or_node" accuracy (the paper's "lowest validation error")
     select_on: str = "sequence"
+    # val checks in the first `select_from` of the epochs do not select: with a few hundred
+    # val samples, an unsettled early model (the learning rate still near its peak) can tie
+    # or beat a settled one by a sample or two, and then gets served. The last epoch always may.
+    select_from: float = 0.25
     threads: int = 1  # torch intra-op threads while training (ml/train/context.py)
 
     def problems(self) -> list[str]:
@@ -233,6 +237,7 @@ class AOGLSTMTraining(Config):
         self._check(problems, ("lr", "grad_clip"), above=0)
         decays = ("weight_decay", "momentum", "l1", "l1_scorer", "image_decay", "image_noise")
         self._check(problems, decays, minimum=0)
+        self._check(problems, ("select_from",), minimum=0, below=1)
         return problems
 
 
@@ -270,6 +275,7 @@ class AOGLSTMConfig(ModelConfig):
         epochs=150,
         loss_per="sample",
         select_on="or_node",
+        select_from=0.0,  # the paper's "lowest validation error", over every epoch
         image_decay=1e-2,
         image_noise=0.1,
     )

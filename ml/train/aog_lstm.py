@@ -10,7 +10,8 @@ the teacher-forced or-node accuracy on the training set and on val, overall and 
 label (`train_per_or_node`, `val_per_or_node`): where a model fits, memorises or stalls.
 Every `val_every` epochs the model also parses val greedily; the epoch with the best
 (sequence accuracy, or-node accuracy, -loss) is kept, or with config.training.select_on="or_node"
-(or-node accuracy, sequence accuracy, -loss). An ensemble trains its members one after
+(or-node accuracy, sequence accuracy, -loss); checks in the first `select_from` of the epochs
+are recorded but do not select. An ensemble trains its members one after
 another with seeds seed, seed + 1, ...
 """
 
@@ -226,7 +227,11 @@ def _train_member(
                 val_sequence_accuracy=metrics["sequence_accuracy"],
             )
             key = _selection_key(metrics, config.training.select_on)
-            if best is None or key > best[0]:
+            eligible = (
+                epoch > config.training.select_from * config.training.epochs
+                or epoch == config.training.epochs
+            )
+            if eligible and (best is None or key > best[0]):
                 best = (key, copy.deepcopy(member.state_dict()), {**metrics, "epoch": epoch})
         history.append(record)
         report_epoch(
