@@ -120,19 +120,25 @@ def test_bench_decoding_compares_the_decoders_and_finds_the_same_plans(data, tmp
     assert "| 1 |" in done.stdout and "one pass vs step" in done.stdout
 
 
-def test_bench_checkouts_compares_two_servers_on_the_same_plans(data, tmp_path) -> None:
+def _untrained_checkpoints(folder: Path) -> Path:
+    """The product's two kinds, untrained (seed 0), saved as a --checkpoints folder: what
+    the plans are does not matter to these scripts, only that both sides get the same."""
     from ml.checkpoint import save_checkpoint
     from ml.household import load_household
     from ml.household.benchmark.schedule import QUICK, action_config, aog_config
     from ml.models import build_model
 
     domain = load_household()
-    models = tmp_path / "models"
-    models.mkdir()
+    folder.mkdir()
     action = build_model("action_lstm_ours", action_config("ours", QUICK), domain)
     aog = build_model("aog_lstm_ours", aog_config("ours", 1), domain, seed=0)
-    save_checkpoint(models / "action_lstm.pt", action, domain=domain)
-    save_checkpoint(models / "aog_lstm.pt", aog, domain=domain)
+    save_checkpoint(folder / "action_lstm.pt", action, domain=domain)
+    save_checkpoint(folder / "aog_lstm.pt", aog, domain=domain)
+    return folder
+
+
+def test_bench_checkouts_compares_two_servers_on_the_same_plans(data, tmp_path) -> None:
+    models = _untrained_checkpoints(tmp_path / "models")
     out = tmp_path / "checkouts.json"
     done = _run(
         "bench_checkouts.py",
@@ -149,18 +155,7 @@ def test_bench_checkouts_compares_two_servers_on_the_same_plans(data, tmp_path) 
 
 
 def test_bench_inline_compares_the_loop_and_the_thread_on_the_same_plans(data, tmp_path) -> None:
-    from ml.checkpoint import save_checkpoint
-    from ml.household import load_household
-    from ml.household.benchmark.schedule import QUICK, action_config, aog_config
-    from ml.models import build_model
-
-    domain = load_household()
-    models = tmp_path / "models"
-    models.mkdir()
-    action = build_model("action_lstm_ours", action_config("ours", QUICK), domain)
-    aog = build_model("aog_lstm_ours", aog_config("ours", 1), domain, seed=0)
-    save_checkpoint(models / "action_lstm.pt", action, domain=domain)
-    save_checkpoint(models / "aog_lstm.pt", aog, domain=domain)
+    models = _untrained_checkpoints(tmp_path / "models")
     out = tmp_path / "inline.json"
     done = _run(
         "bench_inline.py",
