@@ -86,10 +86,10 @@ def predict_parses(
         if transitions.shape[0] != n_states:
             raise RuntimeError("parse states were added after expand_all; a bug")
         ctx = model.begin(batch)
-        task_rows = batch.rows.tolist()
-        per_item = [model.states.of_task(r) for r in task_rows]
-        if _scores_states_at_once(model) and sum(map(len, per_item)) <= MAX_STATES:
-            return _parse_in_one_pass(model, ctx, batch.states[:, 0], per_item, task_rows)
+        # Each sample's task states (a tensor, and each state's position in it).
+        indexed = [model.states.task_index(row) for row in batch.rows.tolist()]
+        if _scores_states_at_once(model) and sum(len(ids) for ids, _ in indexed) <= MAX_STATES:
+            return _parse_in_one_pass(model, ctx, batch.states[:, 0], indexed)
         return _parse_step_by_step(model, ctx, batch.states[:, 0], transitions)
 
 
@@ -132,14 +132,13 @@ def _parse_in_one_pass(
     model: AOGLSTM,
     ctx: dict,
     roots: torch.Tensor,
-    per_item: Sequence[Sequence[int]],
-    task_rows: Sequence[int],
+    indexed: Sequence[tuple[torch.Tensor, dict[int, int]]],
 ) -> Parses:
     """Score every state of each sample's task in one `_scores` call (states play the role of
-    steps), then walk each parse from its root through the scored table."""
-    size, width = len(per_item), max(map(len, per_item))
+    steps), then walk each parse from its root through the scored table. `indexed`: per
+    sample, its task's states and each state's position among them."""
+    size, width = len(indexed), max(len(ids) for ids, _ in indexed)
     # (B, S): each sample's task states, padded with its root (scored, never read).
-    indexed = [model.states.task_index(row) for row in task_rows]
     if size == 1:
         states = indexed[0][0][None]
     else:
