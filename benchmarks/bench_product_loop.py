@@ -88,7 +88,7 @@ def plan_scores(server: Server, key: str, samples: list[Any], domain: Any) -> di
             right += plan == truth
             truth_feasible = truth != ("task_fail(task_fail)",)
             wrong_feasibility += bool(result["feasible"]) != truth_feasible
-            decoder = result.get("decoder", "?")
+            decoder = result["decoder"]
             decoders[decoder] = decoders.get(decoder, 0) + 1
         out[name] = {
             "accuracy": right / max(n, 1),
