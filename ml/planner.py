@@ -53,7 +53,7 @@ class Planner:
         # No scene cache: a service plans a new scene with every request, hashing each one
         # costs a third of encoding it in a batch, and a hit saves little (ml/encode/scenes.py).
         self.scene_encoder = SceneEncoder(domain.vocabulary, cache_size=0)
-        self._walked: dict[tuple[str, tuple[int, ...]], tuple[list[AtomicAction], list[int]]] = {}
+        self._walked: dict[tuple[str, tuple[int, ...]], _Parse] = {}
         self._parse_walks: Walks = {}  # generate_samples' own, kept across requests
 
     @classmethod
@@ -146,37 +146,50 @@ class Planner:
             scene_encoder=self.scene_encoder,
         )
         by_id = {g.sample_id: g for g in generated}
-        steps = []
+        out = []
         for i, (task, _) in enumerate(items):
             sample = by_id[str(i)]
-            steps.append(self._aog_step_probs(task, sample.choices, sample.distributions))
-        return self._results([t for t, _ in items], steps)
+            parse = self._parse(task, tuple(sample.choices))
+            steps = _step_probs(parse, sample.choices, sample.distributions)
+            out.append(PlanResult(task, parse.feasible, steps[: parse.kept], parse.valid))
+        return out
 
-    def _leaves_reached(
-        self, task: str, choices: tuple[int, ...]
-    ) -> tuple[list[AtomicAction], list[int]]:
-        """The parse's plan and, per or-node decision k, how many leaves precede it. A task
-        has a few hundred parses at most, so each is walked once per planner."""
+    def _parse(self, task: str, choices: tuple[int, ...]) -> _Parse:
+        """What a parse of `task` answers whatever the scene: its plan, the leaves before each
+        or-node decision, and the result's feasible, kept steps and valid_parse (as
+        `_results` says them). A task has a few hundred parses at most, so each is worked out
+        once per planner."""
         key = (task, choices)
         found = self._walked.get(key)
         if found is None:
             aog = self.domain.tasks[task].aog
             reached = [len(aog.walk(list(choices[:k])).plan) for k in range(len(choices))]
-            found = self._walked[key] = (aog.plan(list(choices)), reached)
+            plan = aog.plan(list(choices))
+            feasible = not any(a == TASK_FAIL_ACTION for a in plan)
+            kept = 1 if plan and plan[0] == TASK_FAIL_ACTION else len(plan)
+            valid = bool(self.automaton.is_valid([task], [plan[:kept]])[0])
+            found = self._walked[key] = _Parse(plan, reached, feasible, kept, valid)
         return found
 
-    def _aog_step_probs(
-        self,
-        task: str,
-        choices: Sequence[int],
-        distributions: Sequence[Sequence[float]],
-    ) -> list[tuple[AtomicAction, float]]:
-        """Each leaf's p: the product of the branch probabilities chosen since the previous
-        leaf (1 for a leaf the graph forces)."""
-        plan, reached = self._leaves_reached(task, tuple(choices))
-        probs = [1.0] * len(plan)
-        for k, (c, dist) in enumerate(zip(choices, distributions, strict=True)):
-            leaf = reached[k]
-            if leaf < len(plan):
-                probs[leaf] *= float(dist[c])
-        return list(zip(plan, probs, strict=True))
+
+@dataclass(frozen=True)
+class _Parse:
+    plan: list[AtomicAction]
+    reached: list[int]  # per or-node decision k, how many leaves precede it
+    feasible: bool
+    kept: int  # the steps a result keeps: only task_fail where the plan starts with it
+    valid: bool
+
+
+def _step_probs(
+    parse: _Parse, choices: Sequence[int], distributions: Sequence[Sequence[float]]
+) -> list[tuple[AtomicAction, float]]:
+    """Each leaf's p: the product of the branch probabilities chosen since the previous
+    leaf (1 for a leaf the graph forces)."""
+    plan, reached = parse.plan, parse.reached
+    probs = [1.0] * len(plan)
+    for k, (c, dist) in enumerate(zip(choices, distributions, strict=True)):
+        leaf = reached[k]
+        if leaf < len(plan):
+            probs[leaf] *= float(dist[c])
+    return list(zip(plan, probs, strict=True))

@@ -14,12 +14,14 @@ from ml.household import load_household
 from ml.models import build_model
 from ml.models.aog_logic import _soft_logic
 from ml.models.aog_lstm_ours import branch_inputs
-from ml.models.aog_scores import leaf_logit, linear_branch_score
+from ml.models.aog_scores import leaf_logit, leaf_logit_in_scene, linear_branch_score
 from ml.models.config import AOGLSTMConfig
 from ml.models.scripting import planning_version, scripted
 
 
-@pytest.mark.parametrize("fn", [leaf_logit, linear_branch_score, branch_inputs, _soft_logic])
+@pytest.mark.parametrize(
+    "fn", [leaf_logit, leaf_logit_in_scene, linear_branch_score, branch_inputs, _soft_logic]
+)
 def test_every_planning_function_scripts(fn) -> None:
     assert isinstance(scripted(fn), torch.jit.ScriptFunction)
     assert planning_version(fn) is fn  # gradients are on here: training's eager function
@@ -63,3 +65,36 @@ def test_planning_and_training_score_every_parse_state_alike(scorer_hidden, batc
     # Not a constant: the scores tell branches and scenes apart.
     real = planned[planned > -1e8]
     assert real.std() > 0.1 and len(set(tasks)) == batch
+
+
+def test_planning_reads_the_weights_as_they_are_now() -> None:
+    """The leaves' task-only terms are cached while planning; a weight that changes (an
+    optimiser step, a loaded state dict) changes the next plan's feasibility as it would
+    without the cache."""
+    domain, model = _model(0)
+    samples = household_split(1, 3)[:4]
+    encoded, _ = encode_batch(model.codec, [s.task for s in samples], [s.scene for s in samples])
+
+    def feasibility() -> tuple[torch.Tensor, torch.Tensor]:
+        eager = model.begin(encoded)["feasibility"].detach()
+        with torch.inference_mode():
+            planned = model.begin(encoded)["feasibility"]
+            alone = model.begin(encoded.index(torch.tensor([2])))["feasibility"]
+        assert torch.equal(alone[0], planned[2])
+        return eager, planned
+
+    eager, planned = feasibility()
+    assert torch.equal(eager, planned)
+    optimiser = torch.optim.SGD(model.feasibility.parameters(), lr=0.5)
+    optimiser.zero_grad()
+    model.begin(encoded)["feasibility"].sum().backward()
+    optimiser.step()
+    stepped, planned_after = feasibility()
+    assert not torch.equal(stepped, eager)
+    assert torch.equal(stepped, planned_after)
+    state = {k: v.clone() for k, v in model.state_dict().items()}
+    with torch.no_grad():
+        model.feasibility.bias.weight.add_(1.0)
+    assert not torch.equal(feasibility()[1], planned_after)
+    model.load_state_dict(state)
+    assert torch.equal(feasibility()[1], planned_after)

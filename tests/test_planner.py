@@ -155,6 +155,7 @@ def test_aog_plans_one_request_at_a_time_as_in_one_batch_and_cache_no_scene() ->
     one_by_one = [planner.plan_batch([item], decoder="aog")[0] for item in items * 2]
     assert not any(scene in aog.codec.scenes._cache for _, scene in items)
     from ml.generate import generate_samples
+    from ml.planner import _step_probs
     from ml.samples import PoolItem
 
     pool = [PoolItem(t, s, sample_id=str(i)) for i, (t, s) in enumerate(items)]
@@ -162,5 +163,6 @@ def test_aog_plans_one_request_at_a_time_as_in_one_batch_and_cache_no_scene() ->
     for i, result in enumerate(one_by_one):
         sample = by_id[str(i % len(items))]
         assert result.plan == list(sample.plan)
-        expected = planner._aog_step_probs(result.task, sample.choices, sample.distributions)
+        parse = planner._parse(result.task, tuple(sample.choices))
+        expected = _step_probs(parse, sample.choices, sample.distributions)
         assert result.steps == expected

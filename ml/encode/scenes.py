@@ -71,7 +71,15 @@ class SceneEncoder:
                 self._value_column[(key, value)] = offset + j
             offset += len(values)
         self._groups = offset
-        self._group_keys = tuple(key for key, _ in vocabulary.feature_groups)
+        self._keys = tuple(key for key, _ in vocabulary.feature_groups)
+        # Per class (rank, object slot); the columns of a box and a centre in an object row,
+        # and of a box within an object's block of f^I.
+        self._slot_rank = {c: (r, self.object_index[c]) for c, r in self._class_rank.items()}
+        self._n_classes = len(self._class_rank)
+        self._block = object_feature_dim(vocabulary)
+        self._box_columns = 1 + offset + np.arange(4)
+        self._centre_columns = 5 + offset + np.arange(2)
+        self._image_box_columns = self._n_classes + offset + np.arange(4)
 
     def encode(self, scenes: Sequence[Scene]) -> SceneTensors:
         if not scenes:
@@ -100,56 +108,50 @@ class SceneEncoder:
     def _encode_batch(self, scenes: Sequence[Scene]) -> tuple[np.ndarray, ...]:
         """(image, objects, present, positions, distances) of `scenes`, as numpy arrays."""
         batch, n = len(scenes), self.n_objects
-        n_classes = len(self._class_rank)
-        dim = object_feature_dim(self.vocabulary)  # one object's block of the image features
-        # Per object: its scene, its object slot, its block in f^I (canonical class order).
-        owner, slot, block, rank, boxes = [], [], [], [], []
-        hot_owner, hot_slot, hot_block, hot_column = [], [], [], []  # attribute one-hots
-        agents = []
-        object_index, class_rank, value_column = (
-            self.object_index,
-            self._class_rank,
-            self._value_column,
-        )
+        width, image_dim, block = self.object_dim, self.image_dim, self._block
+        # Per object, the Python loop only lists flat indices: where a 1 goes in the object
+        # rows and in f^I, and where its box goes (numpy then writes them all at once).
+        object_ones, image_ones, object_at, image_at, boxes = [], [], [], [], []
+        slot_rank, value_column, group_keys = self._slot_rank, self._value_column, self._keys
         for b, scene in enumerate(scenes):
-            agents.append(scene.agent)
-            ordered = sorted(scene.objects, key=lambda o: class_rank[o.cls])
-            for position, obj in enumerate(ordered):
+            objs = scene.objects
+            # Canonical class order (stable: as sorted() by class rank).
+            placed = sorted([(*slot_rank[o.cls], k) for k, o in enumerate(objs)])
+            for position, (rank, i, k) in enumerate(placed):
+                obj = objs[k]
                 # One object per class in a scene (spec §2), so the object token is its slot.
-                i = object_index[obj.cls]
-                owner.append(b)
-                slot.append(i)
-                block.append(position)
-                rank.append(class_rank[obj.cls])
+                row = (b * n + i) * width
+                start = b * image_dim + position * block
+                object_ones.append(row)
+                image_ones.append(start + rank)
+                object_at.append(row)
+                image_at.append(start)
                 boxes.append(obj.bbox)
                 attributes = obj.attributes
-                for key in self._group_keys:
+                for key in group_keys:
                     if key in attributes:
-                        hot_owner.append(b)
-                        hot_slot.append(i)
-                        hot_block.append(position)
-                        hot_column.append(value_column[(key, attributes[key])])
-        objects = np.zeros((batch, n, self.object_dim), dtype=np.float32)
-        image = np.zeros((batch, self.image_dim), dtype=np.float32)
+                        column = value_column[(key, attributes[key])]
+                        object_ones.append(row + 1 + column)
+                        image_ones.append(start + self._n_classes + column)
+        objects = np.zeros(batch * n * width, dtype=np.float32)
+        image = np.zeros((batch, image_dim), dtype=np.float32)
         positions = np.zeros((batch, n + 1, 2), dtype=np.float32)
         box = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
         # The centre in double precision, as SceneObject.center computes it, then stored.
         centre = box[:, :2] + box[:, 2:] / 2
-        owner_a, slot_a, block_a = (np.asarray(v, dtype=np.int64) for v in (owner, slot, block))
-        start = block_a * dim  # each object's block in f^I
-        objects[owner_a, slot_a, 0] = 1.0
-        objects[owner_a, slot_a, 1 + self._groups : 5 + self._groups] = box
-        objects[owner_a, slot_a, 5 + self._groups : 7 + self._groups] = centre
-        image[owner_a, start + np.asarray(rank, dtype=np.int64)] = 1.0
-        box_columns = start[:, None] + n_classes + self._groups + np.arange(4)
-        image[owner_a[:, None], box_columns] = box
-        if hot_owner:
-            columns = np.asarray(hot_column)
-            objects[hot_owner, hot_slot, 1 + columns] = 1.0
-            image[hot_owner, np.asarray(hot_block) * dim + n_classes + columns] = 1.0
-        image[:, -2:] = np.asarray(agents, dtype=np.float64)
-        positions[owner_a, slot_a] = centre
-        positions[:, -1] = np.asarray(agents, dtype=np.float64)
+        object_rows = np.asarray(object_at, dtype=np.int64)[:, None]
+        objects[object_rows + self._box_columns] = box
+        objects[object_rows + self._centre_columns] = centre
+        objects[object_ones] = 1.0
+        flat_image = image.reshape(-1)
+        flat_image[np.asarray(image_at, dtype=np.int64)[:, None] + self._image_box_columns] = box
+        flat_image[image_ones] = 1.0
+        agents = np.asarray([scene.agent for scene in scenes], dtype=np.float64)
+        image[:, -2:] = agents
+        slots = object_rows[:, 0] // width  # b * n + i
+        positions.reshape(-1, 2)[slots + slots // n] = centre  # row b * (n + 1) + i
+        positions[:, -1] = agents
+        objects = objects.reshape(batch, n, width)
         present = np.ones((batch, n + 1), dtype=bool)
         present[:, :-1] = objects[:, :, 0] > 0
         diff = positions[:, :, None, :] - positions[:, None, :, :]

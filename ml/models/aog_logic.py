@@ -52,28 +52,30 @@ def _soft_logic(
     n_cols: int,
     floor: float,
 ) -> torch.Tensor:
-    """`aggregate_feasibility` over the task rows' leaves and levels, bottom-up."""
+    """`aggregate_feasibility` over the task rows' leaves and levels, bottom-up.
+
+    log p and log(1 - p) of every column are kept side by side, (2, B, n_cols), so that each
+    step is one operation for both: at a call's sizes an operation costs its dispatch."""
     batch = leaf_logit.shape[0]
     leaf_nodes, mask = leaf_node[rows], leaf_mask[rows]  # (B, L)
-    log_p = leaf_logit.new_zeros(batch, n_cols)
-    log_q = leaf_logit.new_full((batch, n_cols), floor)  # log(1 - p)
-    log_p[:, -1] = floor  # the FALSE column
-    log_q[:, -1] = 0.0
+    pq = leaf_logit.new_zeros(2, batch, n_cols)
+    pq[1] = floor  # log(1 - p)
+    pq[0, :, -1] = floor  # the FALSE column
+    pq[1, :, -1] = 0.0
     # Padding leaves point at node 0, which the aggregation overwrites later: the root is
     # never a leaf of a real graph.
-    lp = torch.nn.functional.logsigmoid(leaf_logit).clamp(min=floor)
-    lq = torch.nn.functional.logsigmoid(-leaf_logit).clamp(min=floor)
-    log_p = log_p.scatter(1, leaf_nodes, torch.where(mask, lp, log_p.gather(1, leaf_nodes)))
-    log_q = log_q.scatter(1, leaf_nodes, torch.where(mask, lq, log_q.gather(1, leaf_nodes)))
+    leaves = torch.stack([leaf_logit, -leaf_logit])
+    leaves = torch.nn.functional.logsigmoid(leaves).clamp(min=floor)  # (2, B, L)
+    index = leaf_nodes.expand(2, -1, -1)
+    pq = pq.scatter(2, index, torch.where(mask, leaves, pq.gather(2, index)))
     for level_nodes, level_children, level_is_or in levels:
         nodes, children, is_or = level_nodes[rows], level_children[rows], level_is_or[rows]
-        flat = children.reshape(batch, -1)
-        child_p = log_p.gather(1, flat).view_as(children)
-        child_q = log_q.gather(1, flat).view_as(children)
-        and_p = child_p.sum(-1).clamp(min=floor)
-        or_q = child_q.sum(-1).clamp(min=floor)
-        new_p = torch.where(is_or, _log1mexp(or_q).clamp(min=floor), and_p)
-        new_q = torch.where(is_or, or_q, _log1mexp(and_p).clamp(min=floor))
-        log_p = log_p.scatter(1, nodes, new_p)
-        log_q = log_q.scatter(1, nodes, new_q)
-    return log_p - log_q
+        flat = children.reshape(batch, -1).expand(2, -1, -1)
+        child = pq.gather(2, flat).view(2, batch, children.shape[1], children.shape[2])
+        # An and-node's log p is its children's sum, an or-node's log(1 - p) likewise; the
+        # other of each pair is log(1 - exp(.)) of the first.
+        sums = child.sum(-1).clamp(min=floor)  # (2, B, M): and-node log p, or-node log q
+        other = _log1mexp(sums.flip(0)).clamp(min=floor)  # or-node log p, and-node log q
+        new = torch.where(torch.stack([is_or, ~is_or]), other, sums)
+        pq = pq.scatter(2, nodes.expand(2, -1, -1), new)
+    return pq[0] - pq[1]

@@ -68,15 +68,14 @@ class AOGLSTMOurs(AOGLSTM):
         objects = batch.scenes.objects[..., : self.state_dim]  # (B, n, s)
         state = torch.cat([objects, objects.new_zeros(len(batch), 1, self.state_dim)], 1)
         rows = batch.rows
-        logit = self.feasibility(
-            state,
-            self.leaf_action[rows],
-            self.leaf_object[rows],
-            self.leaf_preceding[rows],
-            self.leaf_context[rows],
-        )  # (B, L)
-        buffers = {name: getattr(self, name) for name in self.table_names}
-        ctx["feasibility"] = aggregate_feasibility(self.tables, buffers, rows, logit)
+        tables = self._buffers  # the graph tables, without nn.Module.__getattr__ per name
+        leaves = (tables["leaf_action"], tables["leaf_object"])
+        leaves += (tables["leaf_preceding"], tables["leaf_context"])
+        if torch.is_grad_enabled():
+            logit = self.feasibility(state, *(t[rows] for t in leaves))  # (B, L)
+        else:
+            logit = self.feasibility.planned(state, rows.tolist(), *leaves)
+        ctx["feasibility"] = aggregate_feasibility(self.tables, tables, rows, logit)
         ctx["object_state"] = state
         return ctx
 

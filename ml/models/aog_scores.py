@@ -87,6 +87,62 @@ class LeafFeasibility(nn.Module):
             self.n_o,
         )
 
+    def planned(
+        self,
+        object_state: torch.Tensor,
+        rows: list[int],
+        leaf_action: torch.Tensor,
+        leaf_object: torch.Tensor,
+        preceding: torch.Tensor,
+        context: torch.Tensor,
+    ) -> torch.Tensor:
+        """`forward` for the task rows `rows` while planning (no gradients): the leaves'
+        task-only terms (`leaf_task_terms`, half the operations) come from a cache of every
+        row's, kept until a weight changes. The tables are the model's, for every row."""
+        by_row, every_row = self._task_terms(leaf_action, leaf_object, preceding, context)
+        if len(rows) == 1:
+            terms = by_row[rows[0]]
+        else:
+            index = torch.tensor(rows)
+            terms = tuple(t[index] for t in every_row)
+        return planning_version(leaf_logit_in_scene)(
+            object_state, terms, self.involved.weight, self.absent, self.is_class, self.n_o
+        )
+
+    def _task_terms(
+        self,
+        leaf_action: torch.Tensor,
+        leaf_object: torch.Tensor,
+        preceding: torch.Tensor,
+        context: torch.Tensor,
+    ) -> tuple[list[LeafTerms], LeafTerms]:
+        """Every row's task terms, and each row's alone (views), computed once per set of
+        weights: an optimiser step or a loaded state dict writes the weights in place, which
+        bumps their version, and the next call computes the terms again."""
+        read = (self.pair.weight, self.action.weight, self.preceding.weight)
+        read += (self.context.weight, self.bias.weight)
+        read += (leaf_action, leaf_object, preceding, context)
+        key = tuple((t.data_ptr(), t._version) for t in read)
+        cached = self.__dict__.get("_task_terms_cache")
+        if cached is None or cached[0] != key:
+            with torch.no_grad():
+                every_row = leaf_task_terms(
+                    leaf_action,
+                    leaf_object,
+                    preceding,
+                    context,
+                    self.pair.weight,
+                    self.action.weight,
+                    self.preceding.weight,
+                    self.context.weight,
+                    self.bias.weight,
+                    self.n_a,
+                    self.n_o,
+                )
+            by_row = [tuple(t[r : r + 1] for t in every_row) for r in range(len(leaf_action))]
+            cached = self.__dict__["_task_terms_cache"] = (key, by_row, every_row)
+        return cached[1], cached[2]
+
     def l1(self) -> torch.Tensor:
         # Only the specific weights (per pair) pay: shared ones (per action, per object
         # involved) are few and hold across pairs, the explanation to prefer. (Measured on
@@ -112,22 +168,75 @@ def leaf_logit(
     n_o: int,
 ) -> torch.Tensor:
     """`LeafFeasibility`'s log-odds (B, L), a function of its weights (so that planning can
-    run it as TorchScript).
+    run it as TorchScript): the leaves' task-only terms, then the scene's.
 
     object_state: (B, n + 1, s) with a zero row for "no object"; leaves: (B, L);
     preceding: (B, L, n_a * n_o); context: (B, L, n_o) objects involved before the leaf."""
-    s = object_state.shape[-1]
+    terms = leaf_task_terms(
+        leaf_action,
+        leaf_object,
+        preceding,
+        context,
+        pair_weight,
+        action_weight,
+        preceding_weight,
+        context_weight,
+        bias_weight,
+        n_a,
+        n_o,
+    )
+    return leaf_logit_in_scene(object_state, terms, involved_weight, absent_weight, is_class, n_o)
+
+
+LeafTerms = tuple[
+    torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor
+]
+
+
+def leaf_task_terms(
+    leaf_action: torch.Tensor,
+    leaf_object: torch.Tensor,
+    preceding: torch.Tensor,
+    context: torch.Tensor,
+    pair_weight: torch.Tensor,
+    action_weight: torch.Tensor,
+    preceding_weight: torch.Tensor,
+    context_weight: torch.Tensor,
+    bias_weight: torch.Tensor,
+    n_a: int,
+    n_o: int,
+) -> LeafTerms:
+    """What `leaf_logit` reads of the leaves and the weights alone, whatever the scene: the
+    leaf's object and context, and per leaf its state weights (B, L, s), bias and preceding
+    term (B, L), context weights (B, L, n_o, s) and the objects it involves (B, L, n_o)."""
+    s = pair_weight.shape[-1]
     a = leaf_action.clamp(max=n_a - 1)  # padding leaves are masked downstream
     o = leaf_object.clamp(max=n_o - 1)
     pair = a * n_o + o
-    own = object_state.gather(1, leaf_object.unsqueeze(-1).expand(-1, -1, s))  # (B, L, s)
     weights = torch.embedding(pair_weight, pair) + torch.embedding(action_weight, a)  # (B, L, s)
-    logit = (weights * own).sum(-1) + torch.embedding(bias_weight, pair).squeeze(-1)  # (B, L)
-    logit = logit + (torch.embedding(preceding_weight, pair) * preceding).sum(-1)
-    states = object_state[:, None, :n_o]  # (B, 1, n_o, s)
+    bias = torch.embedding(bias_weight, pair).squeeze(-1)  # (B, L)
+    prior = (torch.embedding(preceding_weight, pair) * preceding).sum(-1)  # (B, L)
     relation = context_weight.view(-1, n_o, s)[pair]  # (B, L, n_o, s)
-    logit = logit + ((relation * states).sum(-1) * context).sum(-1)
     involved = (context + F.one_hot(o, n_o)).clamp(max=1)  # (B, L, n_o)
+    return leaf_object, context, weights, bias, prior, relation, involved
+
+
+def leaf_logit_in_scene(
+    object_state: torch.Tensor,
+    terms: LeafTerms,
+    involved_weight: torch.Tensor,
+    absent_weight: torch.Tensor,
+    is_class: torch.Tensor,
+    n_o: int,
+) -> torch.Tensor:
+    """`leaf_logit` from the leaves' `leaf_task_terms` and the scene's object states."""
+    leaf_object, context, weights, bias, prior, relation, involved = terms
+    s = object_state.shape[-1]
+    own = object_state.gather(1, leaf_object.unsqueeze(-1).expand(-1, -1, s))  # (B, L, s)
+    logit = (weights * own).sum(-1) + bias  # (B, L)
+    logit = logit + prior
+    states = object_state[:, None, :n_o]  # (B, 1, n_o, s)
+    logit = logit + ((relation * states).sum(-1) * context).sum(-1)
     need = (involved_weight * object_state[:, :n_o]).sum(-1)  # (B, n_o)
     logit = logit + (involved * need.unsqueeze(1)).sum(-1)
     # Scene objects the leaf involves that the scene lacks (never `water`: no class).
