@@ -92,3 +92,42 @@ def test_it_needs_the_same_key_as_plan(settings) -> None:
     demo = settings.model_copy(update={"plan_requires_key": False})
     with TestClient(create_app(demo), raise_server_exceptions=False) as anonymous:
         assert anonymous.post("/plan/validate", json=PLAN_BODY).json() == {"valid": True}
+
+
+def _raw(content: bytes, content_type: str | None = "application/json") -> dict:
+    return {"content": content, "headers": {"content-type": content_type} if content_type else {}}
+
+
+@pytest.mark.parametrize(
+    "request_args",
+    [
+        _raw(b'{"task": "pour_water", "scene": '),  # JSON cut short
+        _raw(b"[1, 2]"),  # JSON, not an object
+        _raw(b""),  # no body
+        _raw(b'{"task": "pour_water"}'),  # no scene
+        _raw(b'{"task": "pour_water", "scene": {"objects": []}, "extra": 1}'),
+        _raw(b'{"task": 7, "scene": {"objects": []}}'),  # strict: not a string
+        _raw(b'{"task": "pour_water", "scene": {"objects": []}}', "text/plain"),
+        _raw(b'{"task": "pour_water", "scene": {"objects": []}}', None),
+        _raw(b'{"task": "pour_water", "scene": 1}', "application/json; charset=utf-8"),
+    ],
+)
+def test_plan_answers_a_body_it_cannot_read_as_validate_does(client, request_args) -> None:
+    # /plan answers a readable body on its own short path (app.routes.plan.PlanRoute);
+    # whatever it cannot read goes through FastAPI's handler, as /plan/validate's does.
+    plan = client.post("/plan", **request_args)
+    validate = client.post("/plan/validate", **request_args)
+    assert plan.status_code == validate.status_code
+    assert 400 <= plan.status_code < 500, plan.text
+    assert plan.json() == validate.json()
+
+
+@pytest.mark.parametrize("headers", [{}, {"Authorization": "Bearer not-a-key"}])
+@pytest.mark.parametrize("body", [PLAN_BODY, {"task": "pour_water"}])
+def test_plan_checks_the_key_first_as_validate_does(settings, headers, body) -> None:
+    # No key, or an unknown one: the same 401 whether or not the body is valid.
+    with TestClient(create_app(settings), headers=headers) as anonymous:
+        plan = anonymous.post("/plan", json=body)
+        validate = anonymous.post("/plan/validate", json=body)
+    assert plan.status_code == validate.status_code == 401
+    assert plan.json() == validate.json()

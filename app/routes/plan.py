@@ -10,9 +10,12 @@ POST /plan/validate checks a /plan body without planning (and without a model).
 from __future__ import annotations
 
 import asyncio
+import json
+from collections.abc import Callable, Coroutine
 from typing import Any, Literal
 
-from fastapi import APIRouter, Depends, Response
+from fastapi import APIRouter, Depends, HTTPException, Request, Response
+from fastapi.routing import APIRoute
 from pydantic import BaseModel, ValidationError
 from pydantic_core import to_json
 
@@ -40,14 +43,57 @@ ERRORS: dict[int | str, dict[str, Any]] = {
 }
 
 
-@router.post("/plan", response_model=PlanResponse, responses=ERRORS)
+class PlanRoute(APIRoute):
+    """POST /plan's route: the common request, a JSON body that is a valid PlanRequest, is
+    answered without FastAPI's request handling (its body sniffing and dependency solving
+    cost about as much CPU as a fifth of the plan); the route's own dependencies (the key
+    check) still run first, as FastAPI would run them. Any other request (another content
+    type, a body that does not parse or validate) goes through FastAPI's handler, which
+    gives the same errors in the same order as ever (auth, then the body's 422)."""
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        general = super().get_route_handler()
+        # The router's dependencies: each a `check(request)` (app.deps.require_scope).
+        checks = [d.dependency for d in self.dependencies]
+
+        async def handler(request: Request) -> Response:
+            if request.headers.get("content-type") != "application/json":
+                return await general(request)
+            try:
+                raw = json.loads(await request.body())
+                body = PlanRequest.model_validate(raw)
+            except HTTPException:  # the body over the size limit: as FastAPI passes it on
+                raise
+            except Exception:  # noqa: BLE001 - FastAPI's handler says what is wrong, as ever
+                return await general(request)
+            for check in checks:
+                await check(request)
+            return await _answer(body, request.app.state.planner)
+
+        return handler
+
+
 async def plan(body: PlanRequest, planner: PlannerDep) -> Response:
     """Plan one task in one scene with the active model."""
+    return await _answer(body, planner)
+
+
+async def _answer(body: PlanRequest, planner: Any) -> Response:
     item = planner.validate(body)
     decoder = planner.resolve(body.decoder)
     planner.require_model(decoder)  # 503 naming the job to run
     # Built to PlanResponse's shape (tests hold it to it): serialised without validating again.
     return Response(to_json(await planner.plan(decoder, item)), media_type="application/json")
+
+
+router.add_api_route(
+    "/plan",
+    plan,
+    methods=["POST"],
+    response_model=PlanResponse,
+    responses=ERRORS,
+    route_class_override=PlanRoute,
+)
 
 
 class PlanValidResponse(BaseModel):
