@@ -15,12 +15,21 @@ from ml.models import build_model
 from ml.models.aog_logic import _soft_logic
 from ml.models.aog_lstm_ours import branch_inputs
 from ml.models.aog_scores import leaf_logit, leaf_logit_in_scene, linear_branch_score
+from ml.models.aog_task_scores import task_branch_logits
 from ml.models.config import AOGLSTMConfig
 from ml.models.scripting import planning_version, scripted
 
 
 @pytest.mark.parametrize(
-    "fn", [leaf_logit, leaf_logit_in_scene, linear_branch_score, branch_inputs, _soft_logic]
+    "fn",
+    [
+        leaf_logit,
+        leaf_logit_in_scene,
+        linear_branch_score,
+        branch_inputs,
+        _soft_logic,
+        task_branch_logits,
+    ],
 )
 def test_every_planning_function_scripts(fn) -> None:
     assert isinstance(scripted(fn), torch.jit.ScriptFunction)
@@ -98,3 +107,31 @@ def test_planning_reads_the_weights_as_they_are_now() -> None:
     assert not torch.equal(feasibility()[1], planned_after)
     model.load_state_dict(state)
     assert torch.equal(feasibility()[1], planned_after)
+
+
+def test_one_scene_over_its_tasks_states_scores_as_training_does() -> None:
+    """Planning one scene scores its task's own state list with the task-only terms cached
+    (ml/models/aog_task_scores.py): the same logits as the general path, before and after
+    the weights change."""
+    domain, model = _model(0)
+    samples = household_split(1, 3)[:6] + household_split(1, 4, seen=False)[:3]
+
+    def check() -> list[torch.Tensor]:
+        out = []
+        for sample in samples:
+            encoded, _ = encode_batch(model.codec, [sample.task], [sample.scene])
+            ids, _ = model.states.task_index(int(encoded.rows[0]))
+            trained = model._scores(model.begin(encoded), ids[None], None).detach()
+            with torch.inference_mode():
+                planned = model._scores(model.begin(encoded), ids[None], None)
+                copied = model._scores(model.begin(encoded), ids[None].clone(), None)
+            assert torch.equal(trained, planned) and torch.equal(trained, copied), sample.task
+            out.append(planned)
+        return out
+
+    before = check()
+    with torch.no_grad():
+        model.scorer.distance.weight.add_(0.5)
+    after = check()
+    assert not all(torch.equal(a, b) for a, b in zip(before, after, strict=True))
+    assert model._task_terms._rows  # the cached path ran

@@ -35,6 +35,7 @@ from ml.encode.scenes import SceneTensors, branch_distances
 from ml.models.aog_logic import aggregate_feasibility
 from ml.models.aog_lstm import AOGLSTM, NEG_INF
 from ml.models.aog_scores import BranchScorer, LeafFeasibility, branch_kinds
+from ml.models.aog_task_scores import TaskBranchTerms, task_branch_logits
 from ml.models.config import AOGLSTMConfig
 from ml.models.scripting import planning_version
 
@@ -57,6 +58,7 @@ class AOGLSTMOurs(AOGLSTM):
         )
         self.feasibility = LeafFeasibility(self.tables, self.state_dim, is_class)
         self.scorer = BranchScorer(self.tables, self.state_dim, config)
+        self._task_terms = TaskBranchTerms()
 
     @property
     def uses_lstm(self) -> bool:
@@ -83,6 +85,25 @@ class AOGLSTMOurs(AOGLSTM):
         self, ctx: dict[str, Any], states: torch.Tensor, h: torch.Tensor | None
     ) -> torch.Tensor:
         """Branch logits (B, T, n_b) for states (B, T) and LSTM outputs h (B, T, hidden)."""
+        if h is None and self.scorer.mlp is None and not torch.is_grad_enabled():
+            # Planning one scene over its task's states: the task-only half is cached.
+            rows = ctx["rows"]
+            terms = None
+            if len(rows) == 1:
+                terms = self._task_terms.get(self, int(rows[0]), states)
+            if terms is not None:
+                scenes: SceneTensors = ctx["scenes"]
+                return planning_version(task_branch_logits)(
+                    ctx["feasibility"],
+                    ctx["object_state"],
+                    scenes.distances,
+                    scenes.present,
+                    terms,
+                    self.max_branches,
+                    ABSENT_DISTANCE,
+                    DISTANCE_SCALE,
+                    NEG_INF,
+                )
         table = self.states.tensors()
         scenes: SceneTensors = ctx["scenes"]
         feasible, dist, x, kind, valid = planning_version(branch_inputs)(
