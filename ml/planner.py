@@ -26,10 +26,12 @@ from ml.domain.aog import TASK_FAIL_ACTION, AtomicAction
 from ml.domain.scene import Scene
 from ml.encode.plans import encode_features
 from ml.encode.scenes import SceneEncoder
-from ml.generate import Walks, generate_samples
+from ml.generate import predict_parses
 from ml.models import check_decoder, family, model_kind
-from ml.samples import PoolItem
 from ml.train.context import eval_mode, torch_threads
+
+# Samples per predict_parses call, as generate_samples' default batches them.
+GENERATE_BATCH = 512
 
 
 @dataclass
@@ -54,7 +56,6 @@ class Planner:
         # costs a third of encoding it in a batch, and a hit saves little (ml/encode/scenes.py).
         self.scene_encoder = SceneEncoder(domain.vocabulary, cache_size=0)
         self._walked: dict[tuple[str, tuple[int, ...]], _Parse] = {}
-        self._parse_walks: Walks = {}  # generate_samples' own, kept across requests
 
     @classmethod
     def for_model(cls, domain: Any, model: Any) -> Planner:
@@ -137,21 +138,28 @@ class Planner:
         return out
 
     def _plan_aog(self, items: Sequence[tuple[str, Scene]]) -> list[PlanResult]:
-        pool = [PoolItem(task, scene, sample_id=str(i)) for i, (task, scene) in enumerate(items)]
-        generated = generate_samples(
-            self.aog_model,
-            self.domain,
-            pool,
-            walks=self._parse_walks,
-            scene_encoder=self.scene_encoder,
-        )
-        by_id = {g.sample_id: g for g in generated}
+        model = self.aog_model
+        if model.domain is not self.domain and model.domain.hash() != self.domain.hash():
+            raise ValueError("the model was trained on another domain (its AOG hash differs)")
         out = []
-        for i, (task, _) in enumerate(items):
-            sample = by_id[str(i)]
-            parse = self._parse(task, tuple(sample.choices))
-            steps = _step_probs(parse, sample.choices, sample.distributions)
-            out.append(PlanResult(task, parse.feasible, steps[: parse.kept], parse.valid))
+        # The greedy parses, as generate_samples labels them (in its batches), without what
+        # only sample generation reads (every or-node's whole distribution per sample, the
+        # uncertainty ranking): per plan, only the chosen branches' probabilities.
+        for start in range(0, len(items), GENERATE_BATCH):
+            chunk = items[start : start + GENERATE_BATCH]
+            tasks = [task for task, _ in chunk]
+            parses = predict_parses(
+                model, tasks, [scene for _, scene in chunk], scene_encoder=self.scene_encoder
+            )
+            lengths = parses.lengths.tolist()
+            chosen = parses.choices.tolist()
+            picked = parses.distributions.gather(2, parses.choices.clamp(min=0).unsqueeze(-1))
+            chosen_p = picked.squeeze(-1).tolist()  # (B, T): each decision's probability
+            for i, task in enumerate(tasks):
+                n = lengths[i]
+                parse = self._parse(task, tuple(chosen[i][:n]))
+                steps = _step_probs(parse, chosen_p[i][:n])
+                out.append(PlanResult(task, parse.feasible, steps[: parse.kept], parse.valid))
         return out
 
     def _parse(self, task: str, choices: tuple[int, ...]) -> _Parse:
@@ -181,15 +189,13 @@ class _Parse:
     valid: bool
 
 
-def _step_probs(
-    parse: _Parse, choices: Sequence[int], distributions: Sequence[Sequence[float]]
-) -> list[tuple[AtomicAction, float]]:
+def _step_probs(parse: _Parse, chosen_p: Sequence[float]) -> list[tuple[AtomicAction, float]]:
     """Each leaf's p: the product of the branch probabilities chosen since the previous
-    leaf (1 for a leaf the graph forces)."""
+    leaf (1 for a leaf the graph forces). chosen_p: per or-node decision, its probability."""
     plan, reached = parse.plan, parse.reached
     probs = [1.0] * len(plan)
-    for k, (c, dist) in enumerate(zip(choices, distributions, strict=True)):
+    for k, p in enumerate(chosen_p):
         leaf = reached[k]
         if leaf < len(plan):
-            probs[leaf] *= float(dist[c])
+            probs[leaf] *= p
     return list(zip(plan, probs, strict=True))

@@ -164,5 +164,6 @@ def test_aog_plans_one_request_at_a_time_as_in_one_batch_and_cache_no_scene() ->
         sample = by_id[str(i % len(items))]
         assert result.plan == list(sample.plan)
         parse = planner._parse(result.task, tuple(sample.choices))
-        expected = _step_probs(parse, sample.choices, sample.distributions)
+        chosen_p = [d[c] for c, d in zip(sample.choices, sample.distributions, strict=True)]
+        expected = _step_probs(parse, chosen_p)
         assert result.steps == expected
