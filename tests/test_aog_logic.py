@@ -65,3 +65,6 @@ def test_leaving_out_the_levels_a_task_has_no_node_in_changes_no_bit() -> None:
         assert torch.equal(aggregate_feasibility(tables, buffers, rows, logit), full)
         with torch.inference_mode():
             assert torch.equal(aggregate_feasibility(tables, buffers, rows, logit), full)
+            # A lone row's indices come from a per-row cache the second time: the same bits.
+            assert torch.equal(aggregate_feasibility(tables, buffers, rows, logit), full)
+    assert len(tables._soft_logic_index) == n_rows  # each row alone took the cached path
