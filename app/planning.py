@@ -23,10 +23,11 @@ from ml.models import DECODERS
 
 log = logging.getLogger(__name__)
 
-# POST /plan/batch's forward passes: planning 1,000 scenes in batches of 128 cost 22% less CPU
-# than in batches of 64 (the micro-batches' size), and 256 no less than 128
-# (docs/benchmarks.md) while holding the forward thread twice as long.
-BULK_BATCH_SIZE = 128
+# POST /plan/batch's forward passes: in batches of 256 a plan costs less CPU than in 128s
+# (both decoders step by step at these sizes: 20% less for "aog", 20% for "constrained",
+# in-process), and 512 only 10-15% less again while holding the forward thread (and a lone
+# request behind it) twice as long (docs/benchmarks.md, fifth pass).
+BULK_BATCH_SIZE = 256
 
 # Which model each decoder runs (the registry's), and the job that produces it (named in the 503).
 DECODER_MODEL = DECODERS

@@ -59,9 +59,10 @@ def entropy(probs: torch.Tensor) -> torch.Tensor:
 
 # A batch whose tasks have more parse states than this, together, decodes step by step: the
 # one-pass work grows with the states, the step-by-step decoder's with the or-nodes decided.
-# Measured on the household domain (1 thread; about 44 states a sample): 1.6x faster for one
-# sample, 1.4x for 8, even at 64 (about 2,800 states), 1.1x slower at 128.
-MAX_STATES = 4096
+# Measured on the household domain (1 thread, 30-44 states a sample, CPU per plan): one pass
+# 2.1x faster for one sample, 1.8x for 8, 1.0-1.05x at 24 (about 1,000 states), as fast at 32,
+# 1.5x slower at 64 and 2x at 128 (docs/benchmarks.md, fifth pass).
+MAX_STATES = 1024
 
 # (task, choices) -> the parse's plan and the branch count of each or-node it decides.
 Walks = dict[tuple[str, tuple[int, ...]], tuple[tuple[AtomicAction, ...], list[int]]]
