@@ -81,17 +81,70 @@ def predict_parses(
     stepping together. Both give the same parses and distributions. `scene_encoder`: see
     `encode_batch`."""
     with eval_mode(model):
-        batch, _ = encode_batch(model.codec, tasks, scenes, scene_encoder=scene_encoder)
-        transitions = model.states.transitions()
-        n_states = model.states.tensors()["n_branches"].shape[0]
-        if transitions.shape[0] != n_states:
-            raise RuntimeError("parse states were added after expand_all; a bug")
-        ctx = model.begin(batch)
-        # Each sample's task states (a tensor, and each state's position in it).
-        indexed = [model.states.task_index(row) for row in batch.rows.tolist()]
-        if _scores_states_at_once(model) and sum(len(ids) for ids, _ in indexed) <= MAX_STATES:
-            return _parse_in_one_pass(model, ctx, batch.states[:, 0], indexed)
-        return _parse_step_by_step(model, ctx, batch.states[:, 0], transitions)
+        ctx, roots, indexed, transitions = _begin(model, tasks, scenes, scene_encoder)
+        if _in_one_pass(model, indexed):
+            return _parse_in_one_pass(model, ctx, roots, indexed)
+        return _parse_step_by_step(model, ctx, roots, transitions)
+
+
+@torch.inference_mode()
+def predict_choices(
+    model: AOGLSTM | AOGLSTMEnsemble,
+    tasks: Sequence[str],
+    scenes: Sequence[Scene],
+    *,
+    scene_encoder: SceneEncoder | None = None,
+) -> list[tuple[list[int], list[float]]]:
+    """Per sample, `predict_parses`' choices and each choice's probability (the same values):
+    what a planner reads, without the whole distributions and entropies."""
+    with eval_mode(model):
+        ctx, roots, indexed, transitions = _begin(model, tasks, scenes, scene_encoder)
+        if _in_one_pass(model, indexed):
+            probs, _ = _scored_in_one_pass(model, ctx, roots, indexed)
+            choice_list = probs.argmax(-1).tolist()
+            prob_list = probs.tolist()
+            next_state = model.states.transition_rows()
+            out = []
+            for b, ((_, position), root) in enumerate(zip(indexed, roots.tolist(), strict=True)):
+                state, chosen, chosen_p = root, [], []
+                while state != COMPLETE:
+                    i = position[state]
+                    c = choice_list[b][i]
+                    chosen.append(c)
+                    chosen_p.append(prob_list[b][i][c])
+                    state = next_state[state][c]
+                out.append((chosen, chosen_p))
+            return out
+        parses = _parse_step_by_step(model, ctx, roots, transitions)
+    lengths = parses.lengths.tolist()
+    picked = parses.distributions.gather(2, parses.choices.clamp(min=0).unsqueeze(-1))
+    chosen = parses.choices.tolist()
+    chosen_p = picked.squeeze(-1).tolist()
+    return [(chosen[i][:n], chosen_p[i][:n]) for i, n in enumerate(lengths)]
+
+
+def _begin(
+    model: AOGLSTM | AOGLSTMEnsemble,
+    tasks: Sequence[str],
+    scenes: Sequence[Scene],
+    scene_encoder: SceneEncoder | None,
+) -> tuple[dict, torch.Tensor, list[tuple[torch.Tensor, dict[int, int]]], torch.Tensor]:
+    """The decoding context, each sample's root state, its task's states (a tensor, and each
+    state's position in it) and the transitions."""
+    batch, _ = encode_batch(model.codec, tasks, scenes, scene_encoder=scene_encoder)
+    transitions = model.states.transitions()
+    n_states = model.states.tensors()["n_branches"].shape[0]
+    if transitions.shape[0] != n_states:
+        raise RuntimeError("parse states were added after expand_all; a bug")
+    ctx = model.begin(batch)
+    indexed = [model.states.task_index(row) for row in batch.rows.tolist()]
+    return ctx, batch.states[:, 0], indexed, transitions
+
+
+def _in_one_pass(
+    model: AOGLSTM | AOGLSTMEnsemble, indexed: Sequence[tuple[torch.Tensor, dict[int, int]]]
+) -> bool:
+    return _scores_states_at_once(model) and sum(len(ids) for ids, _ in indexed) <= MAX_STATES
 
 
 def _scores_states_at_once(model: AOGLSTM | AOGLSTMEnsemble) -> bool:
@@ -138,15 +191,8 @@ def _parse_in_one_pass(
     """Score every state of each sample's task in one `_scores` call (states play the role of
     steps), then walk each parse from its root through the scored table. `indexed`: per
     sample, its task's states and each state's position among them."""
-    size, width = len(indexed), max(len(ids) for ids, _ in indexed)
-    # (B, S): each sample's task states, padded with its root (scored, never read).
-    if size == 1:
-        states = indexed[0][0][None]
-    else:
-        states = roots[:, None].repeat(1, width)
-        for b, (ids, _) in enumerate(indexed):
-            states[b, : len(ids)] = ids
-    probs = model._scores(ctx, states, None).softmax(-1)  # (B, S, n_b)
+    probs, width = _scored_in_one_pass(model, ctx, roots, indexed)
+    size = len(indexed)
     choice = probs.argmax(-1)  # (B, S)
     choice_list = choice.tolist()
     next_state = model.states.transition_rows()
@@ -170,6 +216,24 @@ def _parse_in_one_pass(
         active.sum(1),
         entropy(rows) * active,
     )
+
+
+def _scored_in_one_pass(
+    model: AOGLSTM,
+    ctx: dict,
+    roots: torch.Tensor,
+    indexed: Sequence[tuple[torch.Tensor, dict[int, int]]],
+) -> tuple[torch.Tensor, int]:
+    """The branch probabilities (B, S, n_b) at every state of each sample's task, and S."""
+    size, width = len(indexed), max(len(ids) for ids, _ in indexed)
+    # (B, S): each sample's task states, padded with its root (scored, never read).
+    if size == 1:
+        states = indexed[0][0][None]
+    else:
+        states = roots[:, None].repeat(1, width)
+        for b, (ids, _) in enumerate(indexed):
+            states[b, : len(ids)] = ids
+    return model._scores(ctx, states, None).softmax(-1), width
 
 
 def generate_samples(

@@ -26,7 +26,7 @@ from ml.domain.aog import TASK_FAIL_ACTION, AtomicAction
 from ml.domain.scene import Scene
 from ml.encode.plans import encode_features
 from ml.encode.scenes import SceneEncoder
-from ml.generate import predict_parses
+from ml.generate import predict_choices
 from ml.models import check_decoder, family, model_kind
 from ml.train.context import eval_mode, torch_threads
 
@@ -144,21 +144,15 @@ class Planner:
         out = []
         # The greedy parses, as generate_samples labels them (in its batches), without what
         # only sample generation reads (every or-node's whole distribution per sample, the
-        # uncertainty ranking): per plan, only the chosen branches' probabilities.
+        # uncertainty ranking): per plan, its choices and their probabilities.
         for start in range(0, len(items), GENERATE_BATCH):
             chunk = items[start : start + GENERATE_BATCH]
             tasks = [task for task, _ in chunk]
-            parses = predict_parses(
-                model, tasks, [scene for _, scene in chunk], scene_encoder=self.scene_encoder
-            )
-            lengths = parses.lengths.tolist()
-            chosen = parses.choices.tolist()
-            picked = parses.distributions.gather(2, parses.choices.clamp(min=0).unsqueeze(-1))
-            chosen_p = picked.squeeze(-1).tolist()  # (B, T): each decision's probability
-            for i, task in enumerate(tasks):
-                n = lengths[i]
-                parse = self._parse(task, tuple(chosen[i][:n]))
-                steps = _step_probs(parse, chosen_p[i][:n])
+            scenes = [scene for _, scene in chunk]
+            parses = predict_choices(model, tasks, scenes, scene_encoder=self.scene_encoder)
+            for task, (chosen, chosen_p) in zip(tasks, parses, strict=True):
+                parse = self._parse(task, tuple(chosen))
+                steps = _step_probs(parse, chosen_p)
                 out.append(PlanResult(task, parse.feasible, steps[: parse.kept], parse.valid))
         return out
 

@@ -11,7 +11,7 @@ from aog_helpers import household_split, tiny_domain, tiny_scene
 
 from ml import generate
 from ml.encode.parses import encode_batch
-from ml.generate import entropy, generate_samples, predict_parses
+from ml.generate import entropy, generate_samples, predict_choices, predict_parses
 from ml.household import load_household
 from ml.models import build_model
 from ml.models.config import AOGLSTMConfig
@@ -126,6 +126,29 @@ def test_scoring_every_parse_state_at_once_gives_the_step_decoders_parses(
         assert torch.allclose(at_once.entropy, stepped.entropy, rtol=0, atol=1e-6)
         lengths += at_once.lengths.tolist()
     assert len(set(tasks)) == len(domain.tasks) and max(lengths) >= 4 and min(lengths) >= 1
+
+
+@pytest.mark.parametrize("max_states", [-1, generate.MAX_STATES])
+def test_a_planners_choices_are_the_parses_choices_and_their_probabilities(
+    trained, max_states, monkeypatch
+):
+    """predict_choices (what the planner reads): per sample, the parse's choices and the
+    probability each had in its distribution, exactly, in one pass and step by step."""
+    domain, model = trained
+    samples = household_split(2, 8)
+    tasks = [domain.task_names[i % len(domain.task_names)] for i in range(len(samples))]
+    scenes = [s.scene for s in samples]
+    monkeypatch.setattr(generate, "MAX_STATES", max_states)
+    for batch in (1, 7):
+        for start in range(0, len(tasks), batch):
+            part = tasks[start : start + batch], scenes[start : start + batch]
+            parses = predict_parses(model, *part)
+            chosen = predict_choices(model, *part)
+            for i, (choices, probs) in enumerate(chosen):
+                n = int(parses.lengths[i])
+                assert choices == parses.choices[i, :n].tolist()
+                dist = parses.distributions[i, :n].tolist()
+                assert probs == [dist[t][c] for t, c in enumerate(choices)]
 
 
 def test_bad_arguments_are_refused(trained, tmp_path):
