@@ -107,6 +107,8 @@ class SceneEncoder:
 
     def _encode_batch(self, scenes: Sequence[Scene]) -> tuple[np.ndarray, ...]:
         """(image, objects, present, positions, distances) of `scenes`, as numpy arrays."""
+        if len(scenes) == 1:
+            return self._encode_one(scenes[0])
         batch, n = len(scenes), self.n_objects
         width, image_dim, block = self.object_dim, self.image_dim, self._block
         # Per object, the Python loop only lists flat indices: where a 1 goes in the object
@@ -151,7 +153,50 @@ class SceneEncoder:
         slots = object_rows[:, 0] // width  # b * n + i
         positions.reshape(-1, 2)[slots + slots // n] = centre  # row b * (n + 1) + i
         positions[:, -1] = agents
-        objects = objects.reshape(batch, n, width)
+        return self._with_distances(image, objects.reshape(batch, n, width), positions)
+
+    def _encode_one(self, scene: Scene) -> tuple[np.ndarray, ...]:
+        """`_encode_batch` of one scene, written into Python lists and converted once (at
+        one scene, numpy's per-call cost is most of the batch path's): the same values."""
+        n, width, block = self.n_objects, self.object_dim, self._block
+        groups, n_classes = self._groups, self._n_classes
+        objects = [0.0] * (n * width)
+        image = [0.0] * self.image_dim
+        positions = [0.0] * (2 * (n + 1))
+        value_column = self._value_column
+        objs = scene.objects
+        placed = sorted([(*self._slot_rank[o.cls], k) for k, o in enumerate(objs)])
+        for position, (rank, i, k) in enumerate(placed):
+            obj = objs[k]
+            row, start = i * width, position * block
+            x, y, w, h = obj.bbox
+            centre = [x + w / 2, y + h / 2]  # in double precision, as SceneObject.center
+            objects[row] = 1.0
+            objects[row + 1 + groups : row + 5 + groups] = obj.bbox
+            objects[row + 5 + groups : row + 7 + groups] = centre
+            image[start + rank] = 1.0
+            image[start + n_classes + groups : start + n_classes + groups + 4] = obj.bbox
+            attributes = obj.attributes
+            for key in self._keys:
+                if key in attributes:
+                    column = value_column[(key, attributes[key])]
+                    objects[row + 1 + column] = 1.0
+                    image[start + n_classes + column] = 1.0
+            positions[2 * i : 2 * i + 2] = centre
+        image[-2:] = positions[-2:] = scene.agent
+        return self._with_distances(
+            np.array(image, dtype=np.float32).reshape(1, -1),
+            np.array(objects, dtype=np.float32).reshape(1, n, width),
+            np.array(positions, dtype=np.float32).reshape(1, n + 1, 2),
+        )
+
+    @staticmethod
+    def _with_distances(
+        image: np.ndarray, objects: np.ndarray, positions: np.ndarray
+    ) -> tuple[np.ndarray, ...]:
+        """(image, objects, present, positions, distances): the presence flags and the
+        distances between centres (0 where an object is absent) added."""
+        batch, n = objects.shape[:2]
         present = np.ones((batch, n + 1), dtype=bool)
         present[:, :-1] = objects[:, :, 0] > 0
         diff = positions[:, :, None, :] - positions[:, None, :, :]
