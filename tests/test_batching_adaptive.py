@@ -121,9 +121,9 @@ def test_a_callers_own_list_runs_in_bulk_batches() -> None:
     assert calls == [20, 20, 5]
 
 
-def test_plan_batch_forward_passes_hold_128_scenes() -> None:
+def test_plan_batch_forward_passes_hold_256_scenes() -> None:
     from app.planning import BULK_BATCH_SIZE, PlanService
 
     service = PlanService(domain=None, models=None, max_batch_size=64)
-    assert service.batcher.bulk_batch_size == BULK_BATCH_SIZE == 128
+    assert service.batcher.bulk_batch_size == BULK_BATCH_SIZE == 256
     assert PlanService(None, None, max_batch_size=500).batcher.bulk_batch_size == 500
