@@ -119,10 +119,10 @@ class LeafFeasibility(nn.Module):
         """Every row's task terms, and each row's alone (views), computed once per set of
         weights: an optimiser step or a loaded state dict writes the weights in place, which
         bumps their version, and the next call computes the terms again."""
-        read = (self.pair.weight, self.action.weight, self.preceding.weight)
-        read += (self.context.weight, self.bias.weight)
-        read += (leaf_action, leaf_object, preceding, context)
-        key = tuple((t.data_ptr(), t._version) for t in read)
+        weights = (self.pair.weight, self.action.weight, self.preceding.weight)
+        weights += (self.context.weight, self.bias.weight)
+        tables = (leaf_action, leaf_object, preceding, context)  # the model's, never written
+        key = (*((w.data_ptr(), w._version) for w in weights), *map(id, tables))
         cached = self.__dict__.get("_task_terms_cache")
         if cached is None or cached[0] != key:
             with torch.no_grad():
@@ -140,7 +140,8 @@ class LeafFeasibility(nn.Module):
                     self.n_o,
                 )
             by_row = [tuple(t[r : r + 1] for t in every_row) for r in range(len(leaf_action))]
-            cached = self.__dict__["_task_terms_cache"] = (key, by_row, every_row)
+            # The tables are held with the key, so that their ids stay theirs.
+            cached = self.__dict__["_task_terms_cache"] = (key, by_row, every_row, tables)
         return cached[1], cached[2]
 
     def l1(self) -> torch.Tensor:

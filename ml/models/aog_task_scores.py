@@ -27,6 +27,7 @@ class TaskBranchTerms:
     def __init__(self) -> None:
         self._key: tuple | None = None
         self._rows: dict[int, list[torch.Tensor]] = {}
+        self._held: tuple = ()
 
     def get(self, model: Any, row: int, states: torch.Tensor) -> list[torch.Tensor] | None:
         """The terms of task `row`, if `states` (1, S) is the row's own state list (as
@@ -38,12 +39,12 @@ class TaskBranchTerms:
         table = model.states.tensors()
         weights = (scorer.feasible.weight, scorer.distance.weight, scorer.weights.weight)
         weights += (scorer.bias.weight, scorer.where)
-        # The parse-state tables are rebuilt (new tensors) when states are added, never
-        # written in place (and, made while planning, they keep no version counter).
-        key = tuple((w.data_ptr(), w._version) for w in weights)
-        key += tuple(t.data_ptr() for t in (ids, *table.values()))
+        # The parse-state tables are rebuilt (a new dict of new tensors) when states are
+        # added, never written in place (and, made while planning, they keep no version
+        # counter): known by identity, held in the key so that no other object takes it.
+        key = (*((w.data_ptr(), w._version) for w in weights), id(ids), id(table))
         if key != self._key:
-            self._key, self._rows = key, {}
+            self._key, self._rows, self._held = key, {}, (ids, table)
         terms = self._rows.get(row)
         if terms is None:
             with torch.no_grad():
