@@ -87,3 +87,22 @@ def test_line_chart_draws_a_png(tmp_path: Path) -> None:
     image = Image.open(path)
     assert image.size[0] > image.size[1] > 100
     assert len(image.convert("RGB").getcolors(maxcolors=10_000) or []) > 3  # not blank
+
+
+def test_a_run_of_one_configuration_reports_only_its_own_targets() -> None:
+    """`aogplan bench --only ours` trains no paper model: its report must not list the paper
+    configuration's targets as missed with no figures (nor the reverse)."""
+    import json
+
+    from ml.household.benchmark.report import Report
+
+    recorded = json.loads((Path(__file__).parent.parent / "docs/benchmark.json").read_text())
+    for only, absent, present in (
+        ("ours", "## The paper's configuration: targets", "## Targets"),
+        ("paper", "## Targets\n", "## The paper's configuration: targets"),
+    ):
+        results = {**recorded, "meta": {**recorded["meta"], "configs": [only]}}
+        text = Report(results).markdown()
+        assert absent not in text and present in text
+    both = Report(recorded).markdown()
+    assert "## Targets\n" in both and "## The paper's configuration: targets" in both

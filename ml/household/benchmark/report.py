@@ -105,6 +105,23 @@ class Report(Tables):
         ]
         return table(["target (ours config, w/ AOG)", "ours", "target", ""], rows), missed
 
+    def target_sections(self, target_table: str, missed: list[str]) -> list[str]:
+        """Each configuration's targets, for the configurations the run trained: a run of
+        one (`--only`) has no figures to hold the other's targets against."""
+        configs = self.r["meta"].get("configs", ("paper", "ours"))
+        parts: list[str] = []
+        if "ours" in configs:
+            verdict = "All targets met." if not missed else "Missed: " + "; ".join(missed) + "."
+            parts += ["## Targets", "", target_table, "", verdict, ""]
+        if "paper" in configs:
+            parts += [
+                "## The paper's configuration: targets, its AOG-LSTM's training, its teachers",
+                "",
+                PaperConfigSection(self.r).markdown(),
+                "",
+            ]
+        return parts
+
     def claims(self) -> str:
         def seq(key: str, c: str, split: str = "test") -> float | None:
             return self.value(key, c, "sequence_accuracy", split)
@@ -168,16 +185,7 @@ class Report(Tables):
             "data (1,284 real images); ours on the synthetic household benchmark. Model "
             "selection on val only; test and test_unseen are scored once.",
             "",
-            "## Targets",
-            "",
-            target_table,
-            "",
-            ("All targets met." if not missed else "Missed: " + "; ".join(missed) + "."),
-            "",
-            "## The paper's configuration: targets, its AOG-LSTM's training, its teachers",
-            "",
-            PaperConfigSection(self.r).markdown(),
-            "",
+            *self.target_sections(target_table, missed),
             "## Table I: primitive-action accuracy per class",
             "",
             self.table_i("action"),
