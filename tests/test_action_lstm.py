@@ -227,3 +227,24 @@ def test_callbacks_report_progress_and_cancel() -> None:
         )
     assert recorder.epochs == [(0, 5), (1, 5)]
     assert err.value.epoch == 2
+
+
+def test_a_share_of_the_loss_is_over_every_candidate() -> None:
+    """Greedy decoding reads the candidates' whole distribution, which the grammar-normalised
+    loss never pushes down outside the grammar: `free_loss` adds that share, exactly."""
+    d, spec, data, (inputs, targets) = _batch()
+    with pytest.raises(ValueError, match="free_loss=-0.5: must be >= 0"):
+        tiny_config().replace(free_loss=-0.5)
+    losses = {}
+    for share in (0.0, 0.25):
+        torch.manual_seed(0)
+        model = build_model(
+            "action_lstm_ours", tiny_config().replace(free_loss=share), d, spec=spec
+        )
+        model.eval()  # no dropout: the same logits both times
+        logits, losses[share] = model(inputs, targets)
+    free = torch.nn.functional.cross_entropy(
+        logits[2].flatten(0, 1), targets["atomic"].flatten(), ignore_index=IGNORE
+    )
+    assert free > 0
+    assert torch.allclose(losses[0.25] - losses[0.0], 0.25 * free)

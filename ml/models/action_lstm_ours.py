@@ -24,7 +24,8 @@ for the LSTM to find alone, all of it generic:
   of the root then argues against task_fail;
 - grammar-aware training: that distribution is normalised over the atomic actions the task's
   AOG allows at each step of the annotated plan (the prefix automaton of ml.decode), exactly
-  the choice constrained decoding makes; eq. 7's loss on the two heads is kept beside it.
+  the choice constrained decoding makes; eq. 7's loss on the two heads is kept beside it, and
+  a share (`free_loss`) of the same loss over every candidate, which greedy decoding reads.
 
 Nothing in it knows the household domain. Its parts are in ml.models.relational.
 
@@ -194,7 +195,14 @@ class ActionLSTMOurs(ActionLSTM):
         if targets is None:
             return logits, None
         # Grammar-aware: the candidates' distribution normalised over what the task's AOG
-        # allows at each step, beside eq. 7's loss on the two heads.
+        # allows at each step, beside eq. 7's loss on the two heads; and a share of the loss
+        # over every candidate, so that greedy decoding (no grammar) reads trained scores.
+        free = self.config.training.free_loss
+        free_loss = (
+            F.cross_entropy(joint.flatten(0, 1), targets["atomic"].flatten(), ignore_index=IGNORE)
+            if free > 0
+            else joint.new_zeros(())
+        )
         allowed = batch.get("allowed")
         joint = joint if allowed is None else joint.masked_fill(~allowed, NEG)
         if "soft" in targets:  # distillation: the teacher's distribution (ml.distill)
@@ -205,7 +213,7 @@ class ActionLSTMOurs(ActionLSTM):
             joint_loss = F.cross_entropy(
                 joint.flatten(0, 1), targets["atomic"].flatten(), ignore_index=IGNORE
             )
-        return logits, self._loss(logits, targets) + joint_loss
+        return logits, self._loss(logits, targets) + joint_loss + free * free_loss
 
     def begin(self, features: dict[str, torch.Tensor]) -> Any:
         rnn_state, context = super().begin(features)

@@ -332,6 +332,11 @@ class ActionLSTMTraining(Config):
     # distillation: the weight of the teacher's next-action distribution (ml.distill) in the
     # targets of samples that carry one; 0 = their argmax labels alone
     distill: float = 0.0
+    # ours: the share of the loss taken over every candidate, not only those the task's AOG
+    # allows: constrained decoding reads the grammar-normalised distribution, greedy decoding
+    # (the paper's, which may leave the grammar) the whole one, whose disallowed candidates
+    # nothing else pushes down
+    free_loss: float = 0.1
     # model selection on val: every `eval_every` epochs, with this decoder
     eval_every: int = 5
     select_decoder: str = "constrained"
@@ -342,7 +347,7 @@ class ActionLSTMTraining(Config):
         self._choice(problems, "select_decoder", ("greedy", "constrained"))
         counts = ("epochs", "batch_size", "curriculum_k", "eval_every")
         self._check(problems, counts, integer=True, minimum=1)
-        self._check(problems, ("distill",), minimum=0)
+        self._check(problems, ("distill", "free_loss"), minimum=0)
         if not any(p.startswith("distill=") for p in problems) and self.distill > 1:
             problems.append(f"distill={self.distill!r}: must be <= 1")
         self._check(problems, ("lr",), above=0)
