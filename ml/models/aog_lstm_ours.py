@@ -34,7 +34,7 @@ from ml.encode.parses import AOGBatch
 from ml.encode.scenes import SceneTensors, branch_distances
 from ml.models.aog_logic import aggregate_feasibility
 from ml.models.aog_lstm import AOGLSTM, NEG_INF
-from ml.models.aog_scores import BranchScorer, LeafFeasibility, branch_kinds
+from ml.models.aog_scores import BRANCH_TABLES, BranchScorer, LeafFeasibility, branch_kinds
 from ml.models.aog_task_scores import TaskBranchTerms, task_branch_logits
 from ml.models.config import AOGLSTMConfig
 from ml.models.scripting import planning_version
@@ -112,13 +112,7 @@ class AOGLSTMOurs(AOGLSTM):
             scenes.distances,
             scenes.present,
             states,
-            table["branch_node"],
-            table["first_object"],
-            table["last_object"],
-            table["last_leaf_object"],
-            table["branch_kind"],
-            table["first_action"],
-            table["n_branches"],
+            *(table[name] for name in BRANCH_TABLES),
             self.max_branches,
             self.scorer.n_a,
         )

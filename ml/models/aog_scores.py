@@ -335,6 +335,18 @@ class BranchScorer(nn.Module):
         return score
 
 
+# The parse-state tables that `branch_inputs` reads, in its argument order.
+BRANCH_TABLES = (
+    "branch_node",
+    "first_object",
+    "last_object",
+    "last_leaf_object",
+    "branch_kind",
+    "first_action",
+    "n_branches",
+)
+
+
 def branch_kinds(branch_kind: torch.Tensor, first_action: torch.Tensor, n_a: int) -> torch.Tensor:
     """`BranchScorer`'s kind of each branch: its first leaf's action, or empty / subtree."""
     leaf_kind = first_action.clamp(max=n_a - 1)

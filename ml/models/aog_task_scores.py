@@ -17,7 +17,7 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 
-from ml.models.aog_scores import branch_kinds
+from ml.models.aog_scores import BRANCH_TABLES, branch_kinds
 
 
 class TaskBranchTerms:
@@ -50,13 +50,7 @@ class TaskBranchTerms:
             with torch.no_grad():
                 terms = self._rows[row] = task_terms(
                     states,
-                    table["branch_node"],
-                    table["first_object"],
-                    table["last_object"],
-                    table["last_leaf_object"],
-                    table["branch_kind"],
-                    table["first_action"],
-                    table["n_branches"],
+                    *(table[name] for name in BRANCH_TABLES),
                     scorer.feasible.weight,
                     scorer.distance.weight,
                     scorer.weights.weight,
