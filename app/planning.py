@@ -17,8 +17,11 @@ from app.batching import MicroBatcher
 from app.decoder_choice import DecoderChoice, choose_decoder
 from app.errors import ApiError, invalid, scene_error
 from app.schemas import PlanRequest
+from app.schemas.base import MAX_ATTRIBUTES, MAX_NAME, MAX_SCENE_OBJECTS, REQUEST_DECODERS
 from ml.domain.errors import SceneError
 from ml.domain.scene import Scene
+from ml.encode.scene_json import SceneReader
+from ml.encode.scenes import SceneEncoder, SceneRows
 from ml.models import DECODERS
 
 log = logging.getLogger(__name__)
@@ -46,12 +49,17 @@ class ModelSource(Protocol):
     def get(self, kind: str) -> LoadedModel | None: ...
 
 
+# The fields of a POST /plan body (PlanRequest's).
+_REQUEST_FIELDS = frozenset(("task", "scene", "decoder"))
+
+
 @dataclass(frozen=True)
 class PlanItem:
-    """A validated request: what one batch slot holds."""
+    """A validated request: what one batch slot holds (the scene as a Scene, or as the
+    encoder's rows when it was read straight from the request, `PlanService.plain_item`)."""
 
     task: str
-    scene: Scene
+    scene: Scene | SceneRows
 
 
 class NoActiveModel(ApiError):
@@ -97,6 +105,8 @@ class PlanService:
         # Planner objects precompile the task automata: rebuilt only when a model changes.
         self._planner: Any = None
         self._planner_models: tuple[int, int] | None = None
+        # plain_item's reader, for the serving domain's vocabulary (None: no fast path).
+        self._reader: tuple[Any, SceneReader | None] | None = None
 
     async def start(self) -> None:
         await self.batcher.start()
@@ -135,6 +145,44 @@ class PlanService:
         except SceneError as exc:
             raise scene_error(exc, loc + ["scene"]) from None
         return PlanItem(request.task, scene)
+
+    def plain_item(self, raw: Any) -> tuple[PlanItem, str] | None:
+        """A /plan body as sent (parsed JSON) to (item, resolved decoder) in one pass, when it
+        is plainly valid (`ml.encode.scene_json`: the common form, which both PlanRequest
+        and `validate` accept); None for anything else, whose errors PlanRequest and
+        `validate` then give as ever. The same item as theirs: its scene as the encoder's
+        rows, which encode to the same tensors (tests/test_plan_plain.py)."""
+        if type(raw) is not dict or not raw.keys() <= _REQUEST_FIELDS:
+            return None
+        task, decoder = raw.get("task"), raw.get("decoder", "auto")
+        if type(task) is not str or type(decoder) is not str or decoder not in REQUEST_DECODERS:
+            return None
+        domain = self.serving_domain()
+        reader = self._reader_for(domain)
+        if reader is None or task not in domain.tasks:
+            return None
+        rows = reader.rows(raw.get("scene"))
+        if rows is None:
+            return None
+        return PlanItem(task, rows), self.resolve(decoder)
+
+    def _reader_for(self, domain: Any) -> SceneReader | None:
+        vocabulary = domain.vocabulary
+        if self._reader is None or self._reader[0] is not vocabulary:
+            # The reader accepts only names the domain knows; PlanRequest's bounds on names
+            # and counts must hold for all of them, or it would accept what PlanRequest refuses.
+            names = [*domain.tasks, *vocabulary.class_names]
+            for _, specs in vocabulary.classes:
+                names += [spec.name for spec in specs]
+                names += [value for spec in specs for value in spec.values]
+            fits = (
+                all(1 <= len(name) <= MAX_NAME for name in names)
+                and len(vocabulary.classes) <= MAX_SCENE_OBJECTS
+                and all(len(specs) <= MAX_ATTRIBUTES for _, specs in vocabulary.classes)
+            )
+            reader = SceneReader(SceneEncoder(vocabulary, cache_size=0)) if fits else None
+            self._reader = (vocabulary, reader)
+        return self._reader[1]
 
     def serving_domain(self) -> Any:
         """The domain the loaded models were trained on (the service's until one loads)."""

@@ -10,10 +10,10 @@ POST /plan/validate checks a /plan body without planning (and without a model).
 from __future__ import annotations
 
 import asyncio
-import json
 from collections.abc import Callable, Coroutine
 from typing import Any, Literal
 
+import orjson
 from fastapi import APIRouter, Depends, HTTPException, Request, Response
 from fastapi.routing import APIRoute
 from pydantic import BaseModel, ValidationError
@@ -23,6 +23,7 @@ from app.deps import PlannerDep, SettingsDep, require_scope
 from app.errors import ApiError, invalid, summarize, validation_fields
 from app.planning import NoActiveModel, PlanItem
 from app.schemas import (
+    PLAN_BATCH_LIMIT,
     ErrorResponse,
     PlanBatchRequest,
     PlanBatchResponse,
@@ -60,7 +61,9 @@ class PlanRoute(APIRoute):
             if request.headers.get("content-type") != "application/json":
                 return await general(request)
             try:
-                raw = json.loads(await request.body())
+                # orjson: what it parses, json parses to the same values where PlanRequest
+                # accepts them (it refuses NaN, which PlanRequest refuses too).
+                raw = orjson.loads(await request.body())
                 body = PlanRequest.model_validate(raw)
             except HTTPException:  # the body over the size limit: as FastAPI passes it on
                 raise
@@ -115,17 +118,56 @@ async def plan_validate(body: PlanRequest, planner: PlannerDep) -> dict[str, boo
     return {"valid": True}
 
 
-@router.post("/plan/batch", response_model=PlanBatchResponse, responses=ERRORS)
+class PlanBatchRoute(APIRoute):
+    """POST /plan/batch's route: a JSON body of the plain shape (`{"requests": [...]}` within
+    the limits) is parsed with orjson (a 1,000-scene body in about a third of json's CPU) and
+    answered without FastAPI's body handling; the key check runs first, as FastAPI would run
+    it. Any other request goes through FastAPI's handler, with the same errors as ever."""
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        general = super().get_route_handler()
+        checks = [d.dependency for d in self.dependencies]
+
+        async def handler(request: Request) -> Response:
+            if request.headers.get("content-type") != "application/json":
+                return await general(request)
+            try:
+                content = await request.body()
+                parsed = orjson.loads(content)
+            except HTTPException:  # the body over the size limit: as FastAPI passes it on
+                raise
+            except Exception:  # noqa: BLE001 - FastAPI's handler says what is wrong, as ever
+                return await general(request)
+            settings = request.app.state.settings
+            requests = parsed.get("requests") if type(parsed) is dict and len(parsed) == 1 else None
+            limit = min(PLAN_BATCH_LIMIT, settings.plan_batch_limit)
+            if type(requests) is not list or not 1 <= len(requests) <= limit:
+                return await general(request)
+            for check in checks:
+                await check(request)
+            # Where orjson reads a value otherwise than json (an integer past 64 bits, as a
+            # float), PlanRequest and the scene's checks turn it into that float anyway: the
+            # same answers and errors (tests/test_plan_plain.py).
+            return await _answer_batch(requests, request.app.state.planner, settings)
+
+        return handler
+
+
 async def plan_batch(
     body: PlanBatchRequest, planner: PlannerDep, settings: SettingsDep
 ) -> Response:
     """Plan many (task, scene) requests at once; results in order, an error per bad item."""
+    return await _answer_batch(body.requests, planner, settings)
+
+
+async def _answer_batch(requests: list[Any], planner: Any, settings: Any) -> Response:
+    """/plan/batch's answer to `requests` (each as sent)."""
     limit = settings.plan_batch_limit
-    if len(body.requests) > limit:
+    if len(requests) > limit:
         raise invalid(
-            ["body", "requests"], f"at most {limit} requests per batch, got {len(body.requests)}"
+            ["body", "requests"], f"at most {limit} requests per batch, got {len(requests)}"
         )
-    results: list[dict[str, Any] | None] = [None] * len(body.requests)
+    results: list[dict[str, Any] | None] = [None] * len(requests)
     chunk = planner.bulk_batch_size
     pending: dict[str, list[tuple[int, PlanItem]]] = {}
     unavailable: dict[str, NoActiveModel] = {}
@@ -138,11 +180,16 @@ async def plan_batch(
             task = asyncio.ensure_future(planner.plan_many(decoder, [i for _, i in entries]))
             running.append(([index for index, _ in entries], task))
 
-    for index, raw in enumerate(body.requests):
-        item, decoder, error = _validated(planner, raw, index)
-        if error is not None:
-            results[index] = _item_error(index, error)
-            continue
+    for index, raw in enumerate(requests):
+        # Most items are plainly valid: read in one pass, without PlanRequest and Scene.
+        plain = planner.plain_item(raw)
+        if plain is not None:
+            item, decoder = plain
+        else:
+            item, decoder, error = _validated(planner, raw, index)
+            if error is not None:
+                results[index] = _item_error(index, error)
+                continue
         if decoder not in decoders:
             decoders.add(decoder)
             try:
@@ -175,6 +222,16 @@ async def plan_batch(
     # The results are built to the response model's shape already (tests hold them to it):
     # serialising them as they are costs a tenth of validating 1,000 plans again.
     return Response(to_json({"results": results}), media_type="application/json")
+
+
+router.add_api_route(
+    "/plan/batch",
+    plan_batch,
+    methods=["POST"],
+    response_model=PlanBatchResponse,
+    responses=ERRORS,
+    route_class_override=PlanBatchRoute,
+)
 
 
 def _validated(planner: Any, raw: Any, index: int) -> tuple[PlanItem | None, str, ApiError | None]:

@@ -3,7 +3,7 @@ shape and paging (see app.schemas for the naming)."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 from fastapi import Path
 from pydantic import BaseModel, ConfigDict, Field
@@ -14,6 +14,7 @@ PLAN_BATCH_LIMIT = 1000
 # longer list is refused with the domain's "duplicate class" message, not a size error.
 MAX_SCENE_OBJECTS = 64
 MAX_NAME = 64  # task, class, attribute and value names
+MAX_ATTRIBUTES = 16  # attributes of one scene object
 MAX_TEXT = 2000  # free text (job logs are not taken from clients)
 MAX_PAGE = 200
 # Ids and versions fit a 32-bit column on every backend (PostgreSQL INTEGER): a larger number
@@ -28,6 +29,7 @@ VersionPath = Annotated[int, Path(ge=1, le=MAX_INT, description="The version num
 Decoder = Literal["constrained", "greedy", "aog"]
 # What a request may ask for: a decoder, or `auto` (the one better on val, app/decoder_choice.py).
 RequestDecoder = Literal["auto", "constrained", "greedy", "aog"]
+REQUEST_DECODERS = frozenset(get_args(RequestDecoder))
 ModelKind = Literal["aog_lstm", "action_lstm"]
 
 

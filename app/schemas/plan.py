@@ -7,6 +7,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, SkipValidation
 
 from app.schemas.base import (
+    MAX_ATTRIBUTES,
     MAX_SCENE_OBJECTS,
     PLAN_BATCH_LIMIT,
     Decoder,
@@ -38,7 +39,7 @@ class SceneObjectIn(Strict):
         description="`[x, y, w, h]` normalized to the image (0..1), origin top-left; "
         "w, h > 0 and the box inside the image."
     )
-    attributes: Annotated[dict[Name, Name], Field(max_length=16)] = Field(
+    attributes: Annotated[dict[Name, Name], Field(max_length=MAX_ATTRIBUTES)] = Field(
         default_factory=dict,
         description='Initial states, e.g. `{"content": "water"}`; omitted ones take the '
         "class's default (its first value).",

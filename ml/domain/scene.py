@@ -18,7 +18,7 @@ from ml.domain.vocabulary import Vocabulary
 
 DEFAULT_AGENT = (0.5, 1.0)
 # Boxes drawn to the image edge land a rounding error past it; that is not "outside".
-_EDGE_TOLERANCE = 1e-6
+EDGE_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -130,7 +130,7 @@ def _object_from_dict(raw: Any, vocabulary: Vocabulary, path: str) -> SceneObjec
     x, y, w, h = coords
     if w <= 0 or h <= 0:
         raise SceneError(f"{path}.bbox", f"width and height must be > 0, got w={w}, h={h}")
-    tol = _EDGE_TOLERANCE
+    tol = EDGE_TOLERANCE
     if x < -tol or y < -tol or x + w > 1 + tol or y + h > 1 + tol:
         raise SceneError(
             f"{path}.bbox",

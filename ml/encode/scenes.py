@@ -10,13 +10,26 @@ Generic: it reads the vocabulary and the scene, never a domain's rules.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 import torch
 
 from ml.domain.scene import Scene, image_feature_dim, object_feature_dim
 from ml.domain.vocabulary import Vocabulary
+
+
+@dataclass(frozen=True, slots=True)
+class SceneRows:
+    """One scene as `SceneEncoder` writes it: per object in canonical class order, (class
+    rank, object slot, bbox `(x, y, w, h)`, the attribute value columns it sets), and the
+    agent's position. `SceneEncoder.rows(scene)` makes them of a Scene;
+    `ml.encode.scene_json.SceneReader` of a scene as a client sent it, without a Scene.
+    The columns mean something only to an encoder of the same vocabulary, which it names."""
+
+    placed: tuple[tuple[int, int, tuple[float, float, float, float], tuple[int, ...]], ...]
+    agent: tuple[float, float]
+    vocabulary: Vocabulary = field(compare=False, repr=False)
 
 
 @dataclass
@@ -64,24 +77,24 @@ class SceneEncoder:
         # Per class: its object slot, its image one-hot column; per (key, value): the column of
         # the value within the attribute groups (the same offset in both layouts).
         self._class_rank = {c: i for i, c in enumerate(vocabulary.class_names)}
-        self._value_column: dict[tuple[str, str], int] = {}
+        self.value_columns: dict[tuple[str, str], int] = {}
         offset = 0
         for key, values in vocabulary.feature_groups:
             for j, value in enumerate(values):
-                self._value_column[(key, value)] = offset + j
+                self.value_columns[(key, value)] = offset + j
             offset += len(values)
         self._groups = offset
-        self._keys = tuple(key for key, _ in vocabulary.feature_groups)
+        self.group_keys = tuple(key for key, _ in vocabulary.feature_groups)
         # Per class (rank, object slot); the columns of a box and a centre in an object row,
         # and of a box within an object's block of f^I.
-        self._slot_rank = {c: (r, self.object_index[c]) for c, r in self._class_rank.items()}
+        self.slot_rank = {c: (r, self.object_index[c]) for c, r in self._class_rank.items()}
         self._n_classes = len(self._class_rank)
         self._block = object_feature_dim(vocabulary)
         self._box_columns = 1 + offset + np.arange(4)
         self._centre_columns = 5 + offset + np.arange(2)
         self._image_box_columns = self._n_classes + offset + np.arange(4)
 
-    def encode(self, scenes: Sequence[Scene]) -> SceneTensors:
+    def encode(self, scenes: Sequence[Scene | SceneRows]) -> SceneTensors:
         if not scenes:
             n = self.n_objects
             return SceneTensors(
@@ -105,25 +118,57 @@ class SceneEncoder:
         stacked = [np.stack(parts) for parts in zip(*rows, strict=True)]
         return SceneTensors(*(torch.from_numpy(a) for a in stacked))
 
-    def _encode_batch(self, scenes: Sequence[Scene]) -> tuple[np.ndarray, ...]:
+    def rows(self, scene: Scene) -> SceneRows:
+        """What the encoder writes for `scene`: its objects in canonical class order (stable,
+        as sorted() by class rank), each with its slot, box and attribute value columns."""
+        value_column, group_keys = self.value_columns, self.group_keys
+        objs = scene.objects
+        placed = []
+        for rank, slot, k in sorted([(*self.slot_rank[o.cls], k) for k, o in enumerate(objs)]):
+            obj = objs[k]
+            attributes = obj.attributes
+            columns = tuple(
+                value_column[(key, attributes[key])] for key in group_keys if key in attributes
+            )
+            placed.append((rank, slot, obj.bbox, columns))
+        return SceneRows(tuple(placed), scene.agent, self.vocabulary)
+
+    def _encode_batch(self, scenes: Sequence[Scene | SceneRows]) -> tuple[np.ndarray, ...]:
         """(image, objects, present, positions, distances) of `scenes`, as numpy arrays."""
-        if len(scenes) == 1:
+        if len(scenes) == 1 and not isinstance(scenes[0], SceneRows):
             return self._encode_one(scenes[0])
         batch, n = len(scenes), self.n_objects
         width, image_dim, block = self.object_dim, self.image_dim, self._block
+        n_classes, vocabulary = self._n_classes, self.vocabulary
         # Per object, the Python loop only lists flat indices: where a 1 goes in the object
         # rows and in f^I, and where its box goes (numpy then writes them all at once).
         object_ones, image_ones, object_at, image_at, boxes = [], [], [], [], []
-        slot_rank, value_column, group_keys = self._slot_rank, self._value_column, self._keys
+        slot_rank, value_column, group_keys = self.slot_rank, self.value_columns, self.group_keys
         for b, scene in enumerate(scenes):
+            base, image_base = b * n * width, b * image_dim
+            if isinstance(scene, SceneRows):
+                if scene.vocabulary is not vocabulary and scene.vocabulary != vocabulary:
+                    raise ValueError("scene rows read for another vocabulary than the encoder's")
+                for position, (rank, slot, box, columns) in enumerate(scene.placed):
+                    row = base + slot * width
+                    start = image_base + position * block
+                    object_ones.append(row)
+                    image_ones.append(start + rank)
+                    object_at.append(row)
+                    image_at.append(start)
+                    boxes.append(box)
+                    for column in columns:
+                        object_ones.append(row + 1 + column)
+                        image_ones.append(start + n_classes + column)
+                continue
+            # `rows(scene)` written out: building the rows first costs a quarter more.
             objs = scene.objects
-            # Canonical class order (stable: as sorted() by class rank).
             placed = sorted([(*slot_rank[o.cls], k) for k, o in enumerate(objs)])
-            for position, (rank, i, k) in enumerate(placed):
+            for position, (rank, slot, k) in enumerate(placed):
                 obj = objs[k]
                 # One object per class in a scene (spec §2), so the object token is its slot.
-                row = (b * n + i) * width
-                start = b * image_dim + position * block
+                row = base + slot * width
+                start = image_base + position * block
                 object_ones.append(row)
                 image_ones.append(start + rank)
                 object_at.append(row)
@@ -134,7 +179,7 @@ class SceneEncoder:
                     if key in attributes:
                         column = value_column[(key, attributes[key])]
                         object_ones.append(row + 1 + column)
-                        image_ones.append(start + self._n_classes + column)
+                        image_ones.append(start + n_classes + column)
         objects = np.zeros(batch * n * width, dtype=np.float32)
         image = np.zeros((batch, image_dim), dtype=np.float32)
         positions = np.zeros((batch, n + 1, 2), dtype=np.float32)
@@ -163,9 +208,9 @@ class SceneEncoder:
         objects = [0.0] * (n * width)
         image = [0.0] * self.image_dim
         positions = [0.0] * (2 * (n + 1))
-        value_column = self._value_column
+        value_column = self.value_columns
         objs = scene.objects
-        placed = sorted([(*self._slot_rank[o.cls], k) for k, o in enumerate(objs)])
+        placed = sorted([(*self.slot_rank[o.cls], k) for k, o in enumerate(objs)])
         for position, (rank, i, k) in enumerate(placed):
             obj = objs[k]
             row, start = i * width, position * block
@@ -177,7 +222,7 @@ class SceneEncoder:
             image[start + rank] = 1.0
             image[start + n_classes + groups : start + n_classes + groups + 4] = obj.bbox
             attributes = obj.attributes
-            for key in self._keys:
+            for key in self.group_keys:
                 if key in attributes:
                     column = value_column[(key, attributes[key])]
                     objects[row + 1 + column] = 1.0

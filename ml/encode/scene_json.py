@@ -1,0 +1,107 @@
+"""Scenes as a client sends them (parsed JSON) straight to the encoder's rows, without a Scene.
+
+    reader = SceneReader(encoder)
+    rows = reader.rows(scene_dict)  # SceneRows, or None: take Scene.from_dict's way instead
+
+A service validates every scene of a bulk request with `Scene.from_dict` and then encodes it,
+two Python loops over the same objects; `SceneReader.rows` is one. It accepts only the plain
+form a detector sends: `objects` present, each with a known class at most once, a `bbox` of
+four floats inside the image, attributes (if any) an object of known keys and values, and an
+`agent` either absent, null or `{x, y}` of two floats inside the image. For those it returns
+exactly `encoder.rows(Scene.from_dict(scene_dict))`. Anything else (an int in a box, a bad
+value, an unknown field) gets None, and the caller's usual path says what is wrong.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ml.domain.scene import DEFAULT_AGENT, EDGE_TOLERANCE
+from ml.encode.scenes import SceneEncoder, SceneRows
+
+_SCENE_FIELDS = frozenset(("objects", "agent"))
+_OBJECT_FIELDS = frozenset(("class", "bbox", "attributes"))
+_AGENT_FIELDS = {"x", "y"}
+
+
+class SceneReader:
+    """Reads plain scene dicts into `SceneRows` for one encoder (see the module docstring)."""
+
+    def __init__(self, encoder: SceneEncoder) -> None:
+        self.encoder = encoder
+        vocabulary = encoder.vocabulary
+        # Per class: (rank, slot, per attribute key its value -> column, the columns of the
+        # defaults by key). The keys in the encoder's group order, as SceneEncoder.rows
+        # lists a Scene's columns (Scene.from_dict gives every object all its attributes).
+        self._classes: dict[str, tuple[int, int, dict[str, dict[str, int]], dict[str, int]]]
+        self._classes = {}
+        self.vocabulary = vocabulary
+        for cls, specs in vocabulary.class_attributes.items():
+            rank, slot = encoder.slot_rank[cls]
+            keys = [key for key in encoder.group_keys if key in specs]
+            values = {
+                key: {value: encoder.value_columns[(key, value)] for value in specs[key].values}
+                for key in keys
+            }
+            defaults = {key: values[key][specs[key].default] for key in keys}
+            self._classes[cls] = (rank, slot, values, defaults)
+
+    def rows(self, data: Any) -> SceneRows | None:
+        """`data`'s rows if it is a plain valid scene (module docstring), else None."""
+        if type(data) is not dict or not data.keys() <= _SCENE_FIELDS:
+            return None
+        objects = data.get("objects")
+        if type(objects) is not list:
+            return None
+        agent = data.get("agent")
+        if agent is None:
+            agent = DEFAULT_AGENT
+        else:
+            if type(agent) is not dict or agent.keys() != _AGENT_FIELDS:
+                return None
+            x, y = agent["x"], agent["y"]
+            if type(x) is not float or type(y) is not float:
+                return None
+            if not (0.0 <= x <= 1.0 and 0.0 <= y <= 1.0):  # NaN fails these too
+                return None
+            agent = (x, y)
+        classes, tol = self._classes, EDGE_TOLERANCE
+        placed = []
+        seen = set()
+        for raw in objects:
+            if type(raw) is not dict or not raw.keys() <= _OBJECT_FIELDS:
+                return None
+            name = raw.get("class")
+            if type(name) is not str or name in seen:
+                return None
+            entry = classes.get(name)
+            bbox = raw.get("bbox")
+            if entry is None or type(bbox) is not list or len(bbox) != 4:
+                return None
+            x, y, w, h = bbox
+            if type(x) is not float or type(y) is not float:
+                return None
+            if type(w) is not float or type(h) is not float:
+                return None
+            # Written as what must hold, so that NaN and infinities fail as well.
+            if not (w > 0 and h > 0 and x >= -tol and y >= -tol):
+                return None
+            if not (x + w <= 1 + tol and y + h <= 1 + tol):
+                return None
+            rank, slot, values, defaults = entry
+            columns = defaults
+            if "attributes" in raw:
+                given = raw["attributes"]
+                if type(given) is not dict:
+                    return None
+                if given:
+                    columns = dict(defaults)
+                    for key, value in given.items():
+                        choices = values.get(key)
+                        if choices is None or type(value) is not str or value not in choices:
+                            return None
+                        columns[key] = choices[value]
+            seen.add(name)
+            placed.append((rank, slot, (x, y, w, h), tuple(columns.values())))
+        placed.sort()  # canonical class order: ranks are unique, one object per class
+        return SceneRows(tuple(placed), agent, self.vocabulary)
