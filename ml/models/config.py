@@ -212,6 +212,14 @@ class AOGLSTMTraining(Config):
     l1_scorer: float = 1e-3  # ours: L1 penalty on the branch scores' state weights
     image_decay: float = 0.0  # the paper's: L2 penalty on the scene path W_fI (model.penalty)
     image_noise: float = 0.0  # the paper's: std of Gaussian noise on f^I while training
+    # Self-paced learning (ml/train/self_paced.py): a decision enters eq. 2 only while its
+    # loss is below `self_paced` (first epoch) times `self_paced_growth` per epoch since;
+    # 0: every decision from the start. Growth 1: a fixed cap on a decision's loss.
+    self_paced: float = 0.0
+    self_paced_growth: float = 1.0
+    # Each decision's eq. 2 term weighted by p(target)^hard_down (detached; 0: plain eq. 2):
+    # a decision the model contradicts teaches less (ml/train/self_paced.py).
+    hard_down: float = 0.0
     # "or_node": the mean over the batch's or-nodes; "sample": eq. 2 as written, the sum over
     # each sample's or-nodes, then the mean over the batch's samples (the scale the paper's
     # SGD learning rate of 0.1 is set for: about 6x the gradient of the per-or-node mean here)
@@ -236,7 +244,8 @@ class AOGLSTMTraining(Config):
         self._check(problems, counts, integer=True, minimum=1)
         self._check(problems, ("lr", "grad_clip"), above=0)
         decays = ("weight_decay", "momentum", "l1", "l1_scorer", "image_decay", "image_noise")
-        self._check(problems, decays, minimum=0)
+        self._check(problems, decays + ("self_paced", "hard_down"), minimum=0)
+        self._check(problems, ("self_paced_growth",), minimum=1)
         self._check(problems, ("select_from",), minimum=0, below=1)
         return problems
 

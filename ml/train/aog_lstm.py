@@ -43,6 +43,7 @@ from ml.train.loop import (
     make_optimizer,
     report_epoch,
 )
+from ml.train.self_paced import paced_nll, threshold_at
 
 
 def _encode(model: AOGLSTM | AOGLSTMEnsemble, samples: Sequence[AnnotatedSample]):
@@ -194,6 +195,10 @@ def _train_member(
         member.train()
         perm = torch.randperm(n, generator=order)
         loss_sum, steps = 0.0, 0
+        threshold = threshold_at(config.training, epoch)
+        hard_down = config.training.hard_down
+        paced = threshold is not None or hard_down > 0
+        admitted = decided = 0
         for start in range(0, n, config.training.batch_size):
             idx = perm[start : start + config.training.batch_size]
             width = int(lengths[idx].max())  # trim padding to this minibatch's longest parse
@@ -201,9 +206,17 @@ def _train_member(
             batch = AOGBatch(
                 batch.scenes, batch.rows, batch.states[:, :width], batch.mask[:, :width]
             )
-            _, loss = member(batch, targets[idx, :width])
+            batch_targets = targets[idx, :width]
+            logits, loss = member(batch, batch_targets)
+            objective = loss
+            if paced:
+                objective, n_admitted = paced_nll(
+                    logits, batch_targets, config.training.loss_per, threshold, hard_down
+                )
+                admitted += n_admitted
+                decided += int((batch_targets != IGNORE).sum())
             optimizer.zero_grad(set_to_none=True)
-            objective = loss + member.penalty()
+            objective = objective + member.penalty()
             objective.backward()
             torch.nn.utils.clip_grad_norm_(member.parameters(), config.training.grad_clip)
             optimizer.step()
@@ -215,6 +228,9 @@ def _train_member(
             "epoch": epoch,
             "loss": loss_sum / max(steps, 1),
         }
+        if paced:
+            record["self_paced_threshold"] = threshold
+            record["admitted"] = admitted / max(decided, 1)  # of the decisions, this epoch
         for split, track in trackers.items():
             overall, per_label = track(member)
             record[f"{split}_or_node_accuracy"] = overall
