@@ -45,7 +45,8 @@ ERRORS: dict[int | str, dict[str, Any]] = {
 
 
 class PlanRoute(APIRoute):
-    """POST /plan's route: the common request, a JSON body that is a valid PlanRequest, is
+    """POST /plan's route: the common request, a JSON body that is a valid PlanRequest (most
+    often in the plain form that `PlanService.plain_item` reads in one pass), is
     answered without FastAPI's request handling (its body sniffing and dependency solving
     cost about as much CPU as a fifth of the plan); the route's own dependencies (the key
     check) still run first, as FastAPI would run them. Any other request (another content
@@ -60,18 +61,27 @@ class PlanRoute(APIRoute):
         async def handler(request: Request) -> Response:
             if request.headers.get("content-type") != "application/json":
                 return await general(request)
+            planner = request.app.state.planner
             try:
                 # orjson: what it parses, json parses to the same values where PlanRequest
                 # accepts them (it refuses NaN, which PlanRequest refuses too).
                 raw = orjson.loads(await request.body())
-                body = PlanRequest.model_validate(raw)
+                # The plain form (PlanService.plain_item) is read in one pass.
+                plain = planner.plain_item(raw)
+                body = PlanRequest.model_validate(raw) if plain is None else None
             except HTTPException:  # the body over the size limit: as FastAPI passes it on
                 raise
             except Exception:  # noqa: BLE001 - FastAPI's handler says what is wrong, as ever
                 return await general(request)
             for check in checks:
                 await check(request)
-            return await _answer(body, request.app.state.planner)
+            if plain is None:
+                return await _answer(body, planner)
+            item, decoder = plain
+            planner.require_model(decoder)  # 503 naming the job to run
+            return Response(
+                to_json(await planner.plan(decoder, item)), media_type="application/json"
+            )
 
         return handler
 

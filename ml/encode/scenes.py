@@ -135,11 +135,11 @@ class SceneEncoder:
 
     def _encode_batch(self, scenes: Sequence[Scene | SceneRows]) -> tuple[np.ndarray, ...]:
         """(image, objects, present, positions, distances) of `scenes`, as numpy arrays."""
-        if len(scenes) == 1 and not isinstance(scenes[0], SceneRows):
+        if len(scenes) == 1:
             return self._encode_one(scenes[0])
         batch, n = len(scenes), self.n_objects
         width, image_dim, block = self.object_dim, self.image_dim, self._block
-        n_classes, vocabulary = self._n_classes, self.vocabulary
+        n_classes = self._n_classes
         # Per object, the Python loop only lists flat indices: where a 1 goes in the object
         # rows and in f^I, and where its box goes (numpy then writes them all at once).
         object_ones, image_ones, object_at, image_at, boxes = [], [], [], [], []
@@ -147,8 +147,7 @@ class SceneEncoder:
         for b, scene in enumerate(scenes):
             base, image_base = b * n * width, b * image_dim
             if isinstance(scene, SceneRows):
-                if scene.vocabulary is not vocabulary and scene.vocabulary != vocabulary:
-                    raise ValueError("scene rows read for another vocabulary than the encoder's")
+                self._check_vocabulary(scene)
                 for position, (rank, slot, box, columns) in enumerate(scene.placed):
                     row = base + slot * width
                     start = image_base + position * block
@@ -200,7 +199,7 @@ class SceneEncoder:
         positions[:, -1] = agents
         return self._with_distances(image, objects.reshape(batch, n, width), positions)
 
-    def _encode_one(self, scene: Scene) -> tuple[np.ndarray, ...]:
+    def _encode_one(self, scene: Scene | SceneRows) -> tuple[np.ndarray, ...]:
         """`_encode_batch` of one scene, written into Python lists and converted once (at
         one scene, numpy's per-call cost is most of the batch path's): the same values."""
         n, width, block = self.n_objects, self.object_dim, self._block
@@ -208,32 +207,31 @@ class SceneEncoder:
         objects = [0.0] * (n * width)
         image = [0.0] * self.image_dim
         positions = [0.0] * (2 * (n + 1))
-        value_column = self.value_columns
-        objs = scene.objects
-        placed = sorted([(*self.slot_rank[o.cls], k) for k, o in enumerate(objs)])
-        for position, (rank, i, k) in enumerate(placed):
-            obj = objs[k]
+        rows = scene if isinstance(scene, SceneRows) else self.rows(scene)
+        self._check_vocabulary(rows)
+        for position, (rank, i, box, columns) in enumerate(rows.placed):
             row, start = i * width, position * block
-            x, y, w, h = obj.bbox
+            x, y, w, h = box
             centre = [x + w / 2, y + h / 2]  # in double precision, as SceneObject.center
             objects[row] = 1.0
-            objects[row + 1 + groups : row + 5 + groups] = obj.bbox
+            objects[row + 1 + groups : row + 5 + groups] = box
             objects[row + 5 + groups : row + 7 + groups] = centre
             image[start + rank] = 1.0
-            image[start + n_classes + groups : start + n_classes + groups + 4] = obj.bbox
-            attributes = obj.attributes
-            for key in self.group_keys:
-                if key in attributes:
-                    column = value_column[(key, attributes[key])]
-                    objects[row + 1 + column] = 1.0
-                    image[start + n_classes + column] = 1.0
+            image[start + n_classes + groups : start + n_classes + groups + 4] = box
+            for column in columns:
+                objects[row + 1 + column] = 1.0
+                image[start + n_classes + column] = 1.0
             positions[2 * i : 2 * i + 2] = centre
-        image[-2:] = positions[-2:] = scene.agent
+        image[-2:] = positions[-2:] = rows.agent
         return self._with_distances(
             np.array(image, dtype=np.float32).reshape(1, -1),
             np.array(objects, dtype=np.float32).reshape(1, n, width),
             np.array(positions, dtype=np.float32).reshape(1, n + 1, 2),
         )
+
+    def _check_vocabulary(self, rows: SceneRows) -> None:
+        if rows.vocabulary is not self.vocabulary and rows.vocabulary != self.vocabulary:
+            raise ValueError("scene rows read for another vocabulary than the encoder's")
 
     @staticmethod
     def _with_distances(
