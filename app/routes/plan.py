@@ -76,14 +76,16 @@ class PlanRoute(APIRoute):
             for check in checks:
                 await check(request)
             if plain is None:
-                return await _answer(body, planner)
-            item, decoder = plain
-            planner.require_model(decoder)  # 503 naming the job to run
-            return Response(
-                to_json(await planner.plan(decoder, item)), media_type="application/json"
-            )
+                return await self.answer(body, planner)
+            return await self.answer_plain(*plain, planner)
 
         return handler
+
+    async def answer(self, body: PlanRequest, planner: Any) -> Response:
+        return await _answer(body, planner)
+
+    async def answer_plain(self, item: PlanItem, decoder: str, planner: Any) -> Response:
+        return await _answer_item(item, decoder, planner)
 
 
 async def plan(body: PlanRequest, planner: PlannerDep) -> Response:
@@ -93,7 +95,10 @@ async def plan(body: PlanRequest, planner: PlannerDep) -> Response:
 
 async def _answer(body: PlanRequest, planner: Any) -> Response:
     item = planner.validate(body)
-    decoder = planner.resolve(body.decoder)
+    return await _answer_item(item, planner.resolve(body.decoder), planner)
+
+
+async def _answer_item(item: PlanItem, decoder: str, planner: Any) -> Response:
     planner.require_model(decoder)  # 503 naming the job to run
     # Built to PlanResponse's shape (tests hold it to it): serialised without validating again.
     return Response(to_json(await planner.plan(decoder, item)), media_type="application/json")
@@ -113,11 +118,21 @@ class PlanValidResponse(BaseModel):
     valid: Literal[True] = True
 
 
-@router.post(
-    "/plan/validate",
-    response_model=PlanValidResponse,
-    responses={422: ERRORS[422]},
-)
+class PlanValidateRoute(PlanRoute):
+    """POST /plan/validate's route: the body read as POST /plan's route reads it (so that its
+    cost is /plan's without the plan), then `{"valid": true}`."""
+
+    async def answer(self, body: PlanRequest, planner: Any) -> Response:
+        planner.validate(body)
+        return Response(VALID, media_type="application/json")
+
+    async def answer_plain(self, item: PlanItem, decoder: str, planner: Any) -> Response:
+        return Response(VALID, media_type="application/json")
+
+
+VALID = b'{"valid":true}'
+
+
 async def plan_validate(body: PlanRequest, planner: PlannerDep) -> dict[str, bool]:
     """Check a POST /plan body (task, scene, decoder) without planning: `{"valid": true}` or
     the 422 /plan would give. Needs no active model."""
@@ -126,6 +141,16 @@ async def plan_validate(body: PlanRequest, planner: PlannerDep) -> dict[str, boo
     # model.
     planner.validate(body)
     return {"valid": True}
+
+
+router.add_api_route(
+    "/plan/validate",
+    plan_validate,
+    methods=["POST"],
+    response_model=PlanValidResponse,
+    responses={422: ERRORS[422]},
+    route_class_override=PlanValidateRoute,
+)
 
 
 class PlanBatchRoute(APIRoute):
