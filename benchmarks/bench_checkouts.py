@@ -20,7 +20,6 @@ import argparse
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -181,9 +180,12 @@ def main(argv: list[str] | None = None) -> int:
                 row: dict[str, Any] = {"load_average": load_average()}
                 items, singles = round_bodies(index)
                 for name, server in servers.items():
-                    started = time.perf_counter()
-                    answers[name], _, cpu = post_batch(server, keys[name], items)
-                    row[f"{name}_batch_plans_per_s"] = BATCH_ITEMS / (time.perf_counter() - started)
+                    timing: dict[str, float] = {}
+                    answers[name], seconds, cpu = post_batch(server, keys[name], items, timing)
+                    row[f"{name}_batch_plans_per_s"] = BATCH_ITEMS / seconds
+                    row[f"{name}_batch_plans_per_s_client_json"] = (
+                        BATCH_ITEMS / timing["with_client_json"]
+                    )
                     row[f"{name}_batch_cpu_ms_per_plan"] = cpu
                     answers[f"{name}_single"], cpu = _singles(server, keys[name], singles)
                     row[f"{name}_single_cpu_ms"] = cpu
@@ -220,6 +222,7 @@ def report(results: dict) -> str:
     ]
     for key, label in (
         ("batch_plans_per_s", f"POST /plan/batch of {BATCH_ITEMS}, plans/s"),
+        ("batch_plans_per_s_client_json", "the same with the client's JSON, plans/s"),
         ("batch_cpu_ms_per_plan", "POST /plan/batch, server CPU ms per plan"),
         ("single_cpu_ms", "one POST /plan at a time, server CPU ms per request"),
     ):

@@ -178,11 +178,17 @@ def check_server(server: Server, key: str, body: dict) -> None:
 
 def run_batch(server: Server, key: str, bodies: list[dict], items: int) -> dict:
     requests = [bodies[i % len(bodies)] for i in range(items)]
-    results, seconds, cpu_ms = post_batch(server, key, requests)
+    timing: dict[str, float] = {}
+    results, seconds, cpu_ms = post_batch(server, key, requests, timing)
     bad = [r for r in results if "error" in r or not r.get("valid_parse")]
     if len(results) != items or bad:
         raise SystemExit(f"POST /plan/batch: {len(results)} results, {len(bad)} bad: {bad[:2]}")
-    return {"seconds": seconds, "plans_per_s": items / seconds, "cpu_ms_per_plan": cpu_ms}
+    return {
+        "seconds": seconds,
+        "plans_per_s": items / seconds,
+        "plans_per_s_with_client_json": items / timing["with_client_json"],
+        "cpu_ms_per_plan": cpu_ms,
+    }
 
 
 # -- the run -----------------------------------------------------------------------------
@@ -259,6 +265,9 @@ def main(argv: list[str] | None = None) -> int:
             results["plan_batch"] = {
                 "items": args.batch_items,
                 "plans_per_s": median([b["plans_per_s"] for b in batches]),
+                "plans_per_s_with_client_json": median(
+                    [b["plans_per_s_with_client_json"] for b in batches]
+                ),
                 "cpu_ms_per_plan": median([b["cpu_ms_per_plan"] for b in batches]),
                 "runs": batches,
             }

@@ -274,17 +274,26 @@ class Server:
                 self.process.wait()
 
 
-def post_batch(server: Server, key: str, requests: list[dict]) -> tuple[list[dict], float, float]:
+def post_batch(
+    server: Server, key: str, requests: list[dict], timing: dict[str, float] | None = None
+) -> tuple[list[dict], float, float]:
     """POST /plan/batch with `key`: (results, seconds, server CPU ms per plan); SystemExit
-    naming the server and the status when it is refused."""
+    naming the server and the status when it is refused.
+
+    `seconds` is the exchange: from sending the body to holding the response's bytes. The
+    client's own JSON (encoding 1,000 bodies, ~25 ms of Python on this machine, and decoding
+    the answer, ~10 ms) is outside it, since no server change moves it; `timing` (if given)
+    gets `with_client_json`, the seconds with it, as the passes before this one measured."""
     import httpx
 
+    started_all = time.perf_counter()
+    content = json.dumps({"requests": requests}, separators=(",", ":")).encode()
     cpu = server.cpu_seconds()
     started = time.perf_counter()
     response = httpx.post(
         f"{server.url}/plan/batch",
-        json={"requests": requests},
-        headers={"Authorization": f"Bearer {key}"},
+        content=content,
+        headers={"Authorization": f"Bearer {key}", "Content-Type": "application/json"},
         timeout=300,
     )
     seconds = time.perf_counter() - started
@@ -293,7 +302,10 @@ def post_batch(server: Server, key: str, requests: list[dict]) -> tuple[list[dic
             f"{server.name}: POST /plan/batch {response.status_code} {response.text[:500]}"
         )
     cpu_ms = (server.cpu_seconds() - cpu) * 1000 / len(requests)
-    return response.json()["results"], seconds, cpu_ms
+    results = json.loads(response.content)["results"]
+    if timing is not None:
+        timing["with_client_json"] = time.perf_counter() - started_all
+    return results, seconds, cpu_ms
 
 
 @contextlib.contextmanager

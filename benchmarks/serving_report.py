@@ -96,8 +96,10 @@ def report(results: dict) -> str:
     batch = results["plan_batch"]
     lines += [
         "",
-        f"POST /plan/batch, {batch['items']} scenes, key: {batch['plans_per_s']:.0f} plans/s, "
-        f"server CPU {batch['cpu_ms_per_plan']:.3f} ms/plan (median of {len(batch['runs'])})",
+        f"POST /plan/batch, {batch['items']} scenes, key: {batch['plans_per_s']:.0f} plans/s "
+        f"(the exchange; {batch.get('plans_per_s_with_client_json', 0):.0f} with the client's "
+        f"JSON), server CPU {batch['cpu_ms_per_plan']:.3f} ms/plan "
+        f"(median of {len(batch['runs'])})",
         "",
         "| target | measured | met |",
         "|---|---:|:---:|",
