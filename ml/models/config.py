@@ -268,7 +268,8 @@ class AOGLSTMConfig(ModelConfig):
     better on val (97-99%) but slows the fit (the epoch val chooses fits ~84%), and its less
     confident labels taught the Action-LSTM fewer unseen-task plans (w/ AOG over w/o AOG
     +5.3 points in two runs, against +12.0 at 0.1): 0.1 keeps the paper's central claim.
-    docs/benchmark.md has the evidence."""
+    Pacing eq. 2 by each decision's loss (self_paced, hard_down) lifts EmptyCup by 2-3
+    points on test, short of the MLP's 100%, and is off. docs/benchmark.md has the evidence."""
 
     architecture_class = AOGLSTMArchitecture
     training_class = AOGLSTMTraining
