@@ -6,23 +6,30 @@ the bound (`auth_cache_seconds`) has passed, and the one that revoked refuses at
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import time
 from collections.abc import Iterator
+from typing import Any
 
 import httpx
 import pytest
 from api_helpers import (
     PLAN_BODY,
+    api_client,
     make_settings,
     prepare_database,
     start_serve,
     stop_serve,
 )
 from security_helpers import add_key, add_user, cookie_header, session_cookie
+from starlette.requests import Request
 
 from app.config import Settings
+from app.errors import ApiError
+from app.security import accounts
 from app.security.credential_cache import CredentialCache, credentials_changed, local_changes
+from app.security.enforce import caller_of
 
 BOUND = 1.0  # the default auth_cache_seconds, what production runs with
 
@@ -126,3 +133,54 @@ def test_an_entry_is_trusted_only_for_its_bound_and_a_local_change_empties_the_c
     cache.put("c", "caller c", time.monotonic(), before)
     assert cache.get("c") is None
     assert CredentialCache(seconds=0).get("a") is None
+
+
+def test_requests_that_miss_the_cache_together_share_one_database_read(
+    tmp_path, monkeypatch
+) -> None:
+    """When a key's entry runs out under load, the requests in flight with it wait for one
+    lookup instead of each reading the database; a wrong key is a 401 for each of them."""
+    settings = make_settings(tmp_path)
+    reads: list[str] = []
+    original = accounts.lookup_api_key
+
+    def slow_lookup(database: Any, raw: str) -> Any:
+        reads.append(raw)
+        time.sleep(0.05)  # long enough for every request below to miss the cache meanwhile
+        return original(database, raw)
+
+    monkeypatch.setattr(accounts, "lookup_api_key", slow_lookup)
+    with api_client(settings, "plan") as client:
+        app = client.app
+
+        def request(authorization: str) -> Request:
+            headers = [(b"authorization", authorization.encode())]
+            scope = {"type": "http", "method": "POST", "path": "/plan", "headers": headers}
+            return Request({**scope, "app": app, "query_string": b""})
+
+        async def together(authorization: str, n: int) -> list[Any]:
+            calls = (caller_of(request(authorization)) for _ in range(n))
+            return await asyncio.gather(*calls, return_exceptions=True)
+
+        callers = asyncio.run(together(client.headers["authorization"], 20))
+        assert len(reads) == 1
+        assert all(c.kind == "key" and c.scope == "plan" for c in callers)
+        refused = asyncio.run(together("Bearer not-a-key", 20))
+        assert len(reads) == 2
+        assert all(isinstance(e, ApiError) and e.status == 401 for e in refused)
+        # Once answered, the next miss reads again (nothing is kept but the cache's entry).
+        app.state.credential_cache.clear()
+        asyncio.run(together(client.headers["authorization"], 3))
+        assert len(reads) == 3
+
+        # A change made by this process while a read is under way (a revocation, say): a
+        # request that comes after it does not take the older read's answer.
+        async def changed_meanwhile(authorization: str) -> list[Any]:
+            first = asyncio.ensure_future(caller_of(request(authorization)))
+            await asyncio.sleep(0.02)  # its read has begun
+            credentials_changed()
+            return await asyncio.gather(first, caller_of(request(authorization)))
+
+        app.state.credential_cache.clear()
+        asyncio.run(changed_meanwhile(client.headers["authorization"]))
+        assert len(reads) == 5

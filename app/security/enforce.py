@@ -13,6 +13,7 @@ field) -> 403. Key clients need no CSRF token: a browser never attaches a bearer
 
 from __future__ import annotations
 
+import asyncio
 import time
 from typing import Any
 from urllib.parse import quote
@@ -167,13 +168,41 @@ async def caller_of(request: Request) -> Caller:
         digest, session_token = credential
         caller = credential_cache(request).get(digest)
         if caller is None:
-            caller = await run_in_threadpool(_lookup, request, digest, session_token)
+            caller = await _shared_lookup(request, digest, session_token)
     request.state.principal = caller
     if caller.kind == "user":
         # What the templates show and send back (app/templating.py reads these).
         request.state.user = caller
         request.state.csrf_token = tokens.csrf_token(secret_of(request), caller.session_token)
     return caller
+
+
+async def _shared_lookup(request: Request, digest: str, session_token: str | None) -> Caller:
+    """`_lookup` in a worker thread, one at a time per credential: requests that miss the
+    cache while a lookup of the same credential runs wait for its answer. When an entry's
+    second is up under load, every request in flight with that key missed it at once and
+    each read the database (64 clients: up to 64 thread hops and reads a second, a fifth of
+    POST /plan/validate's CPU). A request that comes after a local change (a revocation made
+    by this process) does not join a lookup begun before it."""
+    state = request.app.state
+    pending = getattr(state, "credential_lookups", None)
+    if pending is None:
+        pending = state.credential_lookups = {}
+    key = (digest, local_changes())
+    lookup = pending.get(key)
+    if lookup is None:
+        lookup = asyncio.ensure_future(run_in_threadpool(_lookup, request, digest, session_token))
+        pending[key] = lookup
+        lookup.add_done_callback(lambda done: _lookup_done(pending, key, done))
+    # Shielded: a waiter that goes away (its client hung up) leaves the lookup to the others.
+    return await asyncio.shield(lookup)
+
+
+def _lookup_done(pending: dict, key: tuple[str, int], done: asyncio.Future) -> None:
+    if pending.get(key) is done:
+        del pending[key]
+    if not done.cancelled():
+        done.exception()  # retrieved here: every waiter may have gone
 
 
 def _unauthorized(message: str) -> ApiError:
