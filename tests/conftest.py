@@ -13,12 +13,20 @@ from pathlib import Path
 import pytest
 import sqlalchemy as sa
 from factories import make_dataset
+from hypothesis import settings as hypothesis_settings
 from sqlalchemy.engine import make_url
 
 from app.config import Settings
 from app.db import Database, upgrade
 
 POSTGRES_ENV = "AOGPLAN_TEST_POSTGRES_URL"
+
+# Property tests draw the same examples on every run (derived from each test's name), so that
+# a run passes or fails by the code, not by the draw; HYPOTHESIS_PROFILE=explore draws anew
+# each run (and keeps failures in .hypothesis/) to look for counterexamples on purpose.
+hypothesis_settings.register_profile("deterministic", derandomize=True, database=None)
+hypothesis_settings.register_profile("explore")
+hypothesis_settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))
 
 
 def _postgres_admin_url() -> str:

@@ -137,8 +137,34 @@ def test_oracle_plan_succeeds_in_any_scene(task: str, s: Scene) -> None:
     label = annotate(DOMAIN.task(task), s)
     outcome = execute(task, s, label.plan)
     assert outcome.success, outcome.reason
-    # Feasible (§5) means exactly: some parse of the task's graph reaches the goal.
-    assert label.feasible == is_feasible(task, s) == _some_parse_succeeds(task, s)
+    assert label.feasible == is_feasible(task, s)
+    # Feasible (§5) implies that some parse of the task's graph reaches the goal (the
+    # oracle's). Not the converse in every scene: pour_into takes whatever source is held or
+    # near (§3), so a parse can succeed through a source its task does not name (an empty
+    # pot held beside a full dispenser, test below) where §5 calls the task infeasible.
+    if label.feasible:
+        assert _some_parse_succeeds(task, s)
+
+
+def test_a_parse_can_succeed_through_a_source_its_task_does_not_name() -> None:
+    # get_hot_water_pot needs a pot with water (§5); its pot branch pours from the dispenser
+    # next to the empty pot. The oracle says task_fail, as §5 does.
+    s = Scene.from_dict(
+        {
+            "objects": [
+                {"class": "cup", "bbox": [0.0, 0.0, 0.2, 0.2]},
+                {"class": "pot", "bbox": [0.0, 0.0, 0.25, 0.25],
+                 "attributes": {"content": "empty", "temperature": "cold"}},
+                {"class": "water_dispenser", "bbox": [0.0, 0.0, 0.25, 0.25],
+                 "attributes": {"content": "water", "power": "on"}},
+            ],
+            "agent": {"x": 0.0, "y": 0.0},
+        },
+        DOMAIN.vocabulary,
+    )  # fmt: skip
+    assert not is_feasible("get_hot_water_pot", s)
+    assert annotate(DOMAIN.task("get_hot_water_pot"), s).plan[0].action == "task_fail"
+    assert _some_parse_succeeds("get_hot_water_pot", s)
 
 
 @settings(max_examples=100, deadline=None)
