@@ -10,7 +10,8 @@ POST /plan/validate checks a /plan body without planning (and without a model).
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Callable, Coroutine
+import functools
+from collections.abc import Awaitable, Callable, Coroutine
 from typing import Any, Literal
 
 import orjson
@@ -44,14 +45,18 @@ ERRORS: dict[int | str, dict[str, Any]] = {
 }
 
 
-class PlanRoute(APIRoute):
-    """POST /plan's route: the common request, a JSON body that is a valid PlanRequest (most
-    often in the plain form that `PlanService.plain_item` reads in one pass), is
-    answered without FastAPI's request handling (its body sniffing and dependency solving
-    cost about as much CPU as a fifth of the plan); the route's own dependencies (the key
-    check) still run first, as FastAPI would run them. Any other request (another content
-    type, a body that does not parse or validate) goes through FastAPI's handler, which
-    gives the same errors in the same order as ever (auth, then the body's 422)."""
+class JSONBodyRoute(APIRoute):
+    """A route whose common request, a JSON body its `prepare` takes, is answered without
+    FastAPI's request handling (its body sniffing and dependency solving cost about as much
+    CPU as a fifth of a plan); the route's own dependencies (the key check) still run first,
+    as FastAPI would run them. Any other request (another content type, a body orjson refuses
+    or `prepare` does not take) goes through FastAPI's handler, which gives the same errors in
+    the same order as ever (auth, then the body's 422)."""
+
+    def prepare(self, request: Request, parsed: Any) -> Callable[[], Awaitable[Response]] | None:
+        """The answer to a parsed body, to be awaited once the key check passed; None (or an
+        exception) leaves the request to FastAPI's handler."""
+        raise NotImplementedError
 
     def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
         general = super().get_route_handler()
@@ -61,25 +66,35 @@ class PlanRoute(APIRoute):
         async def handler(request: Request) -> Response:
             if request.headers.get("content-type") != "application/json":
                 return await general(request)
-            planner = request.app.state.planner
             try:
-                # orjson: what it parses, json parses to the same values where PlanRequest
-                # accepts them (it refuses NaN, which PlanRequest refuses too).
-                raw = orjson.loads(await request.body())
-                # The plain form (PlanService.plain_item) is read in one pass.
-                plain = planner.plain_item(raw)
-                body = PlanRequest.model_validate(raw) if plain is None else None
+                # orjson: what it parses, json parses to the same values where the schemas
+                # accept them (it refuses NaN, which they refuse too); where it reads a value
+                # otherwise (an integer past 64 bits, as a float), the checks turn it into
+                # that float anyway: the same answers and errors (tests/test_plan_plain.py).
+                answer = self.prepare(request, orjson.loads(await request.body()))
             except HTTPException:  # the body over the size limit: as FastAPI passes it on
                 raise
             except Exception:  # noqa: BLE001 - FastAPI's handler says what is wrong, as ever
                 return await general(request)
+            if answer is None:
+                return await general(request)
             for check in checks:
                 await check(request)
-            if plain is None:
-                return await self.answer(body, planner)
-            return await self.answer_plain(*plain, planner)
+            return await answer()
 
         return handler
+
+
+class PlanRoute(JSONBodyRoute):
+    """POST /plan's route: a body that is a valid PlanRequest, most often in the plain form
+    that `PlanService.plain_item` reads in one pass, is answered on the short path."""
+
+    def prepare(self, request: Request, parsed: Any) -> Callable[[], Awaitable[Response]]:
+        planner = request.app.state.planner
+        plain = planner.plain_item(parsed)
+        if plain is not None:
+            return functools.partial(self.answer_plain, *plain, planner)
+        return functools.partial(self.answer, PlanRequest.model_validate(parsed), planner)
 
     async def answer(self, body: PlanRequest, planner: Any) -> Response:
         return await _answer(body, planner)
@@ -153,39 +168,18 @@ router.add_api_route(
 )
 
 
-class PlanBatchRoute(APIRoute):
-    """POST /plan/batch's route: a JSON body of the plain shape (`{"requests": [...]}` within
-    the limits) is parsed with orjson (a 1,000-scene body in about a third of json's CPU) and
-    answered without FastAPI's body handling; the key check runs first, as FastAPI would run
-    it. Any other request goes through FastAPI's handler, with the same errors as ever."""
+class PlanBatchRoute(JSONBodyRoute):
+    """POST /plan/batch's route: a body of the plain shape (`{"requests": [...]}` within the
+    limits; a 1,000-scene body parses in about a third of json's CPU) is answered on the
+    short path, each item checked as /plan checks it."""
 
-    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
-        general = super().get_route_handler()
-        checks = [d.dependency for d in self.dependencies]
-
-        async def handler(request: Request) -> Response:
-            if request.headers.get("content-type") != "application/json":
-                return await general(request)
-            try:
-                content = await request.body()
-                parsed = orjson.loads(content)
-            except HTTPException:  # the body over the size limit: as FastAPI passes it on
-                raise
-            except Exception:  # noqa: BLE001 - FastAPI's handler says what is wrong, as ever
-                return await general(request)
-            settings = request.app.state.settings
-            requests = parsed.get("requests") if type(parsed) is dict and len(parsed) == 1 else None
-            limit = min(PLAN_BATCH_LIMIT, settings.plan_batch_limit)
-            if type(requests) is not list or not 1 <= len(requests) <= limit:
-                return await general(request)
-            for check in checks:
-                await check(request)
-            # Where orjson reads a value otherwise than json (an integer past 64 bits, as a
-            # float), PlanRequest and the scene's checks turn it into that float anyway: the
-            # same answers and errors (tests/test_plan_plain.py).
-            return await _answer_batch(requests, request.app.state.planner, settings)
-
-        return handler
+    def prepare(self, request: Request, parsed: Any) -> Callable[[], Awaitable[Response]] | None:
+        settings = request.app.state.settings
+        requests = parsed.get("requests") if type(parsed) is dict and len(parsed) == 1 else None
+        limit = min(PLAN_BATCH_LIMIT, settings.plan_batch_limit)
+        if type(requests) is not list or not 1 <= len(requests) <= limit:
+            return None
+        return functools.partial(_answer_batch, requests, request.app.state.planner, settings)
 
 
 async def plan_batch(
