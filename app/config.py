@@ -8,6 +8,7 @@ demo, the test suite and a deployment with PostgreSQL and several workers is her
 from __future__ import annotations
 
 import ipaddress
+import os
 from functools import lru_cache
 from pathlib import Path
 from typing import Literal
@@ -63,6 +64,15 @@ class Settings(BaseSettings):
     # intra-op threads made a forward pass 8x costlier (docs/benchmarks.md).
     plan_torch_threads: int = Field(
         default=1, ge=1, le=256, description="torch intra-op threads of a /plan forward pass"
+    )
+    # None = one fewer than the machine's cores, at most 4: the service's own process plans
+    # too, and reads the requests (app.plan_workers).
+    plan_workers: int | None = Field(
+        default=None,
+        ge=0,
+        le=64,
+        description="planner processes that plan a large POST /plan/batch beside the service "
+        "(0: none; empty: one fewer than the cores, at most 4)",
     )
     # None = required (`aogplan serve --demo` passes False: the demo's /plan is open).
     plan_requires_key: bool | None = None
@@ -138,6 +148,13 @@ class Settings(BaseSettings):
             self.database_url = f"sqlite:///{self.data_dir / 'aogplan.db'}"
         if self.plan_requires_key is None:
             self.plan_requires_key = True
+        if self.plan_workers is None:
+            cores = (
+                len(os.sched_getaffinity(0))
+                if hasattr(os, "sched_getaffinity")
+                else os.cpu_count() or 1
+            )
+            self.plan_workers = min(4, max(0, cores - 1))
         if self.environment == "production":
             check_production_secret(self.secret_key)
         if self.job_min_epoch_seconds and self.environment != "test":

@@ -7,7 +7,6 @@ micro-batcher, and start the in-process job worker if the settings ask for one.
 
 from __future__ import annotations
 
-import gc
 import importlib
 import json
 import logging
@@ -24,6 +23,7 @@ from app import registry
 from app.config import Settings, get_settings
 from app.db import get_database, upgrade
 from app.errors import ApiError, install_error_handlers
+from app.gc_tuning import tune_gc
 from app.jobs.autostart import enqueue_first_pipeline
 from app.jobs.worker import start_in_process_worker
 from app.model_cache import ModelCache
@@ -178,30 +178,6 @@ def _start_services(app: FastAPI, settings: Settings) -> list[Any]:
     return stoppable
 
 
-_gc_tuned = False
-
-
-def _tune_gc() -> None:
-    """Once per process, after the first start: freeze what starting allocated (torch, the
-    domain, the models: a quarter of a million objects) out of the collector's reach, and
-    collect young objects less often.
-
-    A request allocates thousands of small objects (JSON, validation, the scene); with the
-    default thresholds each young collection could escalate into a full pass over everything
-    torch left in memory. Measured on the 2-core machine (docs/benchmarks.md): parsing
-    and validating a 1,000-scene POST /plan/batch body took 3x less CPU. Objects frozen here are
-    still freed by reference counting; only cycles among them would stay.
-    """
-    global _gc_tuned
-    if _gc_tuned:
-        return
-    _gc_tuned = True
-    gc.collect()
-    gc.freeze()
-    young, middle, old = gc.get_threshold()
-    gc.set_threshold(max(young, 20_000), middle, old)
-
-
 def operation_id(route: APIRoute) -> str:
     """A route's OpenAPI operation id: its handler's name (`plan`, `plan_batch`), which is what
     a generated client calls; FastAPI's default appends the path and method (`plan_plan_post`).
@@ -224,10 +200,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             batching=settings.plan_batching,
             inline_lone=settings.plan_inline_lone,
             torch_threads=settings.plan_torch_threads,
+            workers=settings.plan_workers,
         )
         await planner.start()
         app.state.planner = planner
-        _tune_gc()
+        tune_gc()
         try:
             yield
         finally:

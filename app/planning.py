@@ -8,7 +8,11 @@ One batch is served by one model version, which its responses name.
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
+import functools
 import logging
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -16,6 +20,8 @@ from typing import Any, Protocol
 from app.batching import MicroBatcher
 from app.decoder_choice import DecoderChoice, choose_decoder
 from app.errors import ApiError, invalid, scene_error
+from app.plan_answer import plan_answers
+from app.plan_workers import ModelSet, PlanWorker, PlanWorkers
 from app.schemas import PlanRequest
 from app.schemas.base import MAX_ATTRIBUTES, MAX_NAME, MAX_SCENE_OBJECTS, REQUEST_DECODERS
 from ml.domain.errors import SceneError
@@ -90,6 +96,7 @@ class PlanService:
         batching: bool = True,
         torch_threads: int = 1,
         inline_lone: bool = True,
+        workers: int = 0,
     ) -> None:
         self.domain = domain
         self.models = models
@@ -104,15 +111,20 @@ class PlanService:
         )
         # Planner objects precompile the task automata: rebuilt only when a model changes.
         self._planner: Any = None
-        self._planner_models: tuple[int, int] | None = None
+        self._planner_models_key: tuple[int, int] | None = None
         # plain_item's reader, for the serving domain's vocabulary (None: no fast path).
         self._reader: tuple[Any, SceneReader | None] | None = None
+        # Planner processes for POST /plan/batch's chunks, and the models they were sent.
+        self.workers = PlanWorkers(workers)
+        self._model_set: ModelSet | None = None
+        self._model_set_lock = threading.Lock()
 
     async def start(self) -> None:
         await self.batcher.start()
 
     async def stop(self) -> None:
         await self.batcher.stop()
+        await self.workers.stop()
 
     # --- validation --------------------------------------------------------------------------
 
@@ -218,11 +230,71 @@ class PlanService:
         return await self.batcher.submit(decoder, item)
 
     async def plan_many(self, decoder: str, items: Sequence[PlanItem]) -> list[dict[str, Any]]:
-        return await self.batcher.submit_many(decoder, items)
+        """Answers for a list the caller holds (POST /plan/batch): in chunks of
+        `bulk_batch_size`, shared between the planner processes and this one's forward
+        thread when there are any (app.plan_workers); the same answers either way."""
+        size = self.bulk_batch_size
+        if not self.workers.ready():
+            return await self.batcher.submit_many(decoder, items)
+        chunks = [list(items[start : start + size]) for start in range(0, len(items), size)]
+        parts = await asyncio.gather(*(self._plan_chunk(decoder, chunk) for chunk in chunks))
+        return [answer for part in parts for answer in part]
 
-    def _planner_for(self, action: LoadedModel | None, aog: LoadedModel | None) -> Any:
-        from ml.planner import Planner  # torch is imported only when a plan is first asked for
+    def reading(self, size: int) -> contextlib.AbstractAsyncContextManager[None]:
+        """Around reading the `size` items of a POST /plan/batch while its first chunks plan.
+        The first batch of a chunk or more starts the planner processes (it plans here
+        meanwhile)."""
+        if self.workers.count and size >= self.bulk_batch_size:
+            self.workers.start()
+        return self.workers.reading()
 
+    async def _plan_chunk(self, decoder: str, items: list[PlanItem]) -> list[dict[str, Any]]:
+        local = functools.partial(self.batcher.submit_many, decoder, items)
+        if not all(type(item.scene) is SceneRows for item in items):
+            return await local()  # a worker takes rows; the rare other form plans here
+        return await self.workers.run(local, functools.partial(self._plan_in, decoder, items))
+
+    async def _plan_in(
+        self, decoder: str, items: list[PlanItem], worker: PlanWorker
+    ) -> list[dict[str, Any]]:
+        """`items` planned by `worker`, with the models `_run_batch` would use now."""
+        kind = DECODER_MODEL[decoder]
+        action = self.models.get("action_lstm")
+        aog = self.models.get("aog_lstm")
+        loaded = action if kind == "action_lstm" else aog
+        if loaded is None:
+            raise NoActiveModel(kind)
+        models = self._model_set
+        if models is None or models.key != self._models_key(action, aog):
+            # Serialising the models takes a few ms: once a set, off the event loop.
+            models = await asyncio.to_thread(self._models_sent, action, aog)
+        rows = [(item.task, item.scene.placed, item.scene.agent) for item in items]  # type: ignore[union-attr]
+        model = {"kind": kind, "version": int(loaded.version)}
+        return await worker.plan(models, decoder, model, rows, self.torch_threads)
+
+    def _models_key(self, action: LoadedModel | None, aog: LoadedModel | None) -> tuple[int, int]:
+        _, action_model, aog_model = self._planner_models(action, aog)
+        return id(action_model), id(aog_model)
+
+    def _models_sent(self, action: LoadedModel | None, aog: LoadedModel | None) -> ModelSet:
+        """The planner's models as the workers get them: checkpoint bytes, made once a set."""
+        from ml.checkpoint import checkpoint_bytes
+
+        domain, action_model, aog_model = self._planner_models(action, aog)
+        key = self._models_key(action, aog)
+        with self._model_set_lock:
+            if self._model_set is None or self._model_set.key != key:
+                blobs = tuple(
+                    None if model is None else checkpoint_bytes(model, domain=domain)
+                    for model in (action_model, aog_model)
+                )
+                self._model_set = ModelSet(key, (action_model, aog_model), blobs)  # type: ignore[arg-type]
+            return self._model_set
+
+    def _planner_models(
+        self, action: LoadedModel | None, aog: LoadedModel | None
+    ) -> tuple[Any, Any, Any]:
+        """(domain, Action-LSTM, AOG-LSTM) a planner for these loaded models plans with."""
         domain = getattr(action or aog, "domain", None) or self.domain
         if (
             action is not None
@@ -234,14 +306,16 @@ class PlanService:
             )
         ):
             aog = None  # trained on another version of the domain: not mixed with the other
-        key = (id(action.model) if action else 0, id(aog.model) if aog else 0)
-        if self._planner is None or self._planner_models != key:
-            self._planner = Planner(
-                domain,
-                action_model=action.model if action else None,
-                aog_model=aog.model if aog else None,
-            )
-            self._planner_models = key
+        return domain, action.model if action else None, aog.model if aog else None
+
+    def _planner_for(self, action: LoadedModel | None, aog: LoadedModel | None) -> Any:
+        from ml.planner import Planner  # torch is imported only when a plan is first asked for
+
+        domain, action_model, aog_model = self._planner_models(action, aog)
+        key = (id(action_model) if action_model else 0, id(aog_model) if aog_model else 0)
+        if self._planner is None or self._planner_models_key != key:
+            self._planner = Planner(domain, action_model=action_model, aog_model=aog_model)
+            self._planner_models_key = key
         return self._planner
 
     def _run_batch(self, decoder: str, items: list[PlanItem]) -> list[dict[str, Any]]:
@@ -257,18 +331,4 @@ class PlanService:
         results = planner.plan_batch(
             [(item.task, item.scene) for item in items], decoder=decoder, threads=self.torch_threads
         )
-        model = {"kind": kind, "version": int(loaded.version)}
-        return [
-            {
-                "task": result.task,
-                "feasible": bool(result.feasible),
-                "plan": [
-                    {"action": step.action, "object": step.object, "p": float(p)}
-                    for step, p in result.steps
-                ],
-                "valid_parse": bool(result.valid_parse),
-                "decoder": decoder,
-                "model": model,
-            }
-            for result in results
-        ]
+        return plan_answers(results, decoder, {"kind": kind, "version": int(loaded.version)})

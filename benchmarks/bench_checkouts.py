@@ -173,7 +173,14 @@ def main(argv: list[str] | None = None) -> int:
                 except SystemExit:
                     print(server.log_path.read_text()[-3000:], file=sys.stderr)
                     raise
-                post_batch(server, keys[server.name], requests[:200])  # warm-up
+                # Warm-up: a full batch starts the planner processes of a server that has
+                # them; one more once they run warms them too.
+                warm = [bodies[i % 220] for i in range(BATCH_ITEMS)]
+                post_batch(server, keys[server.name], warm)
+                results.setdefault("planner_processes", {})[server.name] = (
+                    server.wait_planner_processes()
+                )
+                post_batch(server, keys[server.name], warm)
                 _singles(server, keys[server.name], bodies[:20])
             answers: dict[str, Any] = {}
             for index in range(args.rounds):

@@ -260,7 +260,9 @@ def main(argv: list[str] | None = None) -> int:
             log("servers ready and warm")
             results["runs"] = _measure(args, servers, key, bodies_file, bodies)
             batch = servers["production"]
-            run_batch(batch, key, bodies, args.batch_items)  # warm-up
+            run_batch(batch, key, bodies, args.batch_items)  # warm-up: starts its planners
+            results["planner_processes"] = batch.wait_planner_processes()
+            run_batch(batch, key, bodies, args.batch_items)  # and warms them
             batches = [run_batch(batch, key, bodies, args.batch_items) for _ in range(args.repeats)]
             results["plan_batch"] = {
                 "items": args.batch_items,

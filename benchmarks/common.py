@@ -245,24 +245,42 @@ class Server:
         raise SystemExit(f"server {self.name} not ready within {timeout:.0f}s")
 
     def memory(self) -> dict[str, float]:
-        """Resident set size now and at its peak (MiB), from /proc."""
+        """Resident set size now and at its peak (MiB), from /proc: the server's, and its
+        planner processes' beside it."""
         assert self.process is not None
-        out = {}
-        for line in Path(f"/proc/{self.process.pid}/status").read_text().splitlines():
-            key, _, value = line.partition(":")
-            if key in ("VmRSS", "VmHWM"):
-                out["rss_mib" if key == "VmRSS" else "peak_rss_mib"] = int(value.split()[0]) / 1024
+        out: dict[str, float] = {}
+        names = {"VmRSS": "rss_mib", "VmHWM": "peak_rss_mib"}
+        for pid in _process_tree(self.process.pid):
+            prefix = "" if pid == self.process.pid else "planners_"
+            with contextlib.suppress(OSError):
+                for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+                    key, _, value = line.partition(":")
+                    if key in names:
+                        name = prefix + names[key]
+                        out[name] = out.get(name, 0.0) + int(value.split()[0]) / 1024
         return out
 
     def cpu_seconds(self) -> float:
-        """User + system CPU time the server has used so far (all its threads), from /proc.
+        """User + system CPU time the server has used so far (all its threads, and its
+        planner processes), from /proc.
 
         On a shared machine requests/s depend on what else runs; CPU time per request much
         less, so the benchmark reports both."""
         assert self.process is not None
-        fields = Path(f"/proc/{self.process.pid}/stat").read_text().rsplit(")", 1)[1].split()
-        ticks = os.sysconf("SC_CLK_TCK")
-        return (int(fields[11]) + int(fields[12])) / ticks  # utime, stime
+        return sum(_cpu_seconds(pid) for pid in _process_tree(self.process.pid))
+
+    def wait_planner_processes(self, timeout: float = 120) -> int:
+        """Wait until every planner process the server runs (GET /readyz) has started; how
+        many there are (0 for a server without any, or one from before they existed)."""
+        import httpx
+
+        deadline = time.monotonic() + timeout
+        while True:
+            body = httpx.get(f"{self.url}/readyz", timeout=10).json()
+            workers = body.get("planner_processes") or {"configured": 0, "running": 0}
+            if workers["running"] >= workers["configured"] or time.monotonic() > deadline:
+                return int(workers["running"])
+            time.sleep(0.2)
 
     def stop(self) -> None:
         if self.process is not None and self.process.poll() is None:
@@ -272,6 +290,32 @@ class Server:
             except subprocess.TimeoutExpired:
                 self.process.kill()
                 self.process.wait()
+
+
+def _cpu_seconds(pid: int) -> float:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:  # it ended since it was listed
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+
+
+def _process_tree(root: int) -> list[int]:
+    """`root` and every process below it (its planner processes), from /proc."""
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                parent = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(parent, []).append(int(entry.name))
+    tree, todo = [], [root]
+    while todo:
+        pid = todo.pop()
+        tree.append(pid)
+        todo.extend(children.get(pid, []))
+    return tree
 
 
 def post_batch(

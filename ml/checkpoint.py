@@ -46,6 +46,14 @@ def save_checkpoint(
     path: str | os.PathLike, model: Any, *, domain: Any, step: int = 0, metrics: dict | None = None
 ) -> str:
     """Write `model` atomically to `path`; returns the file's sha256 (hex)."""
+    data = checkpoint_bytes(model, domain=domain, step=step, metrics=metrics)
+    return _write_atomically(Path(path), data)
+
+
+def checkpoint_bytes(
+    model: Any, *, domain: Any, step: int = 0, metrics: dict | None = None
+) -> bytes:
+    """`model` as a checkpoint file's bytes (`load_checkpoint` reads them back as they are)."""
     kind = model_kind(model)
     payload: dict[str, Any] = {
         "format": FORMAT,
@@ -63,8 +71,10 @@ def save_checkpoint(
     }
     buffer = io.BytesIO()
     torch.save(payload, buffer)
-    data = buffer.getvalue()
-    target = Path(path)
+    return buffer.getvalue()
+
+
+def _write_atomically(target: Path, data: bytes) -> str:
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     try:
@@ -87,13 +97,18 @@ def save_checkpoint(
     return hashlib.sha256(data).hexdigest()
 
 
-def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
-    """The checkpoint's contents (state dict included), checked to be one of ours."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no checkpoint at {path}")
+def read_checkpoint(path: str | os.PathLike | bytes) -> dict[str, Any]:
+    """The checkpoint's contents (state dict included), checked to be one of ours; `path`
+    may also be a file's bytes (`checkpoint_bytes`)."""
+    if isinstance(path, bytes):
+        source: Any = io.BytesIO(path)
+        path = Path("<checkpoint bytes>")
+    else:
+        path = source = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no checkpoint at {path}")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
+        payload = torch.load(source, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many kinds for a file that is not its format
         raise CheckpointError(
             f"{path}: not a readable checkpoint ({exc.__class__.__name__})"
@@ -135,15 +150,16 @@ def _migrate(payload: dict[str, Any]) -> None:
             part[name] = value
 
 
-def load_checkpoint(path: str | os.PathLike, domain: Any = None) -> Any:
+def load_checkpoint(path: str | os.PathLike | bytes, domain: Any = None) -> Any:
     """Rebuild the model in `path` (eval mode). With `domain`, refuse one whose hash differs
     from the one the model was trained for; without, use the domain stored in the file."""
     payload = read_checkpoint(path)
+    name = "<checkpoint bytes>" if isinstance(path, bytes) else str(path)
     if domain is None:
-        domain = Domain.from_dict(payload["domain"], file=str(path))
+        domain = Domain.from_dict(payload["domain"], file=name)
     elif domain.hash() != payload["domain_hash"]:
         raise CheckpointError(
-            f"{path}: the model was trained for domain {payload['domain_hash'][:12]}, but the "
+            f"{name}: the model was trained for domain {payload['domain_hash'][:12]}, but the "
             f"domain given is {domain.hash()[:12]}: its vocabulary or AOGs differ; retrain the "
             "model for this domain"
         )
@@ -158,7 +174,7 @@ def load_checkpoint(path: str | os.PathLike, domain: Any = None) -> Any:
     try:
         model.load_state_dict(state)
     except RuntimeError as exc:
-        raise CheckpointError(f"{path}: the weights do not fit the {kind} model: {exc}") from None
+        raise CheckpointError(f"{name}: the weights do not fit the {kind} model: {exc}") from None
     model.eval()
     model.checkpoint_step = payload["step"]
     model.checkpoint_metrics = payload["metrics"]

@@ -113,7 +113,11 @@ def register_model(
     database = get_database(settings)
     with database.transaction(readonly=True) as session:
         domain = current_domain(session)
-    model = tiny_action_lstm(domain, **build) if kind == "action_lstm" else tiny_aog_lstm(domain)
+    model = (
+        tiny_action_lstm(domain, **build)
+        if kind == "action_lstm"
+        else tiny_aog_lstm(domain, **build)
+    )
     version = registry.save_model(
         database,
         settings,

@@ -9,7 +9,13 @@ import pytest
 import torch
 from action_helpers import MODEL_CASES, domain, splits, tiny_config
 
-from ml.checkpoint import CheckpointError, load_checkpoint, read_checkpoint, save_checkpoint
+from ml.checkpoint import (
+    CheckpointError,
+    checkpoint_bytes,
+    load_checkpoint,
+    read_checkpoint,
+    save_checkpoint,
+)
 from ml.domain.domain import Domain
 from ml.models import build_model
 from ml.models.config import AOGLSTMConfig
@@ -89,6 +95,20 @@ def test_rebuilds_from_the_file_alone(tmp_path: Path) -> None:
     assert payload["kind"] == "action_lstm_ours" and "variant" not in payload["config"]
     loaded = load_checkpoint(tmp_path / "m.pt")  # no domain given: the stored one
     assert _plans(loaded, "constrained") == _plans(model, "constrained")
+
+
+def test_a_checkpoint_as_bytes_is_the_file_and_loads_alike(tmp_path: Path) -> None:
+    model = _trained("action_lstm_ours")
+    data = checkpoint_bytes(model, domain=domain(), step=2, metrics={"acc": 0.25})
+    digest = save_checkpoint(
+        tmp_path / "m.pt", model, domain=domain(), step=2, metrics={"acc": 0.25}
+    )
+    assert hashlib.sha256(data).hexdigest() == digest  # the same bytes as the file
+    loaded = load_checkpoint(data, domain())
+    assert loaded.checkpoint_step == 2
+    assert _plans(loaded, "constrained") == _plans(model, "constrained")
+    with pytest.raises(CheckpointError, match="<checkpoint bytes>: not a readable checkpoint"):
+        load_checkpoint(b"not a checkpoint", domain())
 
 
 def test_write_is_atomic_and_leaves_no_temporary_files(tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]

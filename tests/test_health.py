@@ -30,7 +30,7 @@ def test_readyz_says_which_model_is_missing(tmp_path) -> None:
 
 
 def test_readyz_is_ready_with_both_models(tmp_path) -> None:
-    settings = make_settings(tmp_path)
+    settings = make_settings(tmp_path, plan_workers=2)
     prepare_database(settings)
     register_model(settings, "action_lstm")
     register_model(settings, "aog_lstm")
@@ -42,6 +42,8 @@ def test_readyz_is_ready_with_both_models(tmp_path) -> None:
         "database": True,
         "models": {"aog_lstm": 1, "action_lstm": 1},
         "problems": [],
+        # They start with the first bulk batch: none yet, and ready all the same.
+        "planner_processes": {"configured": 2, "running": 0, "lost": 0},
     }
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 from typing import Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 from sqlalchemy import text
 
@@ -24,7 +24,7 @@ async def healthz() -> dict[str, str]:
 
 
 @router.get("/readyz", response_model=Readiness, responses={503: {"model": Readiness}})
-def readyz(database: DatabaseDep, cache: ModelCacheDep) -> Any:
+def readyz(request: Request, database: DatabaseDep, cache: ModelCacheDep) -> Any:
     """Ready: the database answers and each model kind has an active version loaded (else 503)."""
     problems: list[str] = []
     database_ok = True
@@ -51,4 +51,12 @@ def readyz(database: DatabaseDep, cache: ModelCacheDep) -> Any:
             )
     ready = database_ok and not problems
     body = {"ready": ready, "database": database_ok, "models": models, "problems": problems}
+    planner = getattr(request.app.state, "planner", None)
+    if planner is not None:
+        workers = planner.workers
+        body["planner_processes"] = {
+            "configured": workers.count,
+            "running": len(workers.workers),
+            "lost": workers.lost,
+        }
     return JSONResponse(body, status_code=200 if ready else 503)

@@ -209,33 +209,34 @@ async def _answer_batch(requests: list[Any], planner: Any, settings: Any) -> Res
             task = asyncio.ensure_future(planner.plan_many(decoder, [i for _, i in entries]))
             running.append(([index for index, _ in entries], task))
 
-    for index, raw in enumerate(requests):
-        # Most items are plainly valid: read in one pass, without PlanRequest and Scene.
-        plain = planner.plain_item(raw)
-        if plain is not None:
-            item, decoder = plain
-        else:
-            item, decoder, error = _validated(planner, raw, index)
-            if error is not None:
-                results[index] = _item_error(index, error)
+    async with planner.reading(len(requests)):
+        for index, raw in enumerate(requests):
+            # Most items are plainly valid: read in one pass, without PlanRequest and Scene.
+            plain = planner.plain_item(raw)
+            if plain is not None:
+                item, decoder = plain
+            else:
+                item, decoder, error = _validated(planner, raw, index)
+                if error is not None:
+                    results[index] = _item_error(index, error)
+                    continue
+            if decoder not in decoders:
+                decoders.add(decoder)
+                try:
+                    planner.require_model(decoder)
+                except NoActiveModel as exc:
+                    unavailable[decoder] = exc
+            if decoder in unavailable:
+                results[index] = _item_error(index, unavailable[decoder])
                 continue
-        if decoder not in decoders:
-            decoders.add(decoder)
-            try:
-                planner.require_model(decoder)
-            except NoActiveModel as exc:
-                unavailable[decoder] = exc
-        if decoder in unavailable:
-            results[index] = _item_error(index, unavailable[decoder])
-            continue
-        pending.setdefault(decoder, []).append((index, item))
-        if len(pending[decoder]) >= chunk:
-            # A full chunk plans in the forward thread while this loop validates the next
-            # (torch releases the GIL in its kernels: the two overlap on two cores).
+            pending.setdefault(decoder, []).append((index, item))
+            if len(pending[decoder]) >= chunk:
+                # A full chunk plans (in a planner process, or the forward thread: torch
+                # releases the GIL in its kernels) while this loop validates the next.
+                launch(decoder)
+                await asyncio.sleep(0)
+        for decoder in list(pending):
             launch(decoder)
-            await asyncio.sleep(0)
-    for decoder in list(pending):
-        launch(decoder)
     if len(decoders) == 1 and decoders <= unavailable.keys():
         # The whole batch is unanswerable only if no item can be served.
         raise next(iter(unavailable.values()))

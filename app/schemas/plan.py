@@ -137,10 +137,23 @@ class Health(BaseModel):
     status: Literal["ok"] = "ok"
 
 
+class PlannerProcesses(BaseModel):
+    configured: int = Field(description="AOGPLAN_PLAN_WORKERS, as resolved")
+    running: int
+    lost: int = Field(
+        description="died or failed since the service started (a later bulk batch replaces them)"
+    )
+
+
 class Readiness(BaseModel):
     ready: bool
     database: bool
     models: dict[str, int | None] = Field(
         description="Active version loaded per model kind (null: none)."
+    )
+    planner_processes: PlannerProcesses | None = Field(
+        default=None,
+        description="The processes that plan large POST /plan/batch chunks beside the "
+        "service (they start with the first such batch; none running is still ready).",
     )
     problems: list[str] = Field(default_factory=list)
