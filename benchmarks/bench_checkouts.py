@@ -74,6 +74,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="every request of every round a scene no server has seen (as a service sees "
         "them); default: the same 256 scenes in every round",
     )
+    parser.add_argument(
+        "--plan-workers",
+        type=int,
+        help="AOGPLAN_PLAN_WORKERS for both servers (default: theirs; a checkout from before "
+        "planner processes ignores it)",
+    )
     parser.add_argument("--json", type=Path, help="write the results here")
     args = parser.parse_args(argv)
     if not (args.baseline / "app" / "main.py").is_file():
@@ -163,6 +169,8 @@ def main(argv: list[str] | None = None) -> int:
 
         keys, servers = {}, {}
         env = {"AOGPLAN_PLAN_BATCHING": "true", "AOGPLAN_PLAN_REQUIRES_KEY": "true"}
+        if args.plan_workers is not None:
+            env["AOGPLAN_PLAN_WORKERS"] = str(args.plan_workers)
         for name, checkout in sides.items():
             keys[name] = _prepare(checkout, scratch / name, args.checkpoints)
             servers[name] = Server(scratch / name, {**env, "PYTHONPATH": str(checkout)}, name)

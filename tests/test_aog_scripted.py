@@ -14,7 +14,13 @@ from ml.household import load_household
 from ml.models import build_model
 from ml.models.aog_logic import _soft_logic
 from ml.models.aog_lstm_ours import branch_inputs
-from ml.models.aog_scores import leaf_logit, leaf_logit_in_scene, linear_branch_score
+from ml.models.aog_scores import (
+    context_pairs,
+    leaf_logit,
+    leaf_logit_by_pairs,
+    leaf_logit_in_scene,
+    linear_branch_score,
+)
 from ml.models.aog_task_scores import task_branch_logits
 from ml.models.config import AOGLSTMConfig
 from ml.models.scripting import planning_version, scripted
@@ -25,6 +31,7 @@ from ml.models.scripting import planning_version, scripted
     [
         leaf_logit,
         leaf_logit_in_scene,
+        leaf_logit_by_pairs,
         linear_branch_score,
         branch_inputs,
         _soft_logic,
@@ -36,6 +43,39 @@ def test_every_planning_function_scripts(fn) -> None:
     assert planning_version(fn) is fn  # gradients are on here: training's eager function
     with torch.inference_mode():
         assert planning_version(fn) is scripted(fn)
+
+
+@pytest.mark.parametrize("density", [0.0, 0.2, 0.7, 1.0])
+def test_the_involved_pairs_give_the_whole_tables_logits_to_the_bit(density) -> None:
+    """A batch's leaf logits from only the (leaf, object) pairs its context involves are the
+    whole relation table's, bit for bit, however many objects a leaf involves."""
+    generator = torch.Generator().manual_seed(int(density * 10))
+    rows, leaves, n_o, s, batch = 5, 7, 6, 4, 40
+
+    def draw(*shape: int) -> torch.Tensor:
+        return torch.randn(*shape, generator=generator)
+
+    context = (torch.rand(rows, leaves, n_o, generator=generator) < density).float()
+    leaf_object = torch.randint(0, n_o + 1, (rows, leaves), generator=generator)
+    involved = (context + torch.rand(rows, leaves, n_o, generator=generator).round()).clamp(max=1)
+    every_row = (leaf_object, context, draw(rows, leaves, s), draw(rows, leaves),
+                 draw(rows, leaves), draw(rows, leaves, n_o, s), involved)  # fmt: skip
+    pairs = context_pairs(every_row[5], context)
+    assert pairs is not None
+    index = torch.randint(0, rows, (batch,), generator=generator)
+    state = torch.cat([draw(batch, n_o, s).relu(), torch.zeros(batch, 1, s)], 1)
+    extra = (draw(n_o, s), torch.tensor(-3.0), (torch.arange(n_o) % 2).float(), n_o)
+    whole = leaf_logit_in_scene(state, tuple(t[index] for t in every_row), *extra)
+    terms = tuple(t[:0] if k in (1, 5) else t[index] for k, t in enumerate(every_row))
+    by_pairs = leaf_logit_by_pairs(state, terms, tuple(t[index] for t in pairs), *extra)
+    assert torch.equal(whole, by_pairs)
+    with torch.inference_mode():  # and as planning runs them, scripted
+        assert torch.equal(
+            scripted(leaf_logit_in_scene)(state, tuple(t[index] for t in every_row), *extra),
+            scripted(leaf_logit_by_pairs)(state, terms, tuple(t[index] for t in pairs), *extra),
+        )
+    # A context other than 0 and 1 has no pairs: the whole table is read.
+    assert context_pairs(every_row[5], context * 0.5 + 0.25) is None
 
 
 def _model(scorer_hidden: int):

@@ -99,9 +99,24 @@ class LeafFeasibility(nn.Module):
         """`forward` for the task rows `rows` while planning (no gradients): the leaves'
         task-only terms (`leaf_task_terms`, half the operations) come from a cache of every
         row's, kept until a weight changes. The tables are the model's, for every row."""
-        by_row, every_row = self._task_terms(leaf_action, leaf_object, preceding, context)
+        by_row, every_row, pairs = self._task_terms(leaf_action, leaf_object, preceding, context)
         if len(rows) == 1:
             terms = by_row[rows[0]]
+        elif pairs is not None:
+            # A batch reads only the (leaf, object) pairs its leaves involve (a fifth of them
+            # in the household domain) instead of every row's whole relation table.
+            index = torch.tensor(rows)
+            # (The relation and context terms are the pairs' business: not indexed.)
+            terms = tuple(t[:0] if k in (1, 5) else t[index] for k, t in enumerate(every_row))
+            return planning_version(leaf_logit_by_pairs)(
+                object_state,
+                terms,
+                tuple(t[index] for t in pairs),
+                self.involved.weight,
+                self.absent,
+                self.is_class,
+                self.n_o,
+            )
         else:
             index = torch.tensor(rows)
             terms = tuple(t[index] for t in every_row)
@@ -115,10 +130,11 @@ class LeafFeasibility(nn.Module):
         leaf_object: torch.Tensor,
         preceding: torch.Tensor,
         context: torch.Tensor,
-    ) -> tuple[list[LeafTerms], LeafTerms]:
-        """Every row's task terms, and each row's alone (views), computed once per set of
-        weights: an optimiser step or a loaded state dict writes the weights in place, which
-        bumps their version, and the next call computes the terms again."""
+    ) -> tuple[list[LeafTerms], LeafTerms, ContextPairs | None]:
+        """Every row's task terms, each row's alone (views), and every row's involved pairs
+        (`context_pairs`), computed once per set of weights: an optimiser step or a loaded
+        state dict writes the weights in place, which bumps their version, and the next call
+        computes the terms again."""
         weights = (self.pair.weight, self.action.weight, self.preceding.weight)
         weights += (self.context.weight, self.bias.weight)
         tables = (leaf_action, leaf_object, preceding, context)  # the model's, never written
@@ -140,9 +156,11 @@ class LeafFeasibility(nn.Module):
                     self.n_o,
                 )
             by_row = [tuple(t[r : r + 1] for t in every_row) for r in range(len(leaf_action))]
+            pairs = context_pairs(every_row[5], context)
             # The tables are held with the key, so that their ids stay theirs.
-            cached = self.__dict__["_task_terms_cache"] = (key, by_row, every_row, tables)
-        return cached[1], cached[2]
+            cached = (key, by_row, every_row, pairs, tables)
+            self.__dict__["_task_terms_cache"] = cached
+        return cached[1], cached[2], cached[3]
 
     def l1(self) -> torch.Tensor:
         # Only the specific weights (per pair) pay: shared ones (per action, per object
@@ -231,18 +249,84 @@ def leaf_logit_in_scene(
     n_o: int,
 ) -> torch.Tensor:
     """`leaf_logit` from the leaves' `leaf_task_terms` and the scene's object states."""
-    leaf_object, context, weights, bias, prior, relation, involved = terms
+    relation, context = terms[5], terms[1]
+    states = object_state[:, None, :n_o]  # (B, 1, n_o, s)
+    scores = (relation * states).sum(-1) * context  # (B, L, n_o)
+    return _leaf_logit(object_state, terms, scores, involved_weight, absent_weight, is_class, n_o)
+
+
+def _leaf_logit(
+    object_state: torch.Tensor,
+    terms: LeafTerms,
+    context_scores: torch.Tensor,
+    involved_weight: torch.Tensor,
+    absent_weight: torch.Tensor,
+    is_class: torch.Tensor,
+    n_o: int,
+) -> torch.Tensor:
+    """`leaf_logit_in_scene` given its context term per leaf and object (B, L, n_o)."""
+    leaf_object, _, weights, bias, prior, _, involved = terms
     s = object_state.shape[-1]
     own = object_state.gather(1, leaf_object.unsqueeze(-1).expand(-1, -1, s))  # (B, L, s)
     logit = (weights * own).sum(-1) + bias  # (B, L)
     logit = logit + prior
-    states = object_state[:, None, :n_o]  # (B, 1, n_o, s)
-    logit = logit + ((relation * states).sum(-1) * context).sum(-1)
+    logit = logit + context_scores.sum(-1)
     need = (involved_weight * object_state[:, :n_o]).sum(-1)  # (B, n_o)
     logit = logit + (involved * need.unsqueeze(1)).sum(-1)
     # Scene objects the leaf involves that the scene lacks (never `water`: no class).
     absent = (1 - object_state[:, :n_o, 0]) * is_class  # (B, n_o)
     return logit + absent_weight * (involved * absent.unsqueeze(1)).sum(-1)
+
+
+# Per task row, the (leaf, object) pairs whose context is 1: their relation rows (T, P, s), the
+# object (T, P) and the slot `leaf * n_o + object` (T, P) of each, padded with zero rows.
+ContextPairs = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
+
+
+def context_pairs(relation: torch.Tensor, context: torch.Tensor) -> ContextPairs | None:
+    """`leaf_logit_by_pairs`' tables for every task row's terms (relation (T, L, n_o, s),
+    context (T, L, n_o)); None where the context is not 0 or 1 (then only the whole table
+    gives the same sums)."""
+    if not bool(((context == 0) | (context == 1)).all()):
+        return None
+    n_rows, n_leaves, n_o, s = relation.shape
+    involved = [torch.nonzero(context[r].reshape(-1)).flatten() for r in range(n_rows)]
+    width = max(1, max(len(slots) for slots in involved))
+    rows = relation.new_zeros(n_rows, width, s)
+    objects = torch.zeros(n_rows, width, dtype=torch.long)
+    slots = torch.zeros(n_rows, width, dtype=torch.long)
+    for r, found in enumerate(involved):
+        rows[r, : len(found)] = relation[r].reshape(n_leaves * n_o, s)[found]
+        objects[r, : len(found)] = found % n_o
+        slots[r, : len(found)] = found
+    return rows, objects, slots
+
+
+def leaf_logit_by_pairs(
+    object_state: torch.Tensor,
+    terms: LeafTerms,
+    pairs: ContextPairs,
+    involved_weight: torch.Tensor,
+    absent_weight: torch.Tensor,
+    is_class: torch.Tensor,
+    n_o: int,
+) -> torch.Tensor:
+    """`leaf_logit_in_scene` to the bit, its context term from the involved pairs only.
+
+    That term sums, per leaf and object, relation . state (over s) times the context, 0 or 1.
+    Each pair's product and sum over s is the same operation on the same numbers as in the
+    whole table; scattered into zeros, the sum over objects then adds the same values in the
+    same places (where the whole table holds x * 0, this holds 0)."""
+    relation_rows, objects, slots = pairs
+    batch, n_leaves = terms[0].shape
+    s = object_state.shape[-1]
+    states = object_state.gather(1, objects.unsqueeze(-1).expand(-1, -1, s))  # (B, P, s)
+    dots = (relation_rows * states).sum(-1)  # (B, P); a padding pair: 0 into slot 0
+    scores = object_state.new_zeros(batch, n_leaves * n_o).scatter_add_(1, slots, dots)
+    return _leaf_logit(
+        object_state, terms, scores.view(batch, n_leaves, n_o), involved_weight, absent_weight,
+        is_class, n_o,
+    )  # fmt: skip
 
 
 class BranchScorer(nn.Module):
