@@ -242,8 +242,12 @@ class SceneEncoder:
         batch, n = objects.shape[:2]
         present = np.ones((batch, n + 1), dtype=bool)
         present[:, :-1] = objects[:, :, 0] > 0
-        diff = positions[:, :, None, :] - positions[:, None, :, :]
-        distances = np.sqrt((diff**2).sum(-1)).astype(np.float32)
+        # x and y apart: numpy is slow over a last axis of length 2 (two thirds of encoding a
+        # batch went there); dx * dx + dy * dy is the same float32 sum, to the bit.
+        x, y = positions[..., 0], positions[..., 1]
+        dx = x[:, :, None] - x[:, None, :]
+        dy = y[:, :, None] - y[:, None, :]
+        distances = np.sqrt(dx * dx + dy * dy, dtype=np.float32)
         distances *= present[:, :, None] & present[:, None, :]
         return image, objects, present[:, :-1].copy(), positions, distances
 
