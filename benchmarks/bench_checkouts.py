@@ -202,6 +202,14 @@ def main(argv: list[str] | None = None) -> int:
                         BATCH_ITEMS / timing["with_client_json"]
                     )
                     row[f"{name}_batch_cpu_ms_per_plan"] = cpu
+                    # As the passes before 2026-12-22 measured: a new client for the request.
+                    timing = {}
+                    fresh = post_batch(server, keys[name], items, timing, fresh_client=True)
+                    row[f"{name}_batch_plans_per_s_fresh_client"] = (
+                        BATCH_ITEMS / timing["with_client_json"]
+                    )
+                    if fresh[0] != answers[name]:
+                        raise SystemExit(f"{name}: the same batch answered otherwise")
                     answers[f"{name}_single"], cpu = _singles(server, keys[name], singles)
                     row[f"{name}_single_cpu_ms"] = cpu
                 results["rounds"].append(row)
@@ -238,6 +246,10 @@ def report(results: dict) -> str:
     for key, label in (
         ("batch_plans_per_s", f"POST /plan/batch of {BATCH_ITEMS}, plans/s"),
         ("batch_plans_per_s_client_json", "the same with the client's JSON, plans/s"),
+        (
+            "batch_plans_per_s_fresh_client",
+            "the same with a new client each (as measured before 2026-12-22), plans/s",
+        ),
         ("batch_cpu_ms_per_plan", "POST /plan/batch, server CPU ms per plan"),
         ("single_cpu_ms", "one POST /plan at a time, server CPU ms per request"),
     ):

@@ -183,10 +183,13 @@ def run_batch(server: Server, key: str, bodies: list[dict], items: int) -> dict:
     bad = [r for r in results if "error" in r or not r.get("valid_parse")]
     if len(results) != items or bad:
         raise SystemExit(f"POST /plan/batch: {len(results)} results, {len(bad)} bad: {bad[:2]}")
+    fresh: dict[str, float] = {}  # as the passes before 2026-12-22 measured
+    post_batch(server, key, requests, fresh, fresh_client=True)
     return {
         "seconds": seconds,
         "plans_per_s": items / seconds,
         "plans_per_s_with_client_json": items / timing["with_client_json"],
+        "plans_per_s_fresh_client": items / fresh["with_client_json"],
         "cpu_ms_per_plan": cpu_ms,
     }
 
@@ -269,6 +272,9 @@ def main(argv: list[str] | None = None) -> int:
                 "plans_per_s": median([b["plans_per_s"] for b in batches]),
                 "plans_per_s_with_client_json": median(
                     [b["plans_per_s_with_client_json"] for b in batches]
+                ),
+                "plans_per_s_fresh_client": median(
+                    [b["plans_per_s_fresh_client"] for b in batches]
                 ),
                 "cpu_ms_per_plan": median([b["cpu_ms_per_plan"] for b in batches]),
                 "runs": batches,

@@ -222,6 +222,7 @@ class Server:
         )
         self.log_path = data_dir / f"server-{name}.log"
         self.process: subprocess.Popen | None = None
+        self._http: Any = None
 
     def start(self, timeout: float = 120.0) -> None:
         import httpx
@@ -282,7 +283,18 @@ class Server:
                 return int(workers["running"])
             time.sleep(0.2)
 
+    def http(self) -> Any:
+        """An httpx client kept for this server (its connection kept alive between calls)."""
+        import httpx
+
+        if self._http is None:
+            self._http = httpx.Client(timeout=300)
+        return self._http
+
     def stop(self) -> None:
+        if self._http is not None:
+            self._http.close()
+            self._http = None
         if self.process is not None and self.process.poll() is None:
             self.process.terminate()
             try:
@@ -319,27 +331,35 @@ def _process_tree(root: int) -> list[int]:
 
 
 def post_batch(
-    server: Server, key: str, requests: list[dict], timing: dict[str, float] | None = None
+    server: Server,
+    key: str,
+    requests: list[dict],
+    timing: dict[str, float] | None = None,
+    *,
+    fresh_client: bool = False,
 ) -> tuple[list[dict], float, float]:
     """POST /plan/batch with `key`: (results, seconds, server CPU ms per plan); SystemExit
     naming the server and the status when it is refused.
 
-    `seconds` is the exchange: from sending the body to holding the response's bytes. The
-    client's own JSON (encoding 1,000 bodies, ~25 ms of Python on this machine, and decoding
-    the answer, ~10 ms) is outside it, since no server change moves it; `timing` (if given)
-    gets `with_client_json`, the seconds with it, as the passes before this one measured."""
+    `seconds` is the exchange: from sending the body to holding the response's bytes, on the
+    server's kept-alive connection (`Server.http`), as a bulk client holds one. The client's
+    own JSON (encoding 1,000 bodies, ~25 ms of Python on this machine, and decoding the
+    answer, ~10 ms) is outside it, since no server change moves it; `timing` (if given) gets
+    `with_client_json`, the seconds with it. `fresh_client`: as the passes before 2026-12-22
+    measured, a new httpx client for the one request (`httpx.post`), its construction (~30 ms:
+    it loads the CA bundle, plain HTTP or not) inside both figures."""
     import httpx
 
+    url = f"{server.url}/plan/batch"
+    headers = {"Authorization": f"Bearer {key}", "Content-Type": "application/json"}
     started_all = time.perf_counter()
     content = json.dumps({"requests": requests}, separators=(",", ":")).encode()
     cpu = server.cpu_seconds()
     started = time.perf_counter()
-    response = httpx.post(
-        f"{server.url}/plan/batch",
-        content=content,
-        headers={"Authorization": f"Bearer {key}", "Content-Type": "application/json"},
-        timeout=300,
-    )
+    if fresh_client:
+        response = httpx.post(url, content=content, headers=headers, timeout=300)
+    else:
+        response = server.http().post(url, content=content, headers=headers)
     seconds = time.perf_counter() - started
     if response.status_code != 200:
         raise SystemExit(
