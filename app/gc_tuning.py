@@ -1,11 +1,17 @@
 """The garbage collector's settings for a process that serves plans (the service, its planner
-processes): `tune_gc()` once it has started."""
+processes): `tune_gc()` once it has started, `paused()` around a bulk request."""
 
 from __future__ import annotations
 
+import contextlib
 import gc
+import threading
+from collections.abc import Iterator
 
 _tuned = False
+_pausing = 0  # blocks inside `paused()` now, in any thread
+_enable_after = False  # whether the collector was on when the first of them began
+_lock = threading.Lock()
 
 
 def tune_gc() -> None:
@@ -27,3 +33,28 @@ def tune_gc() -> None:
     gc.freeze()
     young, middle, old = gc.get_threshold()
     gc.set_threshold(max(young, 20_000), middle, old)
+
+
+@contextlib.contextmanager
+def paused() -> Iterator[None]:
+    """No cyclic garbage collection while the block runs (in any thread), as long as any such
+    block runs; reference counting still frees everything as ever.
+
+    A 1,000-scene POST /plan/batch allocates some 150,000 containers, the parsed body and the
+    answers, all alive until it is answered and none in a cycle: each young collection in
+    between walks them for nothing, and one in ten escalates to an older generation (measured
+    on the 2-core machine: 3 to 5 collections a batch, 8-25 ms of its ~110). Collection
+    resumes when the last block ends, by then over what the request has freed."""
+    global _pausing, _enable_after
+    with _lock:
+        if _pausing == 0:
+            _enable_after = gc.isenabled()
+            gc.disable()
+        _pausing += 1
+    try:
+        yield
+    finally:
+        with _lock:
+            _pausing -= 1
+            if _pausing == 0 and _enable_after:
+                gc.enable()

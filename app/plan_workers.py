@@ -318,6 +318,7 @@ class PlanWorkers:
 def serve(sock: socket.socket) -> None:
     """A planner process's whole life: models in, chunks in, answers out, until the service
     goes away (its end of the socket closes)."""
+    from app.gc_tuning import paused
     from ml.planner import Planner  # noqa: F401 - imported before saying ready, not on a chunk
 
     with sock, sock.makefile("rb") as reader, sock.makefile("wb") as writer:
@@ -338,7 +339,8 @@ def serve(sock: socket.socket) -> None:
                     planner = _planner(*message[1:])
                     reply: tuple = ("ok", None)
                 else:
-                    reply = ("ok", _plan(planner, *message[1:]))
+                    with paused():  # a chunk's rows and answers: no cycles among them
+                        reply = ("ok", _plan(planner, *message[1:]))
             except Exception as exc:  # noqa: BLE001 - reported to the service, which plans it
                 reply = ("error", f"{type(exc).__name__}: {exc}")
             try:

@@ -10,6 +10,7 @@ POST /plan/validate checks a /plan body without planning (and without a model).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import functools
 from collections.abc import Awaitable, Callable, Coroutine
 from typing import Any, Literal
@@ -22,6 +23,7 @@ from pydantic_core import to_json
 
 from app.deps import PlannerDep, SettingsDep, require_scope
 from app.errors import ApiError, invalid, summarize, validation_fields
+from app.gc_tuning import paused
 from app.planning import NoActiveModel, PlanItem
 from app.schemas import (
     PLAN_BATCH_LIMIT,
@@ -53,6 +55,10 @@ class JSONBodyRoute(APIRoute):
     or `prepare` does not take) goes through FastAPI's handler, which gives the same errors in
     the same order as ever (auth, then the body's 422)."""
 
+    # Whether the body's parse and the answer run with the cyclic collector paused (a bulk
+    # body: app.gc_tuning.paused says why).
+    bulk = False
+
     def prepare(self, request: Request, parsed: Any) -> Callable[[], Awaitable[Response]] | None:
         """The answer to a parsed body, to be awaited once the key check passed; None (or an
         exception) leaves the request to FastAPI's handler."""
@@ -67,12 +73,23 @@ class JSONBodyRoute(APIRoute):
             if request.headers.get("content-type") != "application/json":
                 return await general(request)
             try:
+                body = await request.body()
+            except HTTPException:  # the body over the size limit: as FastAPI passes it on
+                raise
+            except Exception:  # noqa: BLE001 - FastAPI's handler says what is wrong, as ever
+                return await general(request)
+            # Paused once the body is here: a slow client does not hold the collector off.
+            with paused() if self.bulk else contextlib.nullcontext():
+                return await short(request, body)
+
+        async def short(request: Request, body: bytes) -> Response:
+            try:
                 # orjson: what it parses, json parses to the same values where the schemas
                 # accept them (it refuses NaN, which they refuse too); where it reads a value
                 # otherwise (an integer past 64 bits, as a float), the checks turn it into
                 # that float anyway: the same answers and errors (tests/test_plan_plain.py).
-                answer = self.prepare(request, orjson.loads(await request.body()))
-            except HTTPException:  # the body over the size limit: as FastAPI passes it on
+                answer = self.prepare(request, orjson.loads(body))
+            except HTTPException:
                 raise
             except Exception:  # noqa: BLE001 - FastAPI's handler says what is wrong, as ever
                 return await general(request)
@@ -172,6 +189,8 @@ class PlanBatchRoute(JSONBodyRoute):
     """POST /plan/batch's route: a body of the plain shape (`{"requests": [...]}` within the
     limits; a 1,000-scene body parses in about a third of json's CPU) is answered on the
     short path, each item checked as /plan checks it."""
+
+    bulk = True
 
     def prepare(self, request: Request, parsed: Any) -> Callable[[], Awaitable[Response]] | None:
         settings = request.app.state.settings
