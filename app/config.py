@@ -72,7 +72,7 @@ class Settings(BaseSettings):
         ge=0,
         le=64,
         description="planner processes that plan a large POST /plan/batch beside the service "
-        "(0: none; empty: one fewer than the cores, at most 4)",
+        "(0: none; unset: one fewer than the cores, at most 4)",
     )
     # None = required (`aogplan serve --demo` passes False: the demo's /plan is open).
     plan_requires_key: bool | None = None

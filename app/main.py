@@ -200,7 +200,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             batching=settings.plan_batching,
             inline_lone=settings.plan_inline_lone,
             torch_threads=settings.plan_torch_threads,
-            workers=settings.plan_workers,
+            workers=settings.plan_workers or 0,
         )
         await planner.start()
         app.state.planner = planner

@@ -3,33 +3,35 @@ them and in the service's forward thread at once.
 
 Most of a forward pass is Python holding the GIL, so one process plans on one core however
 many threads it runs (a 1,000-scene batch topped out near 8,000 plans/s on two cores,
-docs/benchmarks.md). A worker is a process of its own (`python -m app.plan_workers`, as
-TorchServe starts its model workers), holding a `Planner` around the same
-models as the service: the service sends it each set of models once, as checkpoint bytes,
-then chunks of scene rows, and it answers with the dicts the service's own pass gives
-(`app.plan_answer`), to the bit (tests/test_plan_workers.py).
+docs/benchmarks.md). A worker is a process of its own (`app.planner_process`, as TorchServe
+starts its model workers), holding a `Planner` around the same models as the service: the
+service sends it each set of models once, as checkpoint bytes, then chunks of scene rows, and
+it answers with the dicts the service's own pass gives (`app.plan_answer`), to the bit
+(tests/test_plan_workers.py).
 
-- Workers start when a batch first fills a chunk: a service that never plans in bulk starts
-  none, and the batch that starts them plans in the service meanwhile.
+- Workers start with the first POST /plan/batch of a chunk's size or more: a service that
+  never plans in bulk starts none, and the batch that starts them plans in the service
+  meanwhile.
 - A chunk goes to an idle worker, else to the service's own forward thread when no other
   chunk holds it and no batch is being read, else it waits for the first of them to be
-  free. While the event loop reads a batch the forward thread would take the GIL from it,
-  and the batch's last chunk would wait for both; the workers plan without it.
-- A worker that dies or fails hands its chunk back to the service, so the answer still comes
-  whole, only later. Lost workers start again with a later bulk batch, at most once every
-  RESTART_SECONDS.
+  free. While the event loop reads a batch the forward thread would take the GIL from it;
+  the workers plan without it.
+- A worker that dies, hangs (no answer in CHUNK_TIMEOUT) or answers out of turn is stopped
+  and its chunk plans in the service: the answer still comes whole, only later. Lost
+  workers start again with a later bulk batch, at most once every RESTART_SECONDS. A chunk
+  the worker failed (an error it reported) plans in the service too; the worker stays.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import logging
 import math
 import os
 import pickle
 import socket
-import struct
 import subprocess
 import sys
 import threading
@@ -38,29 +40,40 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
 from typing import Any
 
+from app.planner_process import HEADER_SIZE, Row, frame, frame_size, read_frame
+
 log = logging.getLogger(__name__)
 
 # A worker imports torch and the planner before it says it is ready: a few seconds, more on a
 # loaded machine.
 START_TIMEOUT = 120.0
 RESTART_SECONDS = 30.0
+# A chunk of 256 plans in well under a second; a worker silent this long is taken for hung.
+CHUNK_TIMEOUT = 60.0
+
+_model_sets = itertools.count(1)
 
 
 class WorkerLost(Exception):
-    """A worker died, or failed a chunk: the chunk plans in the service instead."""
+    """A worker died, hung or fell out of step: it is stopped, and its chunk plans here."""
+
+
+class ChunkFailed(Exception):
+    """A worker reported an error for a chunk: the chunk plans here, the worker stays."""
 
 
 @dataclass(frozen=True)
 class ModelSet:
     """The models a worker plans with: the service's planner's, as checkpoint bytes."""
 
-    key: tuple[int, int]  # the ids of the objects below, which the set keeps alive
-    models: tuple[Any, Any]  # (Action-LSTM, AOG-LSTM), either may be None
+    models: tuple[Any, Any]  # (Action-LSTM, AOG-LSTM), either may be None; kept alive here
     blobs: tuple[bytes | None, bytes | None]
+    # What a worker remembers of the set it holds (never reused, unlike an object's id).
+    serial: int = 0
 
-
-# A scene in a chunk sent to a worker: (task, SceneRows.placed, SceneRows.agent).
-Row = tuple[str, tuple, tuple[float, float]]
+    @classmethod
+    def of(cls, models: tuple[Any, Any], blobs: tuple[bytes | None, bytes | None]) -> ModelSet:
+        return cls(models, blobs, next(_model_sets))
 
 
 class PlanWorker:
@@ -76,7 +89,7 @@ class PlanWorker:
         self.chunks = 0  # chunks it planned
         self._socket: socket.socket | None = None
         self._streams: tuple[asyncio.StreamReader, asyncio.StreamWriter] | None = None
-        self._models_key: tuple[int, int] | None = None
+        self._serial = 0  # the ModelSet it holds
 
     @property
     def pid(self) -> int | None:
@@ -84,14 +97,14 @@ class PlanWorker:
 
     def start(self, timeout: float) -> None:
         """Start the process and wait until it is ready (blocking: a background thread)."""
-        # A process of its own (`python -m app.plan_workers FD`), not multiprocessing's
+        # A process of its own (`python -m app.planner_process FD`), not multiprocessing's
         # spawn: that imports the parent's main module again, which a script without a
         # `__main__` guard cannot survive.
         ours, theirs = socket.socketpair()
         self._socket = ours
         with theirs:
             self.process = subprocess.Popen(
-                [sys.executable, "-m", "app.plan_workers", str(theirs.fileno())],
+                [sys.executable, "-m", "app.planner_process", str(theirs.fileno())],
                 pass_fds=(theirs.fileno(),),
                 stdin=subprocess.DEVNULL,
                 env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
@@ -100,7 +113,7 @@ class PlanWorker:
         ours.settimeout(timeout)
         try:
             with ours.makefile("rb") as reader:
-                status, value = _read(reader)
+                status, value = read_frame(reader)
         except (OSError, EOFError) as exc:
             raise WorkerLost(
                 f"not ready in {timeout:.0f} s ({exc or type(exc).__name__})"
@@ -113,23 +126,22 @@ class PlanWorker:
         self, models: ModelSet, decoder: str, model: dict, rows: list[Row], threads: int
     ) -> list[dict]:
         """The answers to `rows`, planned with `models` (sent first if it lacks them)."""
-        if self._models_key != models.key:
-            self._models_key = None
+        if self._serial != models.serial:
+            self._serial = 0
             await self._call(("models", models.blobs))
-            self._models_key = models.key
+            self._serial = models.serial
         answers = await self._call(("plan", decoder, model, rows, threads))
         self.chunks += 1
         return answers
 
     async def _call(self, message: tuple) -> Any:
-        if self._streams is None:
-            self._streams = await asyncio.open_unix_connection(sock=self._socket)
-        reader, writer = self._streams
         try:
-            writer.write(_frame(message))
-            await writer.drain()
-            header = await reader.readexactly(_HEADER.size)
-            status, value = pickle.loads(await reader.readexactly(_HEADER.unpack(header)[0]))
+            status, value = await asyncio.wait_for(self._exchange(message), CHUNK_TIMEOUT)
+        except TimeoutError:
+            self.broken = True
+            raise WorkerLost(
+                f"planner process {self.pid} answered nothing in {CHUNK_TIMEOUT:.0f} s"
+            ) from None
         except (OSError, EOFError, asyncio.IncompleteReadError):
             self.broken = True
             raise WorkerLost(self._exited()) from None
@@ -137,26 +149,29 @@ class PlanWorker:
             self.broken = True
             raise
         if status != "ok":
-            self.broken = True
-            raise WorkerLost(value)
+            raise ChunkFailed(value)  # the reply was read whole: still in step
         return value
 
+    async def _exchange(self, message: tuple) -> Any:
+        if self._streams is None:
+            self._streams = await asyncio.open_unix_connection(sock=self._socket)
+        reader, writer = self._streams
+        writer.write(frame(message))
+        await writer.drain()  # waits while the process reads (a hung one never does)
+        header = await reader.readexactly(HEADER_SIZE)
+        return pickle.loads(await reader.readexactly(frame_size(header)))
+
     def _exited(self) -> str:
-        assert self.process is not None
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            self.process.wait(0.5)
-        code = self.process.returncode
-        return f"planner process {self.process.pid} " + (
-            "stopped answering" if code is None else f"exited (code {code})"
+        code = self.process.poll() if self.process is not None else None
+        return f"planner process {self.pid} " + (
+            "closed its socket" if code is None else f"exited (code {code})"
         )
 
     async def stop(self) -> None:
         """Close its socket (it exits when it reads the end) and wait for it."""
         if self._streams is not None:
-            writer = self._streams[1]
-            writer.close()
-            with contextlib.suppress(Exception):
-                await writer.wait_closed()
+            # Dropping what it has not read (a hung one reads nothing): nothing is owed it.
+            self._streams[1].transport.abort()
         await asyncio.to_thread(self.stop_process)
 
     def stop_process(self) -> None:
@@ -219,8 +234,11 @@ class PlanWorkers:
     def _start(self, missing: int) -> None:
         try:
             for _ in range(missing):
-                self._started += 1
-                worker = self._booting = PlanWorker(self._started)
+                with self._lock:
+                    if self._stopped:
+                        return
+                    self._started += 1
+                    worker = self._booting = PlanWorker(self._started)
                 try:
                     worker.start(START_TIMEOUT)
                 except Exception as exc:  # noqa: BLE001 - the service plans alone meanwhile
@@ -259,7 +277,7 @@ class PlanWorkers:
         remote: Callable[[PlanWorker], Awaitable[list]],
     ) -> list:
         """One chunk's answers: `remote(worker)` with an idle worker, or `local()` when the
-        service's own thread is free first (or the worker is lost)."""
+        service's own thread is free first (or the worker cannot plan it)."""
         async with self._freed:
             await self._freed.wait_for(lambda: self._idle() is not None or self._local_free())
             worker = self._idle()
@@ -274,7 +292,11 @@ class PlanWorkers:
                 return await remote(worker)
             except WorkerLost as exc:
                 self._lose(worker, exc)
-                return await local()
+            except ChunkFailed as exc:
+                log.warning(
+                    "planner process %s failed a chunk (%s): it plans here", worker.pid, exc
+                )
+            return await local()
         finally:
             if worker is not None:
                 worker.busy = False
@@ -300,107 +322,20 @@ class PlanWorkers:
         task.add_done_callback(self._stopping.discard)
 
     async def stop(self) -> None:
-        """Stop every worker (and any start in progress)."""
+        """Stop every worker, and any start in progress."""
         with self._lock:
             self._stopped = True
             workers, self.workers = self.workers, []
-            starting, booting = self._starting, self._booting
-        if booting is not None and booting.process is not None:
-            booting.process.kill()  # its start then fails at once
-        if starting is not None:
-            await asyncio.to_thread(starting.join, START_TIMEOUT)
+        await asyncio.to_thread(self._stop_starting)
         await asyncio.gather(*(worker.stop() for worker in workers), *self._stopping)
 
-
-# --- the worker process ----------------------------------------------------------------------
-
-
-def serve(sock: socket.socket) -> None:
-    """A planner process's whole life: models in, chunks in, answers out, until the service
-    goes away (its end of the socket closes)."""
-    from app.gc_tuning import paused
-    from ml.planner import Planner  # noqa: F401 - imported before saying ready, not on a chunk
-
-    with sock, sock.makefile("rb") as reader, sock.makefile("wb") as writer:
-
-        def send(reply: tuple) -> None:
-            writer.write(_frame(reply))
-            writer.flush()
-
-        send(("ok", os.getpid()))
-        planner = None
-        while True:
-            try:
-                message = _read(reader)
-            except (EOFError, OSError):
-                return
-            try:
-                if message[0] == "models":
-                    planner = _planner(*message[1:])
-                    reply: tuple = ("ok", None)
-                else:
-                    with paused():  # a chunk's rows and answers: no cycles among them
-                        reply = ("ok", _plan(planner, *message[1:]))
-            except Exception as exc:  # noqa: BLE001 - reported to the service, which plans it
-                reply = ("error", f"{type(exc).__name__}: {exc}")
-            try:
-                send(reply)
-            except OSError:
-                return
-
-
-# A message on the socket: its pickle's length, then the pickle (the worker is the service's
-# own child, reading only what the service sends).
-_HEADER = struct.Struct("!Q")
-
-
-def _frame(message: tuple) -> bytes:
-    data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
-    return _HEADER.pack(len(data)) + data
-
-
-def _read(reader: Any) -> Any:
-    header = reader.read(_HEADER.size)
-    if len(header) < _HEADER.size:
-        raise EOFError("the socket closed")
-    (size,) = _HEADER.unpack(header)
-    data = reader.read(size)
-    if len(data) < size:
-        raise EOFError("the socket closed")
-    return pickle.loads(data)
-
-
-def _planner(blobs: tuple[bytes | None, bytes | None]) -> Any:
-    from ml.checkpoint import load_checkpoint, read_checkpoint
-    from ml.domain.domain import Domain
-    from ml.planner import Planner
-
-    # One domain for both models, as the service's planner has (the set's first model's).
-    domain = Domain.from_dict(read_checkpoint(next(b for b in blobs if b is not None))["domain"])
-    action, aog = (None if b is None else load_checkpoint(b, domain) for b in blobs)
-    planner = Planner(domain, action_model=action, aog_model=aog)
-    # As the service does after starting (app.gc_tuning): what loading made is not collected.
-    from app.gc_tuning import tune_gc
-
-    tune_gc()
-    return planner
-
-
-def _plan(planner: Any, decoder: str, model: dict, rows: list[Row], threads: int) -> list[dict]:
-    import torch
-
-    from app.plan_answer import plan_answers
-    from ml.encode.scenes import SceneRows
-
-    # This process only plans: its thread count stays as the service asks (set per pass, it
-    # would be set and restored around every chunk).
-    if torch.get_num_threads() != threads:
-        torch.set_num_threads(threads)
-    vocabulary = planner.domain.vocabulary
-    items = [(task, SceneRows(placed, agent, vocabulary)) for task, placed, agent in rows]
-    results = planner.plan_batch(items, decoder=decoder, threads=threads)
-    return plan_answers(results, decoder, model)
-
-
-if __name__ == "__main__":
-    serve(socket.socket(fileno=int(sys.argv[1])))
+    def _stop_starting(self) -> None:
+        """Kill the process a start waits for until the start gives up (it checks
+        `_stopped` before each next one)."""
+        deadline = time.monotonic() + START_TIMEOUT
+        while (starting := self._starting) is not None and time.monotonic() < deadline:
+            booting = self._booting
+            if booting is not None and booting.process is not None:
+                with contextlib.suppress(OSError):
+                    booting.process.kill()
+            starting.join(0.1)

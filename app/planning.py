@@ -111,7 +111,6 @@ class PlanService:
         )
         # Planner objects precompile the task automata: rebuilt only when a model changes.
         self._planner: Any = None
-        self._planner_models_key: tuple[int, int] | None = None
         # plain_item's reader, for the serving domain's vocabulary (None: no fast path).
         self._reader: tuple[Any, SceneReader | None] | None = None
         # Planner processes for POST /plan/batch's chunks, and the models they were sent.
@@ -123,8 +122,11 @@ class PlanService:
         await self.batcher.start()
 
     async def stop(self) -> None:
-        await self.batcher.stop()
-        await self.workers.stop()
+        # The workers first: a chunk whose worker stops falls back to the forward thread.
+        try:
+            await self.workers.stop()
+        finally:
+            await self.batcher.stop()
 
     # --- validation --------------------------------------------------------------------------
 
@@ -264,31 +266,28 @@ class PlanService:
         loaded = action if kind == "action_lstm" else aog
         if loaded is None:
             raise NoActiveModel(kind)
+        domain, action_model, aog_model = self._planner_models(action, aog)
         models = self._model_set
-        if models is None or models.key != self._models_key(action, aog):
+        if models is None or models.models != (action_model, aog_model):
             # Serialising the models takes a few ms: once a set, off the event loop.
-            models = await asyncio.to_thread(self._models_sent, action, aog)
+            models = await asyncio.to_thread(self._models_sent, domain, action_model, aog_model)
         rows = [(item.task, item.scene.placed, item.scene.agent) for item in items]  # type: ignore[union-attr]
         model = {"kind": kind, "version": int(loaded.version)}
         return await worker.plan(models, decoder, model, rows, self.torch_threads)
 
-    def _models_key(self, action: LoadedModel | None, aog: LoadedModel | None) -> tuple[int, int]:
-        _, action_model, aog_model = self._planner_models(action, aog)
-        return id(action_model), id(aog_model)
-
-    def _models_sent(self, action: LoadedModel | None, aog: LoadedModel | None) -> ModelSet:
-        """The planner's models as the workers get them: checkpoint bytes, made once a set."""
+    def _models_sent(self, domain: Any, action_model: Any, aog_model: Any) -> ModelSet:
+        """The planner's models as the workers get them: checkpoint bytes, made once a set
+        (the set holds its models, so comparing them is comparing identities)."""
         from ml.checkpoint import checkpoint_bytes
 
-        domain, action_model, aog_model = self._planner_models(action, aog)
-        key = self._models_key(action, aog)
         with self._model_set_lock:
-            if self._model_set is None or self._model_set.key != key:
+            models = (action_model, aog_model)
+            if self._model_set is None or self._model_set.models != models:
                 blobs = tuple(
                     None if model is None else checkpoint_bytes(model, domain=domain)
-                    for model in (action_model, aog_model)
+                    for model in models
                 )
-                self._model_set = ModelSet(key, (action_model, aog_model), blobs)  # type: ignore[arg-type]
+                self._model_set = ModelSet.of(models, blobs)  # type: ignore[arg-type]
             return self._model_set
 
     def _planner_models(
@@ -312,11 +311,15 @@ class PlanService:
         from ml.planner import Planner  # torch is imported only when a plan is first asked for
 
         domain, action_model, aog_model = self._planner_models(action, aog)
-        key = (id(action_model) if action_model else 0, id(aog_model) if aog_model else 0)
-        if self._planner is None or self._planner_models_key != key:
-            self._planner = Planner(domain, action_model=action_model, aog_model=aog_model)
-            self._planner_models_key = key
-        return self._planner
+        planner = self._planner
+        if planner is None or (planner.action_model, planner.aog_model) != (
+            action_model,
+            aog_model,
+        ):
+            planner = self._planner = Planner(
+                domain, action_model=action_model, aog_model=aog_model
+            )
+        return planner
 
     def _run_batch(self, decoder: str, items: list[PlanItem]) -> list[dict[str, Any]]:
         """One forward pass for `items` (runs in the batcher's worker thread)."""

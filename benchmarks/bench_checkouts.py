@@ -202,7 +202,8 @@ def main(argv: list[str] | None = None) -> int:
                         BATCH_ITEMS / timing["with_client_json"]
                     )
                     row[f"{name}_batch_cpu_ms_per_plan"] = cpu
-                    # As the passes before 2026-12-22 measured: a new client for the request.
+                    # A new client for the request, as a script that keeps no connection sends
+                    # it (and as the first six passes of docs/benchmarks.md timed it).
                     timing = {}
                     fresh = post_batch(server, keys[name], items, timing, fresh_client=True)
                     row[f"{name}_batch_plans_per_s_fresh_client"] = (
@@ -248,7 +249,7 @@ def report(results: dict) -> str:
         ("batch_plans_per_s_client_json", "the same with the client's JSON, plans/s"),
         (
             "batch_plans_per_s_fresh_client",
-            "the same with a new client each (as measured before 2026-12-22), plans/s",
+            "the same with a new client each (`httpx.post`), plans/s",
         ),
         ("batch_cpu_ms_per_plan", "POST /plan/batch, server CPU ms per plan"),
         ("single_cpu_ms", "one POST /plan at a time, server CPU ms per request"),

@@ -183,7 +183,7 @@ def run_batch(server: Server, key: str, bodies: list[dict], items: int) -> dict:
     bad = [r for r in results if "error" in r or not r.get("valid_parse")]
     if len(results) != items or bad:
         raise SystemExit(f"POST /plan/batch: {len(results)} results, {len(bad)} bad: {bad[:2]}")
-    fresh: dict[str, float] = {}  # as the passes before 2026-12-22 measured
+    fresh: dict[str, float] = {}  # a new client each time (`httpx.post`), and its JSON
     post_batch(server, key, requests, fresh, fresh_client=True)
     return {
         "seconds": seconds,

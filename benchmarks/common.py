@@ -246,8 +246,8 @@ class Server:
         raise SystemExit(f"server {self.name} not ready within {timeout:.0f}s")
 
     def memory(self) -> dict[str, float]:
-        """Resident set size now and at its peak (MiB), from /proc: the server's, and its
-        planner processes' beside it."""
+        """Resident set size now and at its peak (MiB), from /proc: the server's, and beside
+        it the sums over its planner processes (of each one's peak, for the peak)."""
         assert self.process is not None
         out: dict[str, float] = {}
         names = {"VmRSS": "rss_mib", "VmHWM": "peak_rss_mib"}
@@ -345,9 +345,9 @@ def post_batch(
     server's kept-alive connection (`Server.http`), as a bulk client holds one. The client's
     own JSON (encoding 1,000 bodies, ~25 ms of Python on this machine, and decoding the
     answer, ~10 ms) is outside it, since no server change moves it; `timing` (if given) gets
-    `with_client_json`, the seconds with it. `fresh_client`: as the passes before 2026-12-22
-    measured, a new httpx client for the one request (`httpx.post`), its construction (~30 ms:
-    it loads the CA bundle, plain HTTP or not) inside both figures."""
+    `with_client_json`, the seconds with it. `fresh_client`: a new httpx client for the one
+    request (`httpx.post`), as a script that keeps no connection sends it: its construction
+    (~30 ms: it loads the CA bundle, plain HTTP or not) inside both figures."""
     import httpx
 
     url = f"{server.url}/plan/batch"

@@ -99,8 +99,8 @@ def report(results: dict) -> str:
         f"POST /plan/batch, {batch['items']} scenes, key: {batch['plans_per_s']:.0f} plans/s "
         f"(the exchange on a kept-alive connection; "
         f"{batch.get('plans_per_s_with_client_json', 0):.0f} with the client's JSON, "
-        f"{batch.get('plans_per_s_fresh_client', 0):.0f} with that and a new client each, as "
-        f"measured before 2026-12-22), server CPU {batch['cpu_ms_per_plan']:.3f} ms/plan "
+        f"{batch.get('plans_per_s_fresh_client', 0):.0f} with that and a new client each), "
+        f"server CPU {batch['cpu_ms_per_plan']:.3f} ms/plan "
         f"(median of {len(batch['runs'])})",
         "",
         "| target | measured | met |",

@@ -50,6 +50,9 @@ def make_settings(data_dir: Path, **overrides: Any) -> Settings:
         "environment": "test",
         "worker_in_process": False,
         "model_poll_seconds": 0.05,  # hot swaps are seen quickly in tests
+        # No planner processes unless a test asks for them (tests/test_plan_workers.py):
+        # a batch of 256 or more would start one, a torch import, in any test.
+        "plan_workers": 0,
     }
     values.update(overrides)
     return Settings(**values)

@@ -15,6 +15,8 @@ from ml.models import build_model
 from ml.models.aog_logic import _soft_logic
 from ml.models.aog_lstm_ours import branch_inputs
 from ml.models.aog_scores import (
+    PAIRS_READ,
+    RELATION,
     context_pairs,
     leaf_logit,
     leaf_logit_by_pairs,
@@ -60,13 +62,13 @@ def test_the_involved_pairs_give_the_whole_tables_logits_to_the_bit(density) -> 
     involved = (context + torch.rand(rows, leaves, n_o, generator=generator).round()).clamp(max=1)
     every_row = (leaf_object, context, draw(rows, leaves, s), draw(rows, leaves),
                  draw(rows, leaves), draw(rows, leaves, n_o, s), involved)  # fmt: skip
-    pairs = context_pairs(every_row[5], context)
+    pairs = context_pairs(every_row[RELATION], context)
     assert pairs is not None
     index = torch.randint(0, rows, (batch,), generator=generator)
     state = torch.cat([draw(batch, n_o, s).relu(), torch.zeros(batch, 1, s)], 1)
     extra = (draw(n_o, s), torch.tensor(-3.0), (torch.arange(n_o) % 2).float(), n_o)
     whole = leaf_logit_in_scene(state, tuple(t[index] for t in every_row), *extra)
-    terms = tuple(t[:0] if k in (1, 5) else t[index] for k, t in enumerate(every_row))
+    terms = tuple(t[:0] if k in PAIRS_READ else t[index] for k, t in enumerate(every_row))
     by_pairs = leaf_logit_by_pairs(state, terms, tuple(t[index] for t in pairs), *extra)
     assert torch.equal(whole, by_pairs)
     with torch.inference_mode():  # and as planning runs them, scripted
@@ -75,7 +77,7 @@ def test_the_involved_pairs_give_the_whole_tables_logits_to_the_bit(density) -> 
             scripted(leaf_logit_by_pairs)(state, terms, tuple(t[index] for t in pairs), *extra),
         )
     # A context other than 0 and 1 has no pairs: the whole table is read.
-    assert context_pairs(every_row[5], context * 0.5 + 0.25) is None
+    assert context_pairs(every_row[RELATION], context * 0.5 + 0.25) is None
 
 
 def _model(scorer_hidden: int):

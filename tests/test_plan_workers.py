@@ -4,17 +4,26 @@ no answer; they stop with the service and plan with the model it serves."""
 
 from __future__ import annotations
 
+import asyncio
 import copy
 import os
 import signal
 
 import pytest
-from api_helpers import PLAN_BODY, api_client, make_settings, prepare_database, register_model
+from api_helpers import (
+    PLAN_BODY,
+    api_client,
+    make_settings,
+    prepare_database,
+    register_model,
+    run,
+)
 from test_plan_batch_chunks import bodies
 
 import app.plan_workers as plan_workers
 from app.config import Settings
 from app.planning import BULK_BATCH_SIZE
+from ml.household import load_household
 
 pytestmark = pytest.mark.slow
 
@@ -129,7 +138,95 @@ def test_planner_processes_plan_with_the_model_the_service_activates(tmp_path) -
     assert after != before  # the new weights plan some scene otherwise
 
 
-def test_the_number_of_planner_processes_is_a_setting(tmp_path) -> None:
+def _started_worker() -> plan_workers.PlanWorker:
+    worker = plan_workers.PlanWorker(1)
+    worker.start(plan_workers.START_TIMEOUT)
+    return worker
+
+
+def _tiny_models() -> tuple[plan_workers.ModelSet, list, dict]:
+    """A set of tiny models as a worker gets them, rows of one scene, what the model says."""
+    from api_helpers import tiny_aog_lstm
+
+    from ml.checkpoint import checkpoint_bytes
+    from ml.encode.scene_json import SceneReader
+    from ml.encode.scenes import SceneEncoder
+
+    domain = load_household()
+    aog = tiny_aog_lstm(domain)
+    models = plan_workers.ModelSet.of((None, aog), (None, checkpoint_bytes(aog, domain=domain)))
+    rows = SceneReader(SceneEncoder(domain.vocabulary)).rows(PLAN_BODY["scene"])
+    return (
+        models,
+        [(PLAN_BODY["task"], rows.placed, rows.agent)],
+        {"kind": "aog_lstm", "version": 1},
+    )
+
+
+def test_a_chunk_a_process_fails_plans_here_and_the_process_stays() -> None:
+    models, rows, model = _tiny_models()
+    junk = plan_workers.ModelSet.of((None, object()), (None, b"not a checkpoint"))
+
+    async def scenario() -> tuple[list, list, int, bool]:
+        pool = plan_workers.PlanWorkers(1)
+        worker = _started_worker()
+        pool.workers.append(worker)
+        try:
+
+            async def local() -> list:
+                return ["planned here"]
+
+            failed = await pool.run(local, lambda w: w.plan(junk, "aog", model, rows, 1))
+            planned = await pool.run(local, lambda w: w.plan(models, "aog", model, rows, 1))
+            return failed, planned, pool.lost, worker in pool.workers
+        finally:
+            await pool.stop()
+
+    failed, planned, lost, kept = run(scenario())
+    assert failed == ["planned here"]  # the worker could not load junk: the chunk came here
+    assert kept and lost == 0  # and the worker stayed, in step: it planned the next chunk
+    assert len(planned) == 1 and planned[0]["model"] == model and planned[0]["plan"]
+
+
+def test_a_hung_process_is_given_up_and_its_chunk_plans_here(monkeypatch) -> None:
+    models, rows, model = _tiny_models()
+    monkeypatch.setattr(plan_workers, "CHUNK_TIMEOUT", 1.0)
+
+    async def scenario() -> tuple[list, int, int | None]:
+        pool = plan_workers.PlanWorkers(1)
+        worker = _started_worker()
+        pool.workers.append(worker)
+        os.kill(worker.pid, signal.SIGSTOP)  # alive, but answers nothing
+        try:
+
+            async def local() -> list:
+                return ["planned here"]
+
+            answer = await pool.run(local, lambda w: w.plan(models, "aog", model, rows, 1))
+            return answer, pool.lost, len(pool.workers)
+        finally:
+            await pool.stop()
+            assert worker.process.poll() is not None  # stopped, hung or not
+
+    answer, lost, running = run(scenario())
+    assert answer == ["planned here"] and lost == 1 and running == 0
+
+
+def test_stopping_while_a_process_starts_leaves_none_running() -> None:
+    async def scenario() -> list:
+        pool = plan_workers.PlanWorkers(2)
+        pool.start()
+        await asyncio.sleep(0.3)  # the first is importing torch
+        booting = [pool._booting]
+        await pool.stop()
+        return [w for w in booting + pool.workers if w is not None]
+
+    for worker in run(scenario()):
+        assert worker.process is None or worker.process.poll() is not None
+
+
+def test_the_number_of_planner_processes_is_a_setting(tmp_path, monkeypatch) -> None:
+    monkeypatch.delenv("AOGPLAN_PLAN_WORKERS", raising=False)
     cores = len(os.sched_getaffinity(0))
     assert Settings(data_dir=tmp_path).plan_workers == min(4, cores - 1)
     assert Settings(data_dir=tmp_path, plan_workers=0).plan_workers == 0

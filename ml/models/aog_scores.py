@@ -107,7 +107,7 @@ class LeafFeasibility(nn.Module):
             # in the household domain) instead of every row's whole relation table.
             index = torch.tensor(rows)
             # (The relation and context terms are the pairs' business: not indexed.)
-            terms = tuple(t[:0] if k in (1, 5) else t[index] for k, t in enumerate(every_row))
+            terms = tuple(t[:0] if k in PAIRS_READ else t[index] for k, t in enumerate(every_row))
             return planning_version(leaf_logit_by_pairs)(
                 object_state,
                 terms,
@@ -156,7 +156,7 @@ class LeafFeasibility(nn.Module):
                     self.n_o,
                 )
             by_row = [tuple(t[r : r + 1] for t in every_row) for r in range(len(leaf_action))]
-            pairs = context_pairs(every_row[5], context)
+            pairs = context_pairs(every_row[RELATION], context)
             # The tables are held with the key, so that their ids stay theirs.
             cached = (key, by_row, every_row, pairs, tables)
             self.__dict__["_task_terms_cache"] = cached
@@ -207,9 +207,13 @@ def leaf_logit(
     return leaf_logit_in_scene(object_state, terms, involved_weight, absent_weight, is_class, n_o)
 
 
+# (leaf_object, context, weights, bias, prior, relation, involved): `leaf_task_terms`.
 LeafTerms = tuple[
     torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor
 ]
+CONTEXT, RELATION = 1, 5
+# The terms `leaf_logit_by_pairs` reads from its pairs instead (not indexed for a batch).
+PAIRS_READ = (CONTEXT, RELATION)
 
 
 def leaf_task_terms(
@@ -249,7 +253,7 @@ def leaf_logit_in_scene(
     n_o: int,
 ) -> torch.Tensor:
     """`leaf_logit` from the leaves' `leaf_task_terms` and the scene's object states."""
-    relation, context = terms[5], terms[1]
+    relation, context = terms[5], terms[1]  # RELATION, CONTEXT (TorchScript: literals)
     states = object_state[:, None, :n_o]  # (B, 1, n_o, s)
     scores = (relation * states).sum(-1) * context  # (B, L, n_o)
     return _leaf_logit(object_state, terms, scores, involved_weight, absent_weight, is_class, n_o)
@@ -311,7 +315,8 @@ def leaf_logit_by_pairs(
     is_class: torch.Tensor,
     n_o: int,
 ) -> torch.Tensor:
-    """`leaf_logit_in_scene` to the bit, its context term from the involved pairs only.
+    """`leaf_logit_in_scene` to the bit for finite states (up to the sign of a zero), its
+    context term from the involved pairs only.
 
     That term sums, per leaf and object, relation . state (over s) times the context, 0 or 1.
     Each pair's product and sum over s is the same operation on the same numbers as in the
