@@ -260,19 +260,13 @@ class PlanService:
         self, decoder: str, items: list[PlanItem], worker: PlanWorker
     ) -> list[dict[str, Any]]:
         """`items` planned by `worker`, with the models `_run_batch` would use now."""
-        kind = DECODER_MODEL[decoder]
-        action = self.models.get("action_lstm")
-        aog = self.models.get("aog_lstm")
-        loaded = action if kind == "action_lstm" else aog
-        if loaded is None:
-            raise NoActiveModel(kind)
+        action, aog, model = self._active(decoder)
         domain, action_model, aog_model = self._planner_models(action, aog)
         models = self._model_set
         if models is None or models.models != (action_model, aog_model):
             # Serialising the models takes a few ms: once a set, off the event loop.
             models = await asyncio.to_thread(self._models_sent, domain, action_model, aog_model)
         rows = [(item.task, item.scene.placed, item.scene.agent) for item in items]  # type: ignore[union-attr]
-        model = {"kind": kind, "version": int(loaded.version)}
         return await worker.plan(models, decoder, model, rows, self.torch_threads)
 
     def _models_sent(self, domain: Any, action_model: Any, aog_model: Any) -> ModelSet:
@@ -323,15 +317,21 @@ class PlanService:
 
     def _run_batch(self, decoder: str, items: list[PlanItem]) -> list[dict[str, Any]]:
         """One forward pass for `items` (runs in the batcher's worker thread)."""
+        action, aog, model = self._active(decoder)
+        planner = self._planner_for(action, aog)
+        results = planner.plan_batch(
+            [(item.task, item.scene) for item in items], decoder=decoder, threads=self.torch_threads
+        )
+        return plan_answers(results, decoder, model)
+
+    def _active(self, decoder: str) -> tuple[LoadedModel | None, LoadedModel | None, dict]:
+        """Both loaded models, read once (a model activated during a pass serves the next
+        one), and the reference the answers give: the decoder's kind and its version. A 503
+        when that kind has none."""
         kind = DECODER_MODEL[decoder]
-        # Read both once: a model activated during this batch serves the next one.
         action = self.models.get("action_lstm")
         aog = self.models.get("aog_lstm")
         loaded = action if kind == "action_lstm" else aog
         if loaded is None:
             raise NoActiveModel(kind)
-        planner = self._planner_for(action, aog)
-        results = planner.plan_batch(
-            [(item.task, item.scene) for item in items], decoder=decoder, threads=self.torch_threads
-        )
-        return plan_answers(results, decoder, {"kind": kind, "version": int(loaded.version)})
+        return action, aog, {"kind": kind, "version": int(loaded.version)}
