@@ -51,8 +51,10 @@ HEADER_SIZE = _HEADER.size
 def serve(sock: socket.socket) -> None:
     """The process's whole life: models in, chunks in, answers out, until the service goes
     away (its end of the socket closes)."""
+    # The planner loads here, in the process, not where the service imports this module (for
+    # its messages): before saying ready, not on the first chunk.
     from app.gc_tuning import paused
-    from ml.planner import Planner  # noqa: F401 - imported before saying ready, not on a chunk
+    from ml.planner import Planner  # noqa: F401
 
     with sock, sock.makefile("rb") as reader, sock.makefile("wb") as writer:
 
@@ -83,6 +85,7 @@ def serve(sock: socket.socket) -> None:
 
 
 def _planner(blobs: tuple[bytes | None, bytes | None]) -> Any:
+    # In the process only (the service imports this module for its messages).
     from app.gc_tuning import tune_gc
     from ml.checkpoint import load_checkpoint, read_checkpoint
     from ml.domain.domain import Domain
@@ -97,6 +100,7 @@ def _planner(blobs: tuple[bytes | None, bytes | None]) -> Any:
 
 
 def _plan(planner: Any, decoder: str, model: dict, rows: list[Row], threads: int) -> list[dict]:
+    # In the process only (the service imports this module for its messages).
     import torch
 
     from app.plan_answer import plan_answers

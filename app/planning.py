@@ -272,7 +272,7 @@ class PlanService:
     def _models_sent(self, domain: Any, action_model: Any, aog_model: Any) -> ModelSet:
         """The planner's models as the workers get them: checkpoint bytes, made once a set
         (the set holds its models, so comparing them is comparing identities)."""
-        from ml.checkpoint import checkpoint_bytes
+        from ml.checkpoint import checkpoint_bytes  # torch's serialiser, only once bulk runs
 
         with self._model_set_lock:
             models = (action_model, aog_model)

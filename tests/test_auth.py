@@ -147,7 +147,9 @@ def test_a_tampered_cookie_is_nobody(client) -> None:
     cookie = client.cookies[SESSION_COOKIE]
     token, _, mac = cookie.rpartition(".")
     client.cookies.clear()
-    for forged in (f"{token}.{'0' * len(mac)}", f"{token[:-1]}A.{mac}", token):
+    # The token with its last character changed (to another one: a random token may end in A).
+    other = "B" if token.endswith("A") else "A"
+    for forged in (f"{token}.{'0' * len(mac)}", f"{token[:-1]}{other}.{mac}", token):
         response = client.get("/api/session", headers={"Cookie": f"{SESSION_COOKIE}={forged}"})
         assert response.status_code == 401, forged
 
