@@ -6,12 +6,18 @@ from __future__ import annotations
 import contextlib
 import gc
 import threading
+import time
 from collections.abc import Iterator
 
 _tuned = False
 _pausing = 0  # blocks inside `paused()` now, in any thread
 _enable_after = False  # whether the collector was on when the first of them began
+_since = 0.0  # when it last collected or began pausing (time.monotonic())
 _lock = threading.Lock()
+# Bulk requests that overlap without a gap would keep the collector off for good: the cycles
+# the service's other requests leave would pile up. A block that begins when it has been off
+# this long collects first (a few ms, at most once a second).
+MAX_PAUSE_SECONDS = 1.0
 
 
 def tune_gc() -> None:
@@ -44,12 +50,17 @@ def paused() -> Iterator[None]:
     answers, all alive until it is answered and none in a cycle: each young collection in
     between walks them for nothing, and one in ten escalates to an older generation (measured
     on the 2-core machine: 3 to 5 collections a batch, 8-25 ms of its ~110). Collection
-    resumes when the last block ends, by then over what the request has freed."""
-    global _pausing, _enable_after
+    resumes when the last block ends, by then over what the request has freed; while blocks
+    overlap without a gap, one beginning collects once MAX_PAUSE_SECONDS have passed."""
+    global _pausing, _enable_after, _since
     with _lock:
         if _pausing == 0:
             _enable_after = gc.isenabled()
             gc.disable()
+            _since = time.monotonic()
+        elif time.monotonic() - _since > MAX_PAUSE_SECONDS:
+            gc.collect()
+            _since = time.monotonic()
         _pausing += 1
     try:
         yield
