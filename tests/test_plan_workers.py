@@ -216,13 +216,18 @@ def test_stopping_while_a_process_starts_leaves_none_running() -> None:
     async def scenario() -> list:
         pool = plan_workers.PlanWorkers(2)
         pool.start()
-        await asyncio.sleep(0.3)  # the first is importing torch
-        booting = [pool._booting]
+        for _ in range(500):  # until the first process runs (it then imports torch)
+            booting = pool._booting
+            if booting is not None and booting.process is not None:
+                break
+            await asyncio.sleep(0.01)
         await pool.stop()
-        return [w for w in booting + pool.workers if w is not None]
+        return [booting, *pool.workers]
 
-    for worker in run(scenario()):
-        assert worker.process is None or worker.process.poll() is not None
+    booting, *rest = run(scenario())
+    assert booting is not None and booting.process is not None
+    assert booting.process.poll() is not None  # killed mid-start
+    assert rest == []  # and no next one began
 
 
 def test_the_number_of_planner_processes_is_a_setting(tmp_path, monkeypatch) -> None:
