@@ -97,6 +97,12 @@ MUTATIONS = {
     "attribute value unknown": lambda b, r: _set_attribute(b, "no such value"),
     "attribute value int": lambda b, r: _set_attribute(b, 1),
     "attribute value list": lambda b, r: _set_attribute(b, ["on"]),
+    "attribute value dict": lambda b, r: _set_attribute(b, {"on": True}),
+    "attributes reordered": lambda b, r: [
+        o.__setitem__("attributes", dict(reversed(o["attributes"].items())))
+        for o in _objects(b)
+        if "attributes" in o
+    ],
     "attribute other value": lambda b, r: _set_attribute(b, None, other=True),
     "agent missing y": lambda b, r: b["scene"].__setitem__("agent", {"x": 0.5}),
     "agent field": lambda b, r: b["scene"].__setitem__("agent", {"x": 0.5, "y": 1.0, "z": 0.0}),
@@ -210,8 +216,8 @@ def test_a_batch_answers_the_same_with_the_plain_path_or_without(tmp_path, monke
     huge = plain_bodies(1, seed=6)[0]
     huge["scene"]["objects"][0]["bbox"][0] = 123456789012345678901234567890
     finite.insert(40, huge)
-    batches = [finite, [body for _, body in varied[:60]]]
-    assert any("nan" in what for what, _ in varied[:60])
+    not_json = next(body for what, body in varied if "nan" in what)
+    batches = [finite, [body for _, body in varied[:59]] + [not_json]]
     answers: dict[str, list[bytes]] = {}
     plain_used = []
     original = PlanService.plain_item

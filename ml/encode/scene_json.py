@@ -22,6 +22,13 @@ from ml.encode.scenes import SceneEncoder, SceneRows
 _SCENE_FIELDS = frozenset(("objects", "agent"))
 _OBJECT_FIELDS = frozenset(("class", "bbox", "attributes"))
 _AGENT_FIELDS = {"x", "y"}
+_ABSENT = object()
+# Attribute settings a reader remembers (a domain has few per class; a client sending
+# thousands of distinct invalid-looking ones costs only the unremembered reading).
+_KNOWN_LIMIT = 4096
+
+
+_Class = tuple[int, int, dict[str, dict[str, int]], tuple[int, ...], dict[str, int]]
 
 
 class SceneReader:
@@ -31,10 +38,9 @@ class SceneReader:
         self.encoder = encoder
         vocabulary = encoder.vocabulary
         # Per class: (rank, slot, per attribute key its value -> column, the columns of the
-        # defaults by key). The keys in the encoder's group order, as SceneEncoder.rows
+        # defaults, and by key). The keys in the encoder's group order, as SceneEncoder.rows
         # lists a Scene's columns (Scene.from_dict gives every object all its attributes).
-        self._classes: dict[str, tuple[int, int, dict[str, dict[str, int]], dict[str, int]]]
-        self._classes = {}
+        self._classes: dict[str, _Class] = {}
         self.vocabulary = vocabulary
         for cls, specs in vocabulary.class_attributes.items():
             rank, slot = encoder.slot_rank[cls]
@@ -44,7 +50,22 @@ class SceneReader:
                 for key in keys
             }
             defaults = {key: values[key][specs[key].default] for key in keys}
-            self._classes[cls] = (rank, slot, values, defaults)
+            self._classes[cls] = (rank, slot, values, tuple(defaults.values()), defaults)
+        # (class, *attribute items as given) -> the columns they set (`_columns`).
+        self._known: dict[tuple, tuple[int, ...]] = {}
+
+    @staticmethod
+    def _columns(entry: _Class, given: dict) -> tuple[int, ...] | None:
+        """The value columns of an object of `entry`'s class given `given`; None unless each
+        key and value is the class's."""
+        values, defaults = entry[2], entry[4]
+        columns = dict(defaults)
+        for key, value in given.items():
+            choices = values.get(key)
+            if choices is None or type(value) is not str or value not in choices:
+                return None
+            columns[key] = choices[value]
+        return tuple(columns.values())
 
     def rows(self, data: Any) -> SceneRows | None:
         """`data`'s rows if it is a plain valid scene (module docstring), else None."""
@@ -65,11 +86,15 @@ class SceneReader:
             if not (0.0 <= x <= 1.0 and 0.0 <= y <= 1.0):  # NaN fails these too
                 return None
             agent = (x, y)
-        classes, tol = self._classes, EDGE_TOLERANCE
+        classes, tol, known = self._classes, EDGE_TOLERANCE, self._known
         placed = []
         seen = set()
         for raw in objects:
-            if type(raw) is not dict or not raw.keys() <= _OBJECT_FIELDS:
+            if type(raw) is not dict:
+                return None
+            # `class` and `bbox` must be there, `attributes` may: any other key is unknown.
+            given = raw.get("attributes", _ABSENT)
+            if len(raw) != (2 if given is _ABSENT else 3):
                 return None
             name = raw.get("class")
             if type(name) is not str or name in seen:
@@ -88,20 +113,27 @@ class SceneReader:
                 return None
             if not (x + w <= 1 + tol and y + h <= 1 + tol):
                 return None
-            rank, slot, values, defaults = entry
-            columns = defaults
-            if "attributes" in raw:
-                given = raw["attributes"]
-                if type(given) is not dict:
+            rank, slot, _, defaults, _ = entry
+            if given is _ABSENT:
+                columns = defaults
+            elif type(given) is not dict:
+                return None
+            elif not given:
+                columns = defaults
+            else:
+                # Most objects repeat a few attribute settings: each read once per reader.
+                try:
+                    key = (name, *given.items())
+                    columns = known.get(key)
+                except TypeError:  # an unhashable value: not a name
                     return None
-                if given:
-                    columns = dict(defaults)
-                    for key, value in given.items():
-                        choices = values.get(key)
-                        if choices is None or type(value) is not str or value not in choices:
-                            return None
-                        columns[key] = choices[value]
+                if columns is None:
+                    columns = self._columns(entry, given)
+                    if columns is None:
+                        return None
+                    if len(known) < _KNOWN_LIMIT:
+                        known[key] = columns
             seen.add(name)
-            placed.append((rank, slot, (x, y, w, h), tuple(columns.values())))
+            placed.append((rank, slot, (x, y, w, h), columns))
         placed.sort()  # canonical class order: ranks are unique, one object per class
         return SceneRows(tuple(placed), agent, self.vocabulary)
