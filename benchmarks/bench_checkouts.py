@@ -27,6 +27,7 @@ from common import (
     ROOT,
     Server,
     benchmark_data,
+    conditions,
     load_average,
     log,
     machine,
@@ -34,6 +35,7 @@ from common import (
     post_batch,
     read_splits,
     scratch_dir,
+    speed_gauge,
     ten_object_bodies,
     write_json,
 )
@@ -222,6 +224,7 @@ def main(argv: list[str] | None = None) -> int:
         answers["baseline_single"], answers["this_single"]
     )
     results["load_average_end"] = load_average()
+    results["speed_gauge_end_s"] = speed_gauge()
     print(report(results))
     write_json(args.json, results)
     return 0 if results["same_plans"] else 1
@@ -237,8 +240,7 @@ def report(results: dict) -> str:
         return median([r[f"this_{key}"] / r[f"baseline_{key}"] for r in rounds])
 
     lines = [
-        f"machine: {results['machine']['nproc']} cores, load average at start "
-        f"{results['machine']['load_average']}, at end {results['load_average_end']}; "
+        f"machine: {results['machine']['nproc']} cores, {conditions(results)}; "
         f"seed {results['seed']}; {len(rounds)} rounds; same plans: {results['same_plans']}",
         "",
         "| figure | baseline | this checkout | this / baseline |",

@@ -52,6 +52,7 @@ from common import (
     quick_models,
     read_splits,
     scratch_dir,
+    speed_gauge,
     ten_object_bodies,
     write_json,
 )
@@ -287,6 +288,7 @@ def main(argv: list[str] | None = None) -> int:
             for server in servers.values():
                 server.stop()
     results["load_average_end"] = load_average()
+    results["speed_gauge_end_s"] = speed_gauge()
     results["wall_seconds"] = round(time.perf_counter() - started, 1)
     results["summary"] = summary(results, args.client_counts)
     print(report(results))

@@ -41,14 +41,40 @@ def load_average() -> list[float]:
     return [round(x, 2) for x in os.getloadavg()]
 
 
+def speed_gauge() -> float:
+    """Seconds a fixed pure-Python loop (2 million additions) takes now, the best of three:
+    the speed the machine lends right now. On a shared virtual machine it moves by up to 2x
+    within minutes, and every figure with it; read at a benchmark's start and end, it says
+    whether two runs' figures can be compared at all (lower is faster)."""
+    best = math.inf
+    for _ in range(3):
+        started = time.perf_counter()
+        total = 0
+        for i in range(2_000_000):
+            total += i
+        best = min(best, time.perf_counter() - started)
+    return round(best, 3)
+
+
+def conditions(results: dict[str, Any]) -> str:
+    """The machine's load and speed at a run's start and end, as its report says them."""
+    start, end = results["machine"], results
+    return (
+        f"load average at start {start['load_average']}, at end {end['load_average_end']}; "
+        f"speed gauge at start {start.get('speed_gauge_s')} s, "
+        f"at end {end.get('speed_gauge_end_s')} s"
+    )
+
+
 def machine() -> dict[str, Any]:
-    """What a reader needs to compare figures: cores, load, versions."""
+    """What a reader needs to compare figures: cores, load, speed now, versions."""
     import torch
 
     return {
         "nproc": len(os.sched_getaffinity(0)),
         "cpu": _cpu_model(),
         "load_average": load_average(),
+        "speed_gauge_s": speed_gauge(),
         "python": platform.python_version(),
         "torch": torch.__version__,
         "torch_threads_default": torch.get_num_threads(),

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from common import median
+from common import conditions, median
 
 # The targets, all on the production path (a key on every request).
 TARGETS = {
@@ -78,8 +78,7 @@ def report(results: dict) -> str:
     runs, summary = results["runs"], results["summary"]
     lines = [
         f"machine: {results['machine']['nproc']} cores ({results['machine']['cpu']}), "
-        f"load average at start {results['machine']['load_average']}, "
-        f"at end {results['load_average_end']}; load tool {results['tool']}; "
+        f"{conditions(results)}; load tool {results['tool']}; "
         f"models: {results['models']['source']}; seed {results['seed']}",
         "",
         "| endpoint | clients | requests/s | p50 ms | p99 ms | server CPU ms/request | errors |",

@@ -66,6 +66,9 @@ def test_bench_serving_runs_and_reports_every_figure(data, tmp_path) -> None:
     assert results["memory_end"]["production"]["rss_mib"] > 0
     assert results["memory_end"]["demo"]["rss_mib"] > 0
     assert "| POST /plan/validate, key (production) | 2 |" in done.stdout
+    # The machine's speed at the start and the end, so that two runs can be compared.
+    assert results["machine"]["speed_gauge_s"] > 0 and results["speed_gauge_end_s"] > 0
+    assert f"speed gauge at start {results['machine']['speed_gauge_s']} s" in done.stdout
     assert "| GET /healthz | 2 |" in done.stdout
     # The targets that these client counts measure each have their row (p99 needs 8 clients).
     for target in (
@@ -165,6 +168,7 @@ def test_bench_checkouts_compares_two_servers_on_the_same_plans(data, tmp_path) 
     for side in ("baseline", "this"):
         assert row[f"{side}_batch_plans_per_s"] > 0 and row[f"{side}_single_cpu_ms"] >= 0
     assert "| POST /plan/batch of 1000, plans/s |" in done.stdout
+    assert f"at end {results['speed_gauge_end_s']} s" in done.stdout
 
 
 def test_bench_inline_compares_the_loop_and_the_thread_on_the_same_plans(data, tmp_path) -> None:
