@@ -180,6 +180,24 @@ class PlanService:
             return None
         return PlanItem(task, rows), self.resolve(decoder)
 
+    def typed_item(self, request: Any) -> tuple[PlanItem, str] | None:
+        """`plain_item` for a request the typed decoder read (app.plan_batch_body.RequestIn,
+        its JSON types checked): the same item and decoder where it is plainly valid
+        (tests/test_plan_plain.py), else None."""
+        task, decoder = request.task, request.decoder
+        if decoder not in REQUEST_DECODERS:
+            return None
+        domain = self.serving_domain()
+        reader = self._reader_for(domain)
+        if reader is None or task not in domain.tasks:
+            return None
+        scene = request.scene
+        agent = scene.agent
+        rows = reader.typed_rows(scene.objects, None if agent is None else (agent.x, agent.y))
+        if rows is None:
+            return None
+        return PlanItem(task, rows), self.resolve(decoder)
+
     def _reader_for(self, domain: Any) -> SceneReader | None:
         vocabulary = domain.vocabulary
         if self._reader is None or self._reader[0] is not vocabulary:

@@ -1,8 +1,9 @@
 """POST /plan/batch's plain items: read straight to the encoder's rows (`PlanService.plain_item`)
 they must give what the per-item path (PlanRequest, then `PlanService.validate`) gives: the
 same task, decoder and scene tensors for every item it accepts, and it must accept nothing that
-path refuses. Through the API: the same answers, byte for byte, as FastAPI's handler and the
-per-item path give (json's parse, PlanRequest, `validate`)."""
+path refuses. The same of the items the typed decoder reads (app.plan_batch_body,
+`PlanService.typed_item`). Through the API: the same answers, byte for byte, as FastAPI's
+handler and the per-item path give (json's parse, PlanRequest, `validate`)."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from api_helpers import api_client, make_settings, prepare_database, register_mo
 from pydantic import ValidationError
 
 from app.errors import ApiError
+from app.plan_batch_body import decode_batch
 from app.planning import PlanService
 from app.schemas import PlanRequest
 from ml.encode.scenes import SceneEncoder
@@ -266,3 +268,80 @@ def test_plain_scenes_encode_in_a_batch_as_their_scenes() -> None:
     for f in fields(whole_rows):
         assert torch.equal(getattr(whole_rows, f.name), getattr(whole_scenes, f.name))
         assert torch.equal(getattr(whole_mixed, f.name), getattr(whole_scenes, f.name))
+
+
+def typed(raw: Any) -> Any:
+    """`raw` as the typed decoder reads it in a batch of one; None where the body is not of
+    the plain shape (then the route parses it as ever)."""
+    requests = decode_batch(json.dumps({"requests": [raw]}).encode())
+    return None if requests is None else requests[0]
+
+
+def test_typed_items_are_the_per_item_path_s_and_nothing_it_refuses() -> None:
+    service = PlanService(DOMAIN, NoModels())
+    encoder = SceneEncoder(DOMAIN.vocabulary, cache_size=0)
+    counts = {"typed": 0, "typed, not plain": 0, "not the shape": 0, "refused": 0}
+    for what, raw in varied_bodies(600, seed=3):
+        request = typed(copy.deepcopy(raw))
+        slow = per_item(service, raw)
+        plain = service.plain_item(copy.deepcopy(raw))
+        if request is None:
+            assert plain is None, f"{what}: plain, yet not of the typed shape"
+            counts["not the shape"] += 1
+            continue
+        item = service.typed_item(request)
+        if isinstance(slow, Exception):
+            assert item is None, f"{what}: the typed reader took what is refused: {slow}"
+            counts["refused"] += 1
+            continue
+        # Every plain item is a typed one; the typed reader reads integers as floats too.
+        assert item is not None or plain is None, what
+        if item is None:
+            continue
+        counts["typed"] += 1
+        counts["typed, not plain"] += plain is None
+        (typed_item, decoder), (slow_item, slow_decoder) = item, slow
+        assert (typed_item.task, decoder) == (slow_item.task, slow_decoder), what
+        assert typed_item.scene == encoder.rows(slow_item.scene), what
+        assert same_tensors(encoder, typed_item.scene, slow_item.scene), what
+        if plain is not None:
+            assert typed_item == plain[0], what
+    assert counts["typed"] >= 150 and counts["refused"] >= 60, counts
+    assert counts["not the shape"] >= 100 and counts["typed, not plain"] >= 5, counts
+
+
+def test_a_typed_batch_answers_as_each_item_alone_would(tmp_path, monkeypatch) -> None:
+    """A body of the plain shape from the first item to the last, some of its items invalid
+    by value (an unknown class, a box outside the image, an unknown task): answered through
+    the typed decoder, byte for byte as FastAPI's handler and the per-item path answer it."""
+    settings = make_settings(tmp_path, plan_batch_limit=400)
+    prepare_database(settings)
+    register_model(settings, "action_lstm")
+    register_model(settings, "aog_lstm")
+    batch = [body for _, body in varied_bodies(400, seed=8) if typed(body) is not None]
+    typed_calls = []
+    original = PlanService.typed_item
+
+    def counted(self: PlanService, request: Any) -> Any:
+        found = original(self, request)
+        typed_calls.append(found is not None)
+        return found
+
+    monkeypatch.setattr(PlanService, "typed_item", counted)
+    content_types = {"typed": "application/json", "per item": "application/json; charset=utf-8"}
+    answers = {}
+    with api_client(settings, "plan") as client:
+        for mode, content_type in content_types.items():
+            response = client.post(
+                "/plan/batch",
+                content=json.dumps({"requests": batch}),
+                headers={"content-type": content_type},
+            )
+            assert response.status_code == 200, response.text[:500]
+            answers[mode] = response.content
+    assert len(typed_calls) == len(batch)  # the typed body was read typed, each item once
+    assert answers["typed"] == answers["per item"]
+    results = json.loads(answers["typed"])["results"]
+    assert sum("error" in r for r in results) >= 40
+    assert sum("plan" in r for r in results) >= 80
+    assert sum(typed_calls) == sum("plan" in r for r in results)

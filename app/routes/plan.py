@@ -12,7 +12,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import functools
-from collections.abc import Awaitable, Callable, Coroutine
+import json
+from collections.abc import Awaitable, Callable, Coroutine, Sequence
 from typing import Any, Literal
 
 import orjson
@@ -24,6 +25,7 @@ from pydantic_core import to_json
 from app.deps import PlannerDep, SettingsDep, require_scope
 from app.errors import ApiError, invalid, summarize, validation_fields
 from app.gc_tuning import paused
+from app.plan_batch_body import decode_batch
 from app.planning import NoActiveModel, PlanItem
 from app.schemas import (
     PLAN_BATCH_LIMIT,
@@ -64,6 +66,16 @@ class JSONBodyRoute(APIRoute):
         exception) leaves the request to FastAPI's handler."""
         raise NotImplementedError
 
+    def prepare_body(
+        self, request: Request, body: bytes
+    ) -> Callable[[], Awaitable[Response]] | None:
+        """`prepare` of the body as orjson parses it; a route may read the bytes otherwise."""
+        # orjson: what it parses, json parses to the same values where the schemas accept
+        # them (it refuses NaN, which they refuse too); where it reads a value otherwise (an
+        # integer past 64 bits, as a float), the checks turn it into that float anyway: the
+        # same answers and errors (tests/test_plan_plain.py).
+        return self.prepare(request, orjson.loads(body))
+
     def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
         general = super().get_route_handler()
         # The router's dependencies: each a `check(request)` (app.deps.require_scope).
@@ -84,11 +96,7 @@ class JSONBodyRoute(APIRoute):
 
         async def short(request: Request, body: bytes) -> Response:
             try:
-                # orjson: what it parses, json parses to the same values where the schemas
-                # accept them (it refuses NaN, which they refuse too); where it reads a value
-                # otherwise (an integer past 64 bits, as a float), the checks turn it into
-                # that float anyway: the same answers and errors (tests/test_plan_plain.py).
-                answer = self.prepare(request, orjson.loads(body))
+                answer = self.prepare_body(request, body)
             except HTTPException:
                 raise
             except Exception:  # noqa: BLE001 - FastAPI's handler says what is wrong, as ever
@@ -192,13 +200,51 @@ class PlanBatchRoute(JSONBodyRoute):
 
     bulk = True
 
+    def prepare_body(
+        self, request: Request, body: bytes
+    ) -> Callable[[], Awaitable[Response]] | None:
+        # Most bulk bodies are plain from the first item to the last: decoded typed, in one
+        # pass (app.plan_batch_body); any other goes the way of `prepare`.
+        typed = decode_batch(body)
+        if typed is not None and 1 <= len(typed) <= _limit(request):
+            requests = _Decoded(body, typed)
+            return functools.partial(
+                _answer_batch, requests, request.app.state.planner, request.app.state.settings
+            )
+        return super().prepare_body(request, body)
+
     def prepare(self, request: Request, parsed: Any) -> Callable[[], Awaitable[Response]] | None:
-        settings = request.app.state.settings
         requests = parsed.get("requests") if type(parsed) is dict and len(parsed) == 1 else None
-        limit = min(PLAN_BATCH_LIMIT, settings.plan_batch_limit)
-        if type(requests) is not list or not 1 <= len(requests) <= limit:
+        if type(requests) is not list or not 1 <= len(requests) <= _limit(request):
             return None
-        return functools.partial(_answer_batch, requests, request.app.state.planner, settings)
+        return functools.partial(
+            _answer_batch, requests, request.app.state.planner, request.app.state.settings
+        )
+
+
+def _limit(request: Request) -> int:
+    return min(PLAN_BATCH_LIMIT, request.app.state.settings.plan_batch_limit)
+
+
+class _Decoded(Sequence[Any]):
+    """A batch's requests as the typed decoder read them (`typed`), and each as parsed JSON
+    (`decoded[index]`) for one that needs the usual reading: the body is parsed for that
+    once, on first need."""
+
+    def __init__(self, body: bytes, typed: list[Any]) -> None:
+        self.body, self.typed = body, typed
+        self._parsed: list[Any] | None = None
+
+    def __len__(self) -> int:
+        return len(self.typed)
+
+    def __getitem__(self, index: Any) -> Any:
+        if self._parsed is None:
+            try:
+                self._parsed = orjson.loads(self.body)["requests"]
+            except orjson.JSONDecodeError:  # not expected of a body the decoder took
+                self._parsed = json.loads(self.body)["requests"]
+        return self._parsed[index]
 
 
 async def plan_batch(
@@ -208,8 +254,8 @@ async def plan_batch(
     return await _answer_batch(body.requests, planner, settings)
 
 
-async def _answer_batch(requests: list[Any], planner: Any, settings: Any) -> Response:
-    """/plan/batch's answer to `requests` (each as sent)."""
+async def _answer_batch(requests: Sequence[Any], planner: Any, settings: Any) -> Response:
+    """/plan/batch's answer to `requests` (each as sent, or `_Decoded`)."""
     limit = settings.plan_batch_limit
     if len(requests) > limit:
         raise invalid(
@@ -228,13 +274,18 @@ async def _answer_batch(requests: list[Any], planner: Any, settings: Any) -> Res
             task = asyncio.ensure_future(planner.plan_many(decoder, [i for _, i in entries]))
             running.append(([index for index, _ in entries], task))
 
+    typed = requests.typed if type(requests) is _Decoded else None
     async with planner.reading(len(requests)):
-        for index, raw in enumerate(requests):
+        for index in range(len(requests)):
             # Most items are plainly valid: read in one pass, without PlanRequest and Scene.
-            plain = planner.plain_item(raw)
+            if typed is not None:
+                plain = planner.typed_item(typed[index])
+            else:
+                plain = planner.plain_item(requests[index])
             if plain is not None:
                 item, decoder = plain
             else:
+                raw = requests[index]
                 item, decoder, error = _validated(planner, raw, index)
                 if error is not None:
                     results[index] = _item_error(index, error)

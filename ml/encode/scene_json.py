@@ -14,6 +14,7 @@ value, an unknown field) gets None, and the caller's usual path says what is wro
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 from ml.domain.scene import DEFAULT_AGENT, EDGE_TOLERANCE
@@ -54,6 +55,23 @@ class SceneReader:
         # (class, *attribute items as given) -> the columns they set (`_columns`).
         self._known: dict[tuple, tuple[int, ...]] = {}
 
+    def _setting(self, name: str, entry: _Class, given: dict) -> tuple[int, ...] | None:
+        """The value columns an object of class `name` sets with attributes `given`, a dict
+        (None unless each key and value is the class's)."""
+        if not given:
+            return entry[3]
+        # Most objects repeat a few attribute settings: each read once per reader.
+        try:
+            key = (name, *given.items())
+            columns = self._known.get(key)
+        except TypeError:  # an unhashable value: not a name
+            return None
+        if columns is None:
+            columns = self._columns(entry, given)
+            if columns is not None and len(self._known) < _KNOWN_LIMIT:
+                self._known[key] = columns
+        return columns
+
     @staticmethod
     def _columns(entry: _Class, given: dict) -> tuple[int, ...] | None:
         """The value columns of an object of `entry`'s class given `given`; None unless each
@@ -86,7 +104,7 @@ class SceneReader:
             if not (0.0 <= x <= 1.0 and 0.0 <= y <= 1.0):  # NaN fails these too
                 return None
             agent = (x, y)
-        classes, tol, known = self._classes, EDGE_TOLERANCE, self._known
+        classes, tol = self._classes, EDGE_TOLERANCE
         placed = []
         seen = set()
         for raw in objects:
@@ -118,22 +136,47 @@ class SceneReader:
                 columns = defaults
             elif type(given) is not dict:
                 return None
-            elif not given:
-                columns = defaults
             else:
-                # Most objects repeat a few attribute settings: each read once per reader.
-                try:
-                    key = (name, *given.items())
-                    columns = known.get(key)
-                except TypeError:  # an unhashable value: not a name
-                    return None
+                columns = self._setting(name, entry, given)
                 if columns is None:
-                    columns = self._columns(entry, given)
-                    if columns is None:
-                        return None
-                    if len(known) < _KNOWN_LIMIT:
-                        known[key] = columns
+                    return None
             seen.add(name)
             placed.append((rank, slot, (x, y, w, h), columns))
+        placed.sort()  # canonical class order: ranks are unique, one object per class
+        return SceneRows(tuple(placed), agent, self.vocabulary)
+
+    def typed_rows(
+        self, objects: Sequence[Any], agent: tuple[float, float] | None
+    ) -> SceneRows | None:
+        """The rows of a scene whose JSON types a typed decoder checked already: each object
+        with `cls` a str, `bbox` four floats and `attributes` a str -> str dict or anything
+        else for absent; `agent` (x, y) or None (absent or null). What `rows` gives of the same
+        scene as parsed JSON, and None where it gives None, but for JSON integers in place of
+        floats: a typed decoder reads them as floats, as the per-item path reads them."""
+        if agent is None:
+            agent = DEFAULT_AGENT
+        elif not (0.0 <= agent[0] <= 1.0 and 0.0 <= agent[1] <= 1.0):  # NaN fails these too
+            return None
+        classes, tol = self._classes, EDGE_TOLERANCE
+        placed = []
+        seen = set()
+        for raw in objects:
+            name = raw.cls
+            entry = classes.get(name)
+            if entry is None or name in seen:
+                return None
+            bbox = raw.bbox
+            x, y, w, h = bbox
+            # Written as what must hold, so that NaN and infinities fail as well.
+            if not (w > 0 and h > 0 and x >= -tol and y >= -tol):
+                return None
+            if not (x + w <= 1 + tol and y + h <= 1 + tol):
+                return None
+            given = raw.attributes
+            columns = self._setting(name, entry, given) if type(given) is dict else entry[3]
+            if columns is None:
+                return None
+            seen.add(name)
+            placed.append((entry[0], entry[1], bbox, columns))
         placed.sort()  # canonical class order: ranks are unique, one object per class
         return SceneRows(tuple(placed), agent, self.vocabulary)
