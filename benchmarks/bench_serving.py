@@ -21,7 +21,9 @@ plan (POST /plan with a key, production), plan_demo (without, demo), naive (with
 micro-batching). `--repeats` times, interleaved so that a change in the machine's load hits
 every mode alike: for each client count, each mode for `--seconds` with wrk (Debian's `wrk`,
 if installed) or a bounded async httpx client. Then POST /plan/batch with 1,000 bodies on the
-production server, `--repeats` + 1 times (the first is a warm-up). Reported: medians over the
+production server, `--repeats` + 2 times (the first two start and warm its planner
+processes), each batch of scenes the server has not seen (none of the load's, none of another
+batch's), as a bulk client sends them. Reported: medians over the
 repeats of requests/s, p50 and p99, server CPU per request (from /proc), the targets' ratios
 (each taken per repeat between modes that ran back to back, then the median), and RSS.
 """
@@ -177,8 +179,8 @@ def check_server(server: Server, key: str, body: dict) -> None:
             raise SystemExit(f"{server.name}: POST /plan without a key got {anonymous.status_code}")
 
 
-def run_batch(server: Server, key: str, bodies: list[dict], items: int) -> dict:
-    requests = [bodies[i % len(bodies)] for i in range(items)]
+def run_batch(server: Server, key: str, requests: list[dict]) -> dict:
+    items = len(requests)
     timing: dict[str, float] = {}
     results, seconds, cpu_ms = post_batch(server, key, requests, timing)
     bad = [r for r in results if "error" in r or not r.get("valid_parse")]
@@ -228,8 +230,17 @@ def main(argv: list[str] | None = None) -> int:
         data_dir = benchmark_data(args.seed, args.data, scratch)
         pool = read_splits(data_dir, domain, ("pool",))["pool"]
         bodies = ten_object_bodies(domain, pool, N_BODIES, args.seed)
-        for body in bodies:
+        # POST /plan/batch's: scenes the server has not seen, each batch its own, as a bulk
+        # client sends them.
+        fresh = ten_object_bodies(
+            domain, pool, args.batch_items * (args.repeats + 2), args.seed + 1
+        )
+        for body in bodies + fresh:
             body["decoder"] = args.decoder
+        batch_bodies = [
+            fresh[k * args.batch_items : (k + 1) * args.batch_items]
+            for k in range(args.repeats + 2)
+        ]
         bodies_file = scratch / "bodies.jsonl"
         bodies_file.write_text("".join(json.dumps(b, separators=(",", ":")) + "\n" for b in bodies))
         models, results["models"] = _models(args, domain, data_dir)
@@ -264,10 +275,10 @@ def main(argv: list[str] | None = None) -> int:
             log("servers ready and warm")
             results["runs"] = _measure(args, servers, key, bodies_file, bodies)
             batch = servers["production"]
-            run_batch(batch, key, bodies, args.batch_items)  # warm-up: starts its planners
+            run_batch(batch, key, batch_bodies[0])  # warm-up: starts its planners
             results["planner_processes"] = batch.wait_planner_processes()
-            run_batch(batch, key, bodies, args.batch_items)  # and warms them
-            batches = [run_batch(batch, key, bodies, args.batch_items) for _ in range(args.repeats)]
+            run_batch(batch, key, batch_bodies[1])  # and warms them
+            batches = [run_batch(batch, key, requests) for requests in batch_bodies[2:]]
             results["plan_batch"] = {
                 "items": args.batch_items,
                 "plans_per_s": median([b["plans_per_s"] for b in batches]),

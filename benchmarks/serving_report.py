@@ -95,7 +95,8 @@ def report(results: dict) -> str:
     batch = results["plan_batch"]
     lines += [
         "",
-        f"POST /plan/batch, {batch['items']} scenes, key: {batch['plans_per_s']:.0f} plans/s "
+        f"POST /plan/batch, {batch['items']} scenes new to the server, key: "
+        f"{batch['plans_per_s']:.0f} plans/s "
         f"(the exchange on a kept-alive connection; "
         f"{batch.get('plans_per_s_with_client_json', 0):.0f} with the client's JSON, "
         f"{batch.get('plans_per_s_fresh_client', 0):.0f} with that and a new client each), "
