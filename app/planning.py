@@ -62,7 +62,8 @@ _REQUEST_FIELDS = frozenset(("task", "scene", "decoder"))
 @dataclass(frozen=True)
 class PlanItem:
     """A validated request: what one batch slot holds (the scene as a Scene, or as the
-    encoder's rows when it was read straight from the request, `PlanService.plain_item`)."""
+    encoder's rows when it was read straight from the request, `PlanService.plain_item` and
+    `typed_item`)."""
 
     task: str
     scene: Scene | SceneRows
@@ -181,7 +182,7 @@ class PlanService:
         return PlanItem(task, rows), self.resolve(decoder)
 
     def typed_item(self, request: Any) -> tuple[PlanItem, str] | None:
-        """`plain_item` for a request the typed decoder read (app.plan_batch_body.RequestIn,
+        """`plain_item` for a request the typed decoder read (app.plan_batch_body.TypedRequest,
         its JSON types checked): the same item and decoder where it is plainly valid
         (tests/test_plan_plain.py), else None."""
         task, decoder = request.task, request.decoder

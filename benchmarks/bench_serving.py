@@ -22,10 +22,11 @@ micro-batching). `--repeats` times, interleaved so that a change in the machine'
 every mode alike: for each client count, each mode for `--seconds` with wrk (Debian's `wrk`,
 if installed) or a bounded async httpx client. Then POST /plan/batch with 1,000 bodies on the
 production server, `--repeats` + 2 times (the first two start and warm its planner
-processes), each batch of scenes the server has not seen (none of the load's, none of another
-batch's), as a bulk client sends them. Reported: medians over the
-repeats of requests/s, p50 and p99, server CPU per request (from /proc), the targets' ratios
-(each taken per repeat between modes that ran back to back, then the median), and RSS.
+processes), each batch of bodies the server has not seen (none of the load's, none of another
+batch's: pool scenes padded with distractors of their own), as a bulk client sends them.
+Reported: medians over the repeats of requests/s, p50 and p99, server CPU per request (from
+/proc), the targets' ratios (each taken per repeat between modes that ran back to back, then
+the median), and RSS.
 """
 
 from __future__ import annotations
@@ -179,7 +180,9 @@ def check_server(server: Server, key: str, body: dict) -> None:
             raise SystemExit(f"{server.name}: POST /plan without a key got {anonymous.status_code}")
 
 
-def run_batch(server: Server, key: str, requests: list[dict]) -> dict:
+def run_batch(server: Server, key: str, requests: tuple[list[dict], list[dict]]) -> dict:
+    """The batch `requests[0]` on the kept-alive connection, `requests[1]` with a new client."""
+    requests, again = requests
     items = len(requests)
     timing: dict[str, float] = {}
     results, seconds, cpu_ms = post_batch(server, key, requests, timing)
@@ -187,7 +190,7 @@ def run_batch(server: Server, key: str, requests: list[dict]) -> dict:
     if len(results) != items or bad:
         raise SystemExit(f"POST /plan/batch: {len(results)} results, {len(bad)} bad: {bad[:2]}")
     fresh: dict[str, float] = {}  # a new client each time (`httpx.post`), and its JSON
-    post_batch(server, key, requests, fresh, fresh_client=True)
+    post_batch(server, key, again, fresh, fresh_client=True)
     return {
         "seconds": seconds,
         "plans_per_s": items / seconds,
@@ -229,18 +232,16 @@ def main(argv: list[str] | None = None) -> int:
     with scratch_dir(args.keep, "aogplan-bench-serving-") as scratch:
         data_dir = benchmark_data(args.seed, args.data, scratch)
         pool = read_splits(data_dir, domain, ("pool",))["pool"]
-        bodies = ten_object_bodies(domain, pool, N_BODIES, args.seed)
-        # POST /plan/batch's: scenes the server has not seen, each batch its own, as a bulk
-        # client sends them.
-        fresh = ten_object_bodies(
-            domain, pool, args.batch_items * (args.repeats + 2), args.seed + 1
-        )
-        for body in bodies + fresh:
+        # The load's bodies, then POST /plan/batch's: past the load's, every request its own
+        # (the new-client figure's too), as a bulk client sends scenes the server has not seen.
+        n_batches = 2 * (args.repeats + 2)
+        bodies = ten_object_bodies(domain, pool, N_BODIES + n_batches * args.batch_items, args.seed)
+        for body in bodies:
             body["decoder"] = args.decoder
-        batch_bodies = [
-            fresh[k * args.batch_items : (k + 1) * args.batch_items]
-            for k in range(args.repeats + 2)
-        ]
+        bodies, fresh = bodies[:N_BODIES], bodies[N_BODIES:]
+        size = args.batch_items
+        slices = [fresh[i * size : (i + 1) * size] for i in range(n_batches)]
+        batch_bodies = list(zip(slices[::2], slices[1::2], strict=True))
         bodies_file = scratch / "bodies.jsonl"
         bodies_file.write_text("".join(json.dumps(b, separators=(",", ":")) + "\n" for b in bodies))
         models, results["models"] = _models(args, domain, data_dir)

@@ -312,13 +312,18 @@ def test_typed_items_are_the_per_item_path_s_and_nothing_it_refuses() -> None:
 
 def test_a_typed_batch_answers_as_each_item_alone_would(tmp_path, monkeypatch) -> None:
     """A body of the plain shape from the first item to the last, some of its items invalid
-    by value (an unknown class, a box outside the image, an unknown task): answered through
-    the typed decoder, byte for byte as FastAPI's handler and the per-item path answer it."""
+    by value (an unknown class, a box outside the image, a 30-digit number, an unknown task):
+    answered through the typed decoder, byte for byte as FastAPI's handler and the per-item
+    path answer it."""
     settings = make_settings(tmp_path, plan_batch_limit=400)
     prepare_database(settings)
     register_model(settings, "action_lstm")
     register_model(settings, "aog_lstm")
     batch = [body for _, body in varied_bodies(400, seed=8) if typed(body) is not None]
+    huge = plain_bodies(1, seed=6)[0]  # json reads it as an int, orjson and msgspec as a float
+    huge["scene"]["objects"][0]["bbox"][0] = 123456789012345678901234567890
+    batch.insert(30, huge)
+    assert typed(huge) is not None
     typed_calls = []
     original = PlanService.typed_item
 
@@ -327,21 +332,85 @@ def test_a_typed_batch_answers_as_each_item_alone_would(tmp_path, monkeypatch) -
         typed_calls.append(found is not None)
         return found
 
-    monkeypatch.setattr(PlanService, "typed_item", counted)
-    content_types = {"typed": "application/json", "per item": "application/json; charset=utf-8"}
     answers = {}
-    with api_client(settings, "plan") as client:
-        for mode, content_type in content_types.items():
+    # The per-item path: a content type with a charset takes FastAPI's handler (json's parse),
+    # and no item is read plainly.
+    for mode in ("typed", "per item"):
+        if mode == "typed":
+            monkeypatch.setattr(PlanService, "typed_item", counted)
+            content_type = "application/json"
+        else:
+            monkeypatch.setattr(PlanService, "plain_item", lambda self, raw: None)
+            content_type = "application/json; charset=utf-8"
+        with api_client(settings, "plan") as client:
             response = client.post(
                 "/plan/batch",
                 content=json.dumps({"requests": batch}),
                 headers={"content-type": content_type},
             )
-            assert response.status_code == 200, response.text[:500]
-            answers[mode] = response.content
+        assert response.status_code == 200, response.text[:500]
+        answers[mode] = response.content
     assert len(typed_calls) == len(batch)  # the typed body was read typed, each item once
     assert answers["typed"] == answers["per item"]
     results = json.loads(answers["typed"])["results"]
     assert sum("error" in r for r in results) >= 40
     assert sum("plan" in r for r in results) >= 80
     assert sum(typed_calls) == sum("plan" in r for r in results)
+    assert "bbox" in results[30]["error"]["message"]
+
+
+def test_repeated_keys_read_the_last_value_in_every_path(tmp_path, monkeypatch) -> None:
+    """JSON with a key twice (the last value counts, in json, orjson and msgspec alike):
+    the typed decoder's answer is FastAPI's handler's, byte for byte."""
+    settings = make_settings(tmp_path)
+    prepare_database(settings)
+    register_model(settings, "aog_lstm")
+    good, other = (json.dumps(body) for body in plain_bodies(2, seed=11))
+    inner = good[1:-1]
+    twice = good.replace('"class": ', '"class": "mug", "attributes": {"x": "y"}, "class": ', 1)
+    bodies = [
+        # a second `requests`: the first one's item is not planned
+        f'{{"requests": [{other}], "requests": [{good}, {good}]}}',
+        # an object's `class` twice, the first unknown; its attributes twice, the first bad
+        f'{{"requests": [{twice}]}}',
+        # the task twice, the last unknown
+        f'{{"requests": [{{{inner}, "task": "fly"}}, {good}]}}',
+    ]
+    answers: dict[str, list[bytes]] = {"typed": [], "per item": []}
+    for mode in answers:
+        if mode == "per item":
+            monkeypatch.setattr(PlanService, "plain_item", lambda self, raw: None)
+        content_type = "application/json" + ("; charset=utf-8" if mode == "per item" else "")
+        with api_client(settings, "plan") as client:
+            for body in bodies:
+                response = client.post(
+                    "/plan/batch", content=body, headers={"content-type": content_type}
+                )
+                assert response.status_code == 200, response.text[:500]
+                answers[mode].append(response.content)
+    assert answers["typed"] == answers["per item"]
+    first, second, third = (json.loads(a)["results"] for a in answers["typed"])
+    assert len(first) == 2 and all("plan" in r for r in first)
+    # The object's last attributes are its own, unless it had none: then the bad ones stay.
+    kept = json.loads(bodies[1])["requests"][0]["scene"]["objects"][0].get("attributes")
+    assert ("error" in second[0]) == (kept == {"x": "y"})
+    assert "error" in third[0] and "plan" in third[1]
+    assert all(typed_body is not None for typed_body in map(_typed_body, bodies))
+
+
+def _typed_body(body: str) -> Any:
+    return decode_batch(body.encode())
+
+
+def test_the_remembered_attribute_settings_are_bounded_and_change_no_rows(monkeypatch) -> None:
+    from ml.encode import scene_json
+
+    bodies = [raw for _, raw in varied_bodies(300, seed=4)]
+    unbounded = scene_json.SceneReader(SceneEncoder(DOMAIN.vocabulary, cache_size=0))
+    expected = [unbounded.rows(copy.deepcopy(raw.get("scene"))) for raw in bodies]
+    monkeypatch.setattr(scene_json, "_KNOWN_LIMIT", 3)
+    bounded = scene_json.SceneReader(SceneEncoder(DOMAIN.vocabulary, cache_size=0))
+    for _ in range(2):  # read twice: the second time from what the first remembered
+        assert [bounded.rows(copy.deepcopy(raw.get("scene"))) for raw in bodies] == expected
+    assert len(bounded._known) == 3 < len(unbounded._known)
+    assert sum(rows is not None for rows in expected) >= 100

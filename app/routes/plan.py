@@ -12,7 +12,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import functools
-import json
 from collections.abc import Awaitable, Callable, Coroutine, Sequence
 from typing import Any, Literal
 
@@ -55,7 +54,8 @@ class JSONBodyRoute(APIRoute):
     CPU as a fifth of a plan); the route's own dependencies (the key check) still run first,
     as FastAPI would run them. Any other request (another content type, a body orjson refuses
     or `prepare` does not take) goes through FastAPI's handler, which gives the same errors in
-    the same order as ever (auth, then the body's 422)."""
+    the same order as ever (auth, then the body's 422). A route may read the bytes itself
+    first (`prepare_body`: POST /plan/batch's typed decoder)."""
 
     # Whether the body's parse and the answer run with the cyclic collector paused (a bulk
     # body: app.gc_tuning.paused says why).
@@ -240,10 +240,8 @@ class _Decoded(Sequence[Any]):
 
     def __getitem__(self, index: Any) -> Any:
         if self._parsed is None:
-            try:
-                self._parsed = orjson.loads(self.body)["requests"]
-            except orjson.JSONDecodeError:  # not expected of a body the decoder took
-                self._parsed = json.loads(self.body)["requests"]
+            # orjson takes every body the typed decoder takes (app.plan_batch_body).
+            self._parsed = orjson.loads(self.body)["requests"]
         return self._parsed[index]
 
 

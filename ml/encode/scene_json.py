@@ -10,6 +10,9 @@ four floats inside the image, attributes (if any) an object of known keys and va
 `agent` either absent, null or `{x, y}` of two floats inside the image. For those it returns
 exactly `encoder.rows(Scene.from_dict(scene_dict))`. Anything else (an int in a box, a bad
 value, an unknown field) gets None, and the caller's usual path says what is wrong.
+
+`SceneReader.typed_rows` reads the same scenes from a typed decoder's objects (attributes
+`cls`, `bbox`, `attributes`), whose JSON types the decoder checked as it parsed.
 """
 
 from __future__ import annotations
@@ -21,11 +24,11 @@ from ml.domain.scene import DEFAULT_AGENT, EDGE_TOLERANCE
 from ml.encode.scenes import SceneEncoder, SceneRows
 
 _SCENE_FIELDS = frozenset(("objects", "agent"))
-_OBJECT_FIELDS = frozenset(("class", "bbox", "attributes"))
 _AGENT_FIELDS = {"x", "y"}
 _ABSENT = object()
-# Attribute settings a reader remembers (a domain has few per class; a client sending
-# thousands of distinct invalid-looking ones costs only the unremembered reading).
+# Valid attribute settings a reader remembers, as sent (their keys in any order, any subset):
+# a domain's scenes repeat a few per class; a domain with many attributes is bounded here, and
+# a setting not remembered is only read the longer way.
 _KNOWN_LIMIT = 4096
 
 
@@ -86,7 +89,8 @@ class SceneReader:
         return tuple(columns.values())
 
     def rows(self, data: Any) -> SceneRows | None:
-        """`data`'s rows if it is a plain valid scene (module docstring), else None."""
+        """`data`'s rows if it is a plain valid scene (module docstring), else None. `data` is
+        parsed JSON: its strings are `str` (a subclass of it reads as the str it equals)."""
         if type(data) is not dict or not data.keys() <= _SCENE_FIELDS:
             return None
         objects = data.get("objects")
