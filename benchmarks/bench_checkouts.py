@@ -237,7 +237,10 @@ def report(results: dict) -> str:
         return median([r[key] for r in rounds])
 
     def ratio(key: str) -> float:  # this / baseline, per round, then the median
-        return median([r[f"this_{key}"] / r[f"baseline_{key}"] for r in rounds])
+        # A CPU figure reads 0 where a side used less than the clock's tick (10 ms, /proc) in
+        # the round: no ratio there.
+        pairs = [(r[f"this_{key}"], r[f"baseline_{key}"]) for r in rounds]
+        return median([this / baseline for this, baseline in pairs if baseline > 0])
 
     lines = [
         f"machine: {results['machine']['nproc']} cores, {conditions(results)}; "
