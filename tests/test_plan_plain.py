@@ -176,6 +176,21 @@ def per_item(service: PlanService, raw: Any) -> Any:
     return item, service.resolve(request.decoder)
 
 
+def counted_reads(monkeypatch: Any, reader: str) -> list[bool]:
+    """Patch PlanService's `reader` (plain_item, typed_item) to record, per call, whether it
+    read the item; the list it fills."""
+    reads: list[bool] = []
+    original = getattr(PlanService, reader)
+
+    def counted(self: PlanService, raw: Any) -> Any:
+        found = original(self, raw)
+        reads.append(found is not None)
+        return found
+
+    monkeypatch.setattr(PlanService, reader, counted)
+    return reads
+
+
 def same_tensors(encoder: SceneEncoder, a: Any, b: Any) -> bool:
     x, y = encoder.encode([a]), encoder.encode([b])
     return all(torch.equal(getattr(x, f.name), getattr(y, f.name)) for f in fields(x))
@@ -221,19 +236,13 @@ def test_a_batch_answers_the_same_with_the_plain_path_or_without(tmp_path, monke
     not_json = next(body for what, body in varied if "nan" in what)
     batches = [finite, [body for _, body in varied[:59]] + [not_json]]
     answers: dict[str, list[bytes]] = {}
-    plain_used = []
-    original = PlanService.plain_item
-
-    def counted(self: PlanService, raw: Any) -> Any:
-        found = original(self, raw)
-        plain_used.append(found is not None)
-        return found
+    plain_used: list[bool] = []
 
     # The per-item path: a content type with a charset takes FastAPI's handler (json's parse).
     content_types = {"plain": "application/json", "per item": "application/json; charset=utf-8"}
     for mode, content_type in content_types.items():
         if mode == "plain":
-            monkeypatch.setattr(PlanService, "plain_item", counted)
+            plain_used = counted_reads(monkeypatch, "plain_item")
         else:
             monkeypatch.setattr(PlanService, "plain_item", lambda self, raw: None)
         with api_client(settings, "plan") as client:
@@ -324,20 +333,13 @@ def test_a_typed_batch_answers_as_each_item_alone_would(tmp_path, monkeypatch) -
     huge["scene"]["objects"][0]["bbox"][0] = 123456789012345678901234567890
     batch.insert(30, huge)
     assert typed(huge) is not None
-    typed_calls = []
-    original = PlanService.typed_item
-
-    def counted(self: PlanService, request: Any) -> Any:
-        found = original(self, request)
-        typed_calls.append(found is not None)
-        return found
-
+    typed_calls: list[bool] = []
     answers = {}
     # The per-item path: a content type with a charset takes FastAPI's handler (json's parse),
     # and no item is read plainly.
     for mode in ("typed", "per item"):
         if mode == "typed":
-            monkeypatch.setattr(PlanService, "typed_item", counted)
+            typed_calls = counted_reads(monkeypatch, "typed_item")
             content_type = "application/json"
         else:
             monkeypatch.setattr(PlanService, "plain_item", lambda self, raw: None)
