@@ -170,11 +170,10 @@ class PlanService:
         if type(raw) is not dict or not raw.keys() <= _REQUEST_FIELDS:
             return None
         task, decoder = raw.get("task"), raw.get("decoder", "auto")
-        if type(task) is not str or type(decoder) is not str or decoder not in REQUEST_DECODERS:
+        if type(task) is not str or type(decoder) is not str:
             return None
-        domain = self.serving_domain()
-        reader = self._reader_for(domain)
-        if reader is None or task not in domain.tasks:
+        reader = self._plain_reader(task, decoder)
+        if reader is None:
             return None
         rows = reader.rows(raw.get("scene"))
         if rows is None:
@@ -186,11 +185,8 @@ class PlanService:
         its JSON types checked): the same item and decoder where it is plainly valid
         (tests/test_plan_plain.py), else None."""
         task, decoder = request.task, request.decoder
-        if decoder not in REQUEST_DECODERS:
-            return None
-        domain = self.serving_domain()
-        reader = self._reader_for(domain)
-        if reader is None or task not in domain.tasks:
+        reader = self._plain_reader(task, decoder)
+        if reader is None:
             return None
         scene = request.scene
         agent = scene.agent
@@ -198,6 +194,17 @@ class PlanService:
         if rows is None:
             return None
         return PlanItem(task, rows), self.resolve(decoder)
+
+    def _plain_reader(self, task: str, decoder: str) -> SceneReader | None:
+        """The reader of a plain request's scene, for a known task and an API decoder; None
+        where there is none (then the request is not plain)."""
+        if decoder not in REQUEST_DECODERS:
+            return None
+        domain = self.serving_domain()
+        reader = self._reader_for(domain)
+        if reader is None or task not in domain.tasks:
+            return None
+        return reader
 
     def _reader_for(self, domain: Any) -> SceneReader | None:
         vocabulary = domain.vocabulary

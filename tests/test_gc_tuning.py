@@ -4,6 +4,7 @@ runs, restored after, and never off for good while blocks overlap."""
 from __future__ import annotations
 
 import gc
+import time
 import weakref
 
 import app.gc_tuning as gc_tuning
@@ -41,9 +42,11 @@ def test_the_collector_is_off_inside_and_as_it_was_after() -> None:
 def test_blocks_that_overlap_without_a_gap_still_collect(monkeypatch) -> None:
     with gc_tuning.paused():
         garbage = _cycle()
+        # Off "since" a moment still to come: not yet too long, whatever the machine's pace.
+        monkeypatch.setattr(gc_tuning, "_since", time.monotonic() + 3600)
         with gc_tuning.paused():
             assert garbage() is not None  # no collection yet: it has not been off long
-        monkeypatch.setattr(gc_tuning, "_since", gc_tuning._since - 2 * gc_tuning.MAX_PAUSE_SECONDS)
+        monkeypatch.setattr(gc_tuning, "_since", time.monotonic() - 2 * gc_tuning.MAX_PAUSE_SECONDS)
         with gc_tuning.paused():  # off for too long: this one collects first
             assert garbage() is None
             assert not gc.isenabled()

@@ -206,12 +206,14 @@ class PlanBatchRoute(JSONBodyRoute):
         # Most bulk bodies are plain from the first item to the last: decoded typed, in one
         # pass (app.plan_batch_body); any other goes the way of `prepare`.
         typed = decode_batch(body)
-        if typed is not None and 1 <= len(typed) <= _limit(request):
-            requests = _Decoded(body, typed)
-            return functools.partial(
-                _answer_batch, requests, request.app.state.planner, request.app.state.settings
-            )
-        return super().prepare_body(request, body)
+        if typed is None:
+            return super().prepare_body(request, body)
+        if not 1 <= len(typed) <= _limit(request):
+            return None  # as `prepare` would say of it, without parsing it again
+        requests = _Decoded(body, typed)
+        return functools.partial(
+            _answer_batch, requests, request.app.state.planner, request.app.state.settings
+        )
 
     def prepare(self, request: Request, parsed: Any) -> Callable[[], Awaitable[Response]] | None:
         requests = parsed.get("requests") if type(parsed) is dict and len(parsed) == 1 else None
